@@ -5,6 +5,8 @@
     python experiments/run.py --algo sac --preset tiny         # ~1 minute on a CPU
     python experiments/run.py --algo sac --sweep actor_lr=1e-4,3e-4,1e-3 --num-seeds 3
     python experiments/run.py --algo sac --set gamma=0.98 --set tau=0.01
+    python experiments/run.py --algo sac --num-seeds 8 --devices all    # seeds sharded over every GPU
+    python experiments/run.py --algo ppo --devices all --shard-envs     # one PPO run, envs sharded
 
 Writes RUN_DIR/{config.json, metrics.csv, learning_curve.png, summary.json, checkpoint/}
 and TensorBoard events when tensorboardX is installed.
@@ -58,6 +60,10 @@ class Args:
     """continue the run in this folder from its last checkpoint (optionally with a larger --total-env-steps)"""
     checkpoint_every: int = 5
     """evaluations between periodic checkpoints (one is always written at the end)"""
+    devices: str = "1"
+    """'all' or N: shard the programs (seeds x sweep values, a multiple of the device count) over the first N devices"""
+    shard_envs: bool = False
+    """(ppo/a2c) shard each program's environments over --devices instead, gradients averaged across devices"""
     video: bool = False
     """at the end, render the first program's deterministic policy (RUN_DIR/videos: GIF/MP4 + filmstrip)"""
 

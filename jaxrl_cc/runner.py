@@ -21,6 +21,7 @@ import numpy as np
 from jaxrl_cc import buffer as rb
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc import presets
+from jaxrl_cc import sharding
 from jaxrl_cc.train import example_transition, make_train
 from jaxrl_cc.train_onpolicy import make_train as make_train_onpolicy
 
@@ -95,6 +96,8 @@ def run(
     rollout_length: int | None = None,
     resume: str | None = None,
     checkpoint_every: int = 5,
+    devices: int | str = 1,
+    shard_envs: bool = False,
 ) -> dict:
     """Train `num_seeds` (x sweep values) agents; returns the summary dict also written to summary.json.
 
@@ -102,6 +105,13 @@ def run(
     saved in RUN_DIR/config.json (only `total_env_steps` may change, to extend the run);
     N steps then a resume to N+M steps equals N+M steps in one go. The whole training state
     is checkpointed every `checkpoint_every` evaluations and at the end.
+
+    `devices` ("all" or N: the first N of `jax.devices()`) spreads the programs over several
+    devices of this host (`jaxrl_cc.sharding`): the program axis is sharded, so the number of
+    programs (seeds x sweep values) must be divisible by the device count. With `shard_envs`
+    (PPO/A2C) each program's environment axis is sharded instead and gradients are averaged
+    over all environments on all devices. The placement is not part of the run: a resumed run
+    may use other devices. 1 device (the default) compiles the same programs as before.
     """
     from rich.console import Console
 
@@ -149,29 +159,43 @@ def run(
         module.validate_config(config)
     elif hasattr(config, "validate"):
         config.validate()
+    device_list = sharding.resolve_devices(devices)
+    if shard_envs and not on_policy:
+        raise ValueError(f"--shard-envs applies to the on-policy algorithms ({', '.join(presets.ON_POLICY)}), "
+                         f"not {algo}; off-policy runs shard seeds with --devices alone")
     env_name = presets.preset_env(preset)
     env = _make_env(env_name)
 
     # --- the batch of programs: sweep values x seeds
-    sweep_field, sweep_values = None, [None]
+    # FIELD=V1,V2,... ; FIELD1+FIELD2=V1,... sets every named field to each value (tied, e.g. all learning rates)
+    sweep_field, sweep_values, tied = None, [None], []
     if sweep:
         if "=" not in sweep:
-            raise ValueError(f"--sweep expects FIELD=V1,V2,..., got {sweep!r}")
+            raise ValueError(f"--sweep expects FIELD=V1,V2,... or FIELD1+FIELD2=V1,V2,..., got {sweep!r}")
         sweep_field, values = sweep.split("=", 1)
-        if sweep_field not in numeric_fields(config):
-            raise ValueError(f"--sweep {sweep_field}: not a numeric hyperparameter; allowed: {', '.join(numeric_fields(config))}")
+        tied = sweep_field.split("+")
+        for name in tied:
+            if name not in numeric_fields(config):
+                raise ValueError(f"--sweep {name}: not a numeric hyperparameter; allowed: {', '.join(numeric_fields(config))}")
         sweep_values = [parse_value(v) for v in values.split(",") if v]
     labels = [f"seed={seed + s}" + (f",{sweep_field}={v:g}" if sweep_field else "") for v in sweep_values for s in range(num_seeds)]
     n = len(labels)
+    if shard_envs:
+        placement = sharding.Placement.envs(device_list, tc.num_envs)
+    else:
+        placement = sharding.Placement.programs(
+            device_list, n, f"num_seeds={num_seeds} x {len(sweep_values)} sweep value(s)")
     keys = jnp.stack([jax.random.PRNGKey(seed + s) for _ in sweep_values for s in range(num_seeds)])
     if sweep_field:
         configs = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]),
-                               *[config.replace(**{sweep_field: v}) for v in sweep_values for _ in range(num_seeds)])
+                               *[config.replace(**dict.fromkeys(tied, v)) for v in sweep_values for _ in range(num_seeds)])
         cfg_axis = 0
     else:
         configs, cfg_axis = config, None
     if not on_policy:
-        rb.check_capacity(tc.buffer_size, example_transition(env.observation_size, env.action_size), copies=n)
+        # copies per device: the program axis is split, unless the "devices" share host RAM
+        per_device = n if jax.default_backend() == "cpu" else n // placement.num_devices
+        rb.check_capacity(tc.buffer_size, example_transition(env.observation_size, env.action_size), copies=per_device)
     steps_per_iter = tc.steps_per_iter if on_policy else tc.num_envs
     updates_per_iter = config.num_epochs * config.num_minibatches if on_policy else tc.updates_per_step
 
@@ -180,10 +204,15 @@ def run(
     if backend == "cpu":
         console.print("[yellow]No GPU found: running on the CPU. MJX is slow here; the ETA below is measured, "
                       "not guessed (use --preset tiny for a smoke run).[/yellow]")
-    console.print(f"{algo} | preset={preset} | env={env_name} | {n} program(s): {', '.join(labels)} | device: {device}")
+    console.print(f"{algo} | preset={preset} | env={env_name} | {n} program(s): {', '.join(labels)} | device: {device}"
+                  + (f" | {placement.describe()}" if placement.mesh is not None else ""))
 
     tr = (make_train_onpolicy if on_policy else make_train)(module, env)
     ts_axes = state_axes(jax.eval_shape(lambda k, c: tr.init(k, c, tc), keys[0], config))
+    ts_sh, batch_sh = placement.state(ts_axes), placement.batch
+    keys = placement.put(keys, batch_sh)
+    if cfg_axis == 0:
+        configs = placement.put(configs, batch_sh)
 
     def vm(f):  # vmap over programs; the shared update counter stays unbatched (see state_axes)
         return jax.vmap(f, in_axes=(ts_axes, cfg_axis), out_axes=(ts_axes, 0))
@@ -191,27 +220,29 @@ def run(
     os.makedirs(run_dir, exist_ok=True)
     resolved = {"args": args, "algo": algo, "preset": preset, "env": env_name, "labels": labels, "sweep_field": sweep_field,
                 "sweep_values": sweep_values, "algo_config": _config_dict(config), "train_config": _config_dict(tc),
-                "device": device, "packages": ckpt.package_versions()}
+                "device": device, "packages": ckpt.package_versions(),
+                "placement": {"devices": [str(d) for d in device_list], "sharded_axis": placement.axis}}
     if saved is not None:
         _check_same_run(saved, resolved)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(resolved, f, indent=2, default=str)
 
     t0 = time.perf_counter()
-    init_fn = jax.jit(jax.vmap(lambda k, c: tr.init(k, c, tc), in_axes=(0, cfg_axis), out_axes=ts_axes))
-    warm_fn = jax.jit(jax.vmap(lambda ts, c: tr.warmup(ts, c, tc), in_axes=(ts_axes, cfg_axis), out_axes=ts_axes),
-                      donate_argnums=0)
-    chunk_fn = jax.jit(vm(lambda ts, c: tr.run_chunk(ts, c, tc, tc.iters_per_eval)), donate_argnums=0)
-    eval_fn = jax.jit(jax.vmap(lambda ts, k, c: tr.evaluate(ts, k, c, tc), in_axes=(ts_axes, 0, cfg_axis)))
+    jit = placement.jit  # jax.jit; with several devices, outputs keep the inputs' placement
+    init_fn = jit(jax.vmap(lambda k, c: tr.init(k, c, tc), in_axes=(0, cfg_axis), out_axes=ts_axes), ts_sh)
+    warm_fn = jit(jax.vmap(lambda ts, c: tr.warmup(ts, c, tc), in_axes=(ts_axes, cfg_axis), out_axes=ts_axes),
+                  ts_sh, donate_argnums=0)
+    chunk_fn = jit(vm(lambda ts, c: tr.run_chunk(ts, c, tc, tc.iters_per_eval)), (ts_sh, batch_sh), donate_argnums=0)
+    eval_fn = jit(jax.vmap(lambda ts, k, c: tr.evaluate(ts, k, c, tc), in_axes=(ts_axes, 0, cfg_axis)), batch_sh)
     ts = init_fn(keys, configs)
     compiled_chunk = chunk_fn.lower(ts, configs).compile()
-    compiled_eval = eval_fn.lower(ts, keys, configs).compile()
+    compiled_eval = eval_fn.lower(ts, keys, configs).compile()  # eval keys below get the keys' placement
     eval_key = jax.random.PRNGKey(10_000 + seed)
     ckpt_dir = os.path.join(run_dir, "checkpoint")
     rows, curve, start, train_s, wall0 = [], [], 0, 0.0, 0.0
     if saved is not None:
         ts, eval_key = ckpt.restore_train_state(ckpt_dir, ts)
-        ts, eval_key = jax.tree.map(jnp.asarray, ts), jnp.asarray(eval_key)
+        ts, eval_key = placement.put(jax.tree.map(jnp.asarray, ts), ts_sh), jnp.asarray(eval_key)
         meta = ckpt.load_meta(ckpt_dir)
         start, train_s, wall0 = meta["chunks_done"], meta["train_s"], meta["wall_s"]
         rows = _read_csv(os.path.join(run_dir, "metrics.csv"))[: start * n]
@@ -249,7 +280,7 @@ def run(
             dt = time.perf_counter() - t1
             train_s += dt
             eval_key, k = jax.random.split(eval_key)
-            result = jax.device_get(compiled_eval(ts, jax.random.split(k, n), configs))
+            result = jax.device_get(compiled_eval(ts, placement.put(jax.random.split(k, n), batch_sh), configs))
             env_steps = int(np.asarray(jax.device_get(ts.env_steps))[0])
             metrics["eval_return"] = result.returns.mean(axis=-1)
             metrics["eval_return_std"] = result.returns.std(axis=-1)
@@ -290,6 +321,8 @@ def run(
         "env_steps_per_s_total": iters * steps_per_iter * n / train_s,
         "updates_per_s_per_program": iters * updates_per_iter / train_s,
         "run_dir": run_dir,
+        "num_devices": placement.num_devices, "sharded_axis": placement.axis,
+        "state_devices": sharding.devices_of(ts),
     }
     if checkpoint and len(curve) > last_saved:
         save_checkpoint(len(curve))

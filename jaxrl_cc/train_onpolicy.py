@@ -18,6 +18,10 @@ The algorithm module must provide (as `jaxrl_cc.algos.ppo` does): `init`, `updat
 `sample(actor_params, obs, key, config) -> (raw_action, log_prob)`, `value(state, obs, config)`,
 `Rollout`, and a State with `actor_params` (everything `act` needs, observation statistics
 included). The environment receives clip(raw_action, -1, 1); the rollout keeps the raw action.
+
+Nothing here names a device: with the environment axis B of `TrainState.env_state` sharded
+over several devices (`jaxrl_cc.sharding.Placement.envs`, `--shard-envs`), the same functions
+run data-parallel, the minibatch means of `algo.update` becoming means over the global batch.
 """
 
 from __future__ import annotations
