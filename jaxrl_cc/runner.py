@@ -25,6 +25,19 @@ from jaxrl_cc import sharding
 from jaxrl_cc.train import example_transition, make_train
 from jaxrl_cc.train_onpolicy import make_train as make_train_onpolicy
 
+# Every XLA compilation in this process, counted through jax.monitoring: the training loop
+# reads it before and after each chunk to prove nothing recompiles between chunks.
+_COMPILES = [0]
+_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+
+def _count_compile(event: str, duration: float, **kwargs: Any) -> None:
+    if event == _COMPILE_EVENT:
+        _COMPILES[0] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_compile)
+
 
 class NonFiniteError(FloatingPointError):
     """A loss, metric or state became NaN/inf; the message names the step and the component."""
@@ -232,8 +245,18 @@ def run(
     init_fn = jit(jax.vmap(lambda k, c: tr.init(k, c, tc), in_axes=(0, cfg_axis), out_axes=ts_axes), ts_sh)
     warm_fn = jit(jax.vmap(lambda ts, c: tr.warmup(ts, c, tc), in_axes=(ts_axes, cfg_axis), out_axes=ts_axes),
                   ts_sh, donate_argnums=0)
-    chunk_fn = jit(vm(lambda ts, c: tr.run_chunk(ts, c, tc, tc.iters_per_eval)), (ts_sh, batch_sh), donate_argnums=0)
-    eval_fn = jit(jax.vmap(lambda ts, k, c: tr.evaluate(ts, k, c, tc), in_axes=(ts_axes, 0, cfg_axis)), batch_sh)
+    traces = {"chunk": 0, "eval": 0}  # Python side effects run once per trace
+
+    def chunk_body(ts, c):
+        traces["chunk"] += 1
+        return tr.run_chunk(ts, c, tc, tc.iters_per_eval)
+
+    def eval_body(ts, k, c):
+        traces["eval"] += 1
+        return tr.evaluate(ts, k, c, tc)
+
+    chunk_fn = jit(vm(chunk_body), (ts_sh, batch_sh), donate_argnums=0)
+    eval_fn = jit(jax.vmap(eval_body, in_axes=(ts_axes, 0, cfg_axis)), batch_sh)
     ts = init_fn(keys, configs)
     compiled_chunk = chunk_fn.lower(ts, configs).compile()
     compiled_eval = eval_fn.lower(ts, keys, configs).compile()  # eval keys below get the keys' placement
@@ -273,7 +296,9 @@ def run(
     with Progress(*columns, console=console, disable=quiet) as progress:
         done0 = int(curve[-1][0]) if curve else tc.warmup_iters * steps_per_iter
         task = progress.add_task(algo, total=total, completed=done0, sps="-", ret="-")
+        loop_compiles = []  # XLA compilations during each pass of the loop (the first may compile host ops)
         for i in range(start, tc.num_evals):
+            compiles0 = _COMPILES[0]
             t1 = time.perf_counter()
             ts, metrics = compiled_chunk(ts, configs)
             metrics = jax.device_get(metrics)
@@ -302,6 +327,7 @@ def run(
             if checkpoint and (i + 1) % checkpoint_every == 0 and i + 1 < tc.num_evals:
                 save_checkpoint(i + 1)
                 last_saved = i + 1
+            loop_compiles.append(_COMPILES[0] - compiles0)
             if time_budget_s is not None and time.perf_counter() - t_start - wall0 > time_budget_s:
                 console.print(f"time budget of {time_budget_s:.0f} s reached after {env_steps} env steps")
                 break
@@ -323,7 +349,12 @@ def run(
         "run_dir": run_dir,
         "num_devices": placement.num_devices, "sharded_axis": placement.axis,
         "state_devices": sharding.devices_of(ts),
+        "traces": dict(traces),
+        "compiles_per_loop_pass": loop_compiles,
     }
+    if any(loop_compiles[1:]):
+        console.print(f"[yellow]warning: XLA compiled during later training chunks {loop_compiles}: "
+                      "something in the loop retraces[/yellow]")
     if checkpoint and len(curve) > last_saved:
         save_checkpoint(len(curve))
     with open(os.path.join(run_dir, "summary.json"), "w") as f:

@@ -20,7 +20,10 @@ TOTALS = {"sac": (1256, 2256), "td3": (1256, 2256), "ppo": (4096, 8192)}
 def test_resume_equals_uninterrupted_run(tmp_path, algo):
     t1, t2 = TOTALS[algo]
     full, part = str(tmp_path / "full"), str(tmp_path / "part")
-    runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=full, quiet=True)
+    summary = runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=full, quiet=True)
+    # one trace per compiled function over the whole run, and nothing compiles in the second chunk
+    assert summary["traces"] == {"chunk": 1, "eval": 1}
+    assert len(summary["compiles_per_loop_pass"]) == 2 and summary["compiles_per_loop_pass"][1] == 0, summary
     runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t1, run_dir=part, quiet=True)
     code = f"from jaxrl_cc import runner; runner.run(resume={part!r}, total_env_steps={t2}, quiet=True)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
