@@ -20,6 +20,19 @@
    severity, our numbers beside the paper's, every definition), report.json (every number, the
    configs, versions, device, command), learning_curves.png (return vs env steps and vs
    training wall-clock, mean and 95% CI band), robustness.png (return vs severity per perturbation).
+4. Cross-simulator check (`--gym-episodes G`, Walker2d only): every trained seed's deterministic
+   policy also runs in Gymnasium's CPU `Walker2d-v5` (float64 MuJoCo, `jaxrl_cc.gym_eval`) from
+   the initial states of its first G nominal MJX episodes; the report puts the MJX and the
+   Gymnasium return side by side. Cached in RUN_DIR/gymnasium.npz.
+5. Hyperparameter sensitivity (`--sweep lr`, or `--sweep FIELD=V1,V2,...`): for each algorithm,
+   seeds x values of one numeric hyperparameter trained in ONE vmapped program
+   (`runner.run(sweep=...)`) into RUN_ROOT/sweep-NAME/ALGO; the report gets the final return
+   against the value (sweep.png, log x axis, mean and 95% CI over seeds) and a table.
+   See `resolve_sweep` for the `lr` alias.
+
+    python experiments/compare.py --sweep lr                    # 5 learning rates around each default
+    python experiments/compare.py --quick --sweep lr            # 3 values, PointMass, CPU minutes
+    python experiments/compare.py --sweep actor_lr=1e-4,3e-4,1e-3   # one field (algorithms without it skipped)
 """
 
 from __future__ import annotations
@@ -61,7 +74,21 @@ DEFINITIONS = {
     "probability_of_improvement": "P(X > Y) = mean over seed pairs of 1[x_i > y_j] + 0.5 * 1[x_i = y_j] "
                                   "(rliable), with a 95% bootstrap CI resampling the seeds of both",
     "ci": "95% percentile-bootstrap CI of the mean over seeds (10,000 resamples; jaxrl_cc.stats.mean_ci)",
+    "gymnasium_return": "mean return over G episodes of the same deterministic policy in Gymnasium's CPU "
+                        "Walker2d-v5 (float64 MuJoCo, solver 100/50), started from the initial states of the first G "
+                        "nominal MJX evaluation episodes, at most T steps; one value per seed. Beside it, the MJX "
+                        "return over those same G episodes, and the paired difference Gymnasium - MJX",
+    "sweep_final_return": "final training-time deterministic eval return of each (seed, value) program of the "
+                          "sweep run (the runner's last evaluation, metrics.csv / summary.json); mean over seeds "
+                          "per value with a 95% bootstrap CI",
 }
+
+# `--sweep lr`: every learning-rate field of each algorithm, set to the same value (see resolve_sweep).
+LR_FIELDS = {"sac": ("actor_lr", "critic_lr", "alpha_lr"), "td3": ("actor_lr", "critic_lr"),
+             "ddpg": ("actor_lr", "critic_lr"), "ppo": ("lr",), "a2c": ("lr",)}
+# default grid: multiples of the algorithm's default, log-spaced (half a decade apart)
+LR_FACTORS = (0.1, 10 ** -0.5, 1.0, 10 ** 0.5, 10.0)
+LR_FACTORS_QUICK = (10 ** -0.5, 1.0, 10 ** 0.5)
 
 # The seed paper's table (Walker2d-v2, Gym, one seed each; its definitions are not given).
 PAPER = {
@@ -127,7 +154,15 @@ class Args:
     retrain: bool = False
     """train again from scratch even where RUN_ROOT/ALGO holds a finished or interrupted run"""
     reevaluate: bool = False
-    """evaluate again even where RUN_DIR/robustness.npz matches the evaluation settings"""
+    """evaluate again even where RUN_DIR/robustness.npz or gymnasium.npz matches the evaluation settings"""
+    gym_episodes: int = 3
+    """cross-simulator check: episodes per seed in Gymnasium's CPU Walker2d-v5 (0 disables; at most eval_episodes)"""
+    sweep: str | None = None
+    """hyperparameter sensitivity: 'lr' (every learning rate of each algorithm, 5 values around its default;
+    3 with --quick), 'lr=V1,V2,...', or 'FIELD=V1,V2,...' / 'FIELD1+FIELD2=V1,...' (algorithms without the field
+    are skipped); trained into RUN_ROOT/sweep-NAME/ALGO"""
+    sweep_seeds: int | None = None
+    """seeds per value of the sweep (default: num_seeds); seeds x values train in one vmapped program"""
 
 
 # ------------------------------------------------------------------ metrics (numpy, host side)
@@ -187,7 +222,12 @@ def bootstrap_ci(x, stat=np.mean, confidence: float = 0.95, num_boot: int = 10_0
     if x.size < 2:
         return value, float("nan"), float("nan")
     rng = np.random.default_rng(seed)
-    boots = np.array([stat(x[i]) for i in rng.integers(0, x.size, (num_boot, x.size))])
+    idx = rng.integers(0, x.size, (num_boot, x.size))
+    if stat is iqm:  # vectorized, the same values as stats.iqm on each resample
+        lo_i, hi_i = int(np.floor(0.25 * x.size)), int(np.ceil(0.75 * x.size))
+        boots = np.sort(x[idx], axis=1)[:, lo_i:hi_i].mean(axis=1)
+    else:
+        boots = np.array([stat(x[i]) for i in idx])
     lo, hi = np.quantile(boots, [(1 - confidence) / 2, (1 + confidence) / 2])
     return value, float(lo), float(hi)
 
@@ -256,14 +296,24 @@ def resumable(run_dir: str) -> bool:
 
 
 def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budget_s: float | None,
-          total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool) -> str:
-    """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring)."""
+          total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool,
+          sweep: str | None = None) -> str:
+    """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
+
+    `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
+    a run found in RUN_DIR must have been trained with the same sweep (else a ValueError).
+    """
     import shutil
 
-    from jaxrl_cc import checkpoint, runner
+    from jaxrl_cc import checkpoint, policy_io, runner
 
     if retrain:
         shutil.rmtree(run_dir, ignore_errors=True)
+    if os.path.isfile(os.path.join(run_dir, "config.json")) and (finished(run_dir) or resumable(run_dir)):
+        saved = policy_io.read_config(run_dir).get("args", {}).get("sweep")
+        if (saved or None) != (sweep or None):
+            raise ValueError(f"{run_dir!r} was trained with sweep={saved!r}, not {sweep!r}: pass --retrain or "
+                             "another --run-root")
     if finished(run_dir):
         return "reused"
     common = dict(total_env_steps=total_env_steps, checkpoint_every=checkpoint_every)
@@ -273,8 +323,126 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
         runner.run(resume=run_dir, time_budget_s=left, **common)
         return "resumed"
     runner.run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir, time_budget_s=budget_s,
-               eval_every=eval_every, **common)
+               eval_every=eval_every, sweep=sweep, **common)
     return "trained"
+
+
+# ------------------------------------------------------------------ hyperparameter sensitivity
+def resolve_sweep(spec: str, algo: str, preset: str, quick: bool = False) -> tuple[tuple[str, ...], list[float]] | None:
+    """`(fields, values)` of `--sweep SPEC` for one algorithm; None where the algorithm lacks the field.
+
+    * `lr`: the alias for every learning rate of the algorithm (`LR_FIELDS`: SAC's actor,
+      critic and temperature; TD3/DDPG's actor and critic; PPO/A2C's single `lr`), with the
+      default grid `LR_FACTORS` (5 values, half a decade apart; `LR_FACTORS_QUICK`, 3, with
+      --quick) times the preset's learning rate, to 2 significant digits.
+    * `lr=V1,V2,...`: the same fields, at these values.
+    * `FIELD=V1,...` or `FIELD1+FIELD2=V1,...`: those numeric config fields.
+
+    Why the fields are *set to each value* rather than scaled by a multiplier: `runner.run`'s
+    sweep vmaps over config leaves, and a tied sweep (`actor_lr+critic_lr=...`) is the
+    smallest extension of it that needs no new config field in the algorithms. Every preset
+    gives an algorithm's learning rates one common value, so setting them together to v is
+    scaling them together by v / default; where they differ (a hand-made config) the alias
+    raises instead of silently changing their ratio.
+    """
+    from jaxrl_cc import presets, runner
+
+    name, _, values_text = spec.partition("=")
+    name = name.strip()
+    if not name:
+        raise ValueError(f"--sweep {spec!r}: expected lr, lr=V1,V2,... or FIELD=V1,V2,...")
+    config = presets.algo_config(algo, preset)
+    if name == "lr":
+        fields = LR_FIELDS[algo]
+    else:
+        fields = tuple(name.split("+"))
+        if any(f not in runner.numeric_fields(config) for f in fields):
+            return None
+    if values_text:
+        values = [runner.parse_value(v) for v in values_text.split(",") if v.strip()]
+    elif name == "lr":
+        base = {float(getattr(config, f)) for f in fields}
+        if len(base) != 1:
+            raise ValueError(f"--sweep lr: {algo}'s learning rates {dict((f, getattr(config, f)) for f in fields)} "
+                             "differ; sweep one field explicitly (FIELD=V1,V2,...)")
+        b = base.pop()
+        values = [float(f"{b * f:.2g}") for f in (LR_FACTORS_QUICK if quick else LR_FACTORS)]
+    else:
+        raise ValueError(f"--sweep {name}: give the values ({name}=V1,V2,...); only the alias lr has a default grid")
+    if len(values) < 2 or len(set(values)) != len(values):
+        raise ValueError(f"--sweep {spec!r}: needs at least two distinct values, got {values}")
+    if any(v <= 0 for v in values) and (name == "lr" or any(f.endswith("lr") for f in fields)):
+        raise ValueError(f"--sweep {spec!r}: learning rates must be > 0, got {values}")
+    return fields, values
+
+
+def sweep_name(spec: str) -> str:
+    """Folder-safe name of a sweep: `lr`, `actor_lr`, `actor_lr+critic_lr`."""
+    return spec.partition("=")[0].strip()
+
+
+def collect_sweep(run_dir: str) -> dict[str, Any]:
+    """A finished sweep run's final returns by value: values [V], final_return [V, S] (rows follow the labels)."""
+    from jaxrl_cc import policy_io
+
+    cfg = policy_io.read_config(run_dir)
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        summary = json.load(f)
+    values = [float(v) for v in cfg["sweep_values"]]
+    final = np.asarray(summary["final_eval_return"], np.float64)
+    seeds = len(final) // len(values)  # runner order: value-major, then seeds (see runner.run's labels)
+    return {"algo": cfg["algo"], "run_dir": run_dir, "fields": cfg["sweep_field"].split("+"), "values": values,
+            "labels": cfg["labels"], "final_return": final.reshape(len(values), seeds).tolist(),
+            "default": float(cfg["algo_config"][cfg["sweep_field"].split("+")[0]]),
+            "env_steps_per_program": summary["env_steps_per_program"], "train_s": summary["train_s"],
+            "compile_s": summary["compile_and_warmup_s"]}
+
+
+# ------------------------------------------------------------------ cross-simulator check
+def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int, eval_episodes: int,
+                     reevaluate: bool = False) -> dict[str, Any]:
+    """Every program's policy in Gymnasium's Walker2d-v5 from the first `num_episodes` MJX initial states.
+
+    The MJX evaluation (`evaluate_run`, `eval_episodes` E episodes) resets episode e with
+    `split(PRNGKey(20_000 + seed), E)[e]`; the same keys give the same (qpos, qvel) here,
+    loaded into Gymnasium (`num_episodes` <= E). Returns returns/lengths/terminated `[S, G]`;
+    cached in RUN_DIR/gymnasium.npz.
+    """
+    if not 1 <= num_episodes <= eval_episodes:
+        raise ValueError(f"gym episodes must be in 1..eval_episodes={eval_episodes}, got {num_episodes}")
+    import jax
+
+    from jaxrl_cc import gym_eval, policy_io
+
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        trained = json.load(f)
+    settings = {"num_episodes": num_episodes, "num_steps": num_steps, "seed": seed, "env": "Walker2d-v5",
+                "eval_episodes": eval_episodes,
+                "run": [trained.get("env_steps_per_program"), trained.get("train_s"), trained.get("final_eval_return")]}
+    cache = os.path.join(run_dir, "gymnasium.npz")
+    if not reevaluate and os.path.exists(cache):
+        with np.load(cache, allow_pickle=False) as z:
+            if json.loads(str(z["settings"])) == settings:
+                return {"returns": z["returns"], "lengths": z["lengths"], "terminated": z["terminated"],
+                        "gym_s": float(z["gym_s"]), "cached": True}
+    algo, config, _, env, ts = policy_io.load_run(run_dir)
+    if policy_io.read_config(run_dir)["env"] != "walker2d":
+        raise ValueError(f"{run_dir!r}: the Gymnasium check needs a Walker2d run")
+    t0 = time.perf_counter()
+    keys = jax.random.split(jax.random.PRNGKey(20_000 + seed), eval_episodes)[:num_episodes]
+    start = jax.jit(jax.vmap(env.reset))(keys)  # the initial states of evaluate.evaluate's first G episodes
+    qpos, qvel = np.asarray(start.data.qpos), np.asarray(start.data.qvel)
+    policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
+    n = len(policy_io.read_config(run_dir)["labels"])
+    results = []
+    for program in range(n):
+        params = jax.tree.map(lambda x: np.asarray(x[program]), ts.agent.actor_params)
+        results.append(gym_eval.evaluate_on_gymnasium(policy, params, num_episodes, seed, num_steps,
+                                                      initial_states=(qpos, qvel)))
+    out = {k: np.stack([getattr(r, k) for r in results]) for k in ("returns", "lengths", "terminated")}
+    gym_s = time.perf_counter() - t0
+    np.savez(cache, **out, settings=json.dumps(settings), gym_s=gym_s)
+    return {**out, "gym_s": gym_s, "cached": False}
 
 
 def _parse_per_algo(items: list[str], what: str) -> dict[str, int]:
@@ -379,6 +547,8 @@ def analyse(study: dict[str, Any], early_fraction: float = 0.1, late_fraction: f
             res["robustness"][p] = {"severities": sev.tolist(), "mean": [c[0] for c in ci],
                                     "ci": [list(c[1:]) for c in ci], "per_seed": v.tolist()}
         res["fall_rate_nominal"] = float(np.asarray(a["terminated"], np.float64)[:, 0].mean())
+        if a.get("gym") is not None:
+            res["gymnasium"] = gym_analysis(a["gym"], a["returns"])
         out["algos"][name] = res
     for x in algos:
         for y in algos:
@@ -386,6 +556,41 @@ def analyse(study: dict[str, Any], early_fraction: float = 0.1, late_fraction: f
                 out["probability_of_improvement"][f"{x}>{y}"] = {
                     k: dict(zip(("p", "low", "high"), probability_of_improvement_ci(per_seed[x][k], per_seed[y][k])))
                     for k in ("average_return", "return_under_perturbation")}
+    if study.get("sweep"):
+        out["sweep"] = sweep_analysis(study["sweep"])
+    return out
+
+
+def _ci_dict(x) -> dict[str, float]:
+    return dict(zip(("mean", "low", "high"), bootstrap_ci(x)))
+
+
+def gym_analysis(gym: dict[str, Any], mjx_returns) -> dict[str, Any]:
+    """Gymnasium vs MJX on the same G initial states: per-seed means, their CIs and the paired difference."""
+    g = np.asarray(gym["returns"], np.float64)  # [S, G]
+    m = np.asarray(mjx_returns, np.float64)[:, 0, : g.shape[1]]  # nominal cell, the same first G episodes
+    return {"episodes": int(g.shape[1]), "gym_return": {**_ci_dict(g.mean(1)), "per_seed": g.mean(1).tolist()},
+            "mjx_return": {**_ci_dict(m.mean(1)), "per_seed": m.mean(1).tolist()},
+            "difference": {**_ci_dict((g - m).mean(1)), "per_seed": (g - m).mean(1).tolist()},
+            "gym_length": float(np.asarray(gym["lengths"], np.float64).mean()),
+            "gym_fall_rate": float(np.asarray(gym["terminated"], np.float64).mean()),
+            "gym_s": gym.get("gym_s")}
+
+
+def sweep_analysis(sweep: dict[str, Any]) -> dict[str, Any]:
+    """Per algorithm and value: mean final return over seeds with a 95% bootstrap CI; best and worst value."""
+    out = {"spec": sweep["spec"], "name": sweep["name"], "skipped": dict(sweep.get("skipped", {})), "algos": {}}
+    for name, a in sweep["algos"].items():
+        r = np.asarray(a["final_return"], np.float64)  # [V, S]
+        ci = [bootstrap_ci(row) for row in r]
+        means = np.array([c[0] for c in ci])
+        best, worst = int(np.nanargmax(means)), int(np.nanargmin(means))
+        out["algos"][name] = {"fields": a["fields"], "values": a["values"], "default": a.get("default"),
+                              "mean": means.tolist(), "ci": [list(c[1:]) for c in ci], "per_seed": r.tolist(),
+                              "num_seeds": int(r.shape[1]), "env_steps_per_program": a["env_steps_per_program"],
+                              "best_value": a["values"][best], "best_mean": float(means[best]),
+                              "worst_value": a["values"][worst], "worst_mean": float(means[worst]),
+                              "spread": float(means[best] - means[worst]), "train_s": a["train_s"]}
     return out
 
 
@@ -465,6 +670,9 @@ def render_markdown(study: dict[str, Any], an: dict[str, Any]) -> str:
                 row.append(_ci({"mean": r["mean"][i], "low": r["ci"][i][0], "high": r["ci"][i][1]}) if r else "-")
             lines.append(f"| {s:g} | " + " | ".join(row) + " |")
         lines.append("")
+    lines += render_gym_section(meta, A)
+    if an.get("sweep") and (an["sweep"]["algos"] or an["sweep"]["skipped"]):
+        lines += render_sweep_section(an["sweep"])
     lines += ["## Definitions", ""]
     early, late = meta.get("early_fraction", 0.1), meta.get("late_fraction", 0.25)
     for k, v in DEFINITIONS.items():
@@ -472,6 +680,74 @@ def render_markdown(study: dict[str, Any], an: dict[str, Any]) -> str:
     for note in meta.get("notes", []):
         lines += ["", f"Note: {note}"]
     return "\n".join(lines) + "\n"
+
+
+def render_gym_section(meta: dict[str, Any], A: dict[str, Any]) -> list[str]:
+    lines = ["## Cross-simulator check: MJX vs Gymnasium (CPU MuJoCo, float64)", ""]
+    names = [n for n in A if "gymnasium" in A[n]]
+    if not names:
+        return lines + [f"Skipped: {meta.get('gym_note') or 'no Gymnasium evaluation in this study.'}", ""]
+    if meta.get("gym_note"):
+        lines += [f"Note: {meta['gym_note']}", ""]
+    g0 = A[names[0]]["gymnasium"]
+    lines += [f"The same deterministic policy of every seed, from the initial states of its first {g0['episodes']} "
+              f"nominal MJX episodes, at most {meta.get('eval_steps')} steps, in MJX (float32, solver 8/8) and in "
+              "Gymnasium's `Walker2d-v5` (float64, solver 100/50). Mean over seeds [95% bootstrap CI].", "",
+              "| algorithm | MJX return | Gymnasium return | Gymnasium - MJX (paired) | Gymnasium episode length | "
+              "Gymnasium falls |", "|---|---|---|---|---|---|"]
+    for n in names:
+        g = A[n]["gymnasium"]
+        lines.append(f"| {n} | {_ci(g['mjx_return'])} | {_ci(g['gym_return'])} | {_ci(g['difference'])} | "
+                     f"{_fmt(g['gym_length'])} | {_fmt(g['gym_fall_rate'])} |")
+    return lines + [""]
+
+
+def render_sweep_section(sw: dict[str, Any]) -> list[str]:
+    lines = [f"## Hyperparameter sensitivity: final return against `{sw['name']}`", "",
+             "![final return against the swept value](sweep.png)", "",
+             "Per algorithm, every seed x value trained in one vmapped program; the final training-time "
+             "deterministic eval return, mean over seeds [95% bootstrap CI]. Swept fields (set together to the "
+             "value): " + "; ".join(f"{n}: {', '.join(a['fields'])}" for n, a in sw["algos"].items()) + ".", "",
+             "| algorithm | value | x default | final return | seeds |", "|---|---|---|---|---|"]
+    for n, a in sw["algos"].items():
+        for i, v in enumerate(a["values"]):
+            rel = f"{v / a['default']:.3g}" if a.get("default") else "-"
+            mark = " (default)" if a.get("default") is not None and math.isclose(v, a["default"], rel_tol=1e-6) else ""
+            lines.append(f"| {n} | {v:.3g}{mark} | {rel} | "
+                         f"{_ci({'mean': a['mean'][i], 'low': a['ci'][i][0], 'high': a['ci'][i][1]})} | {a['num_seeds']} |")
+    lines += ["", "| algorithm | best value | best mean | worst value | worst mean | spread (best - worst) |",
+              "|---|---|---|---|---|---|"]
+    for n, a in sw["algos"].items():
+        lines.append(f"| {n} | {a['best_value']:.3g} | {_fmt(a['best_mean'])} | {a['worst_value']:.3g} | "
+                     f"{_fmt(a['worst_mean'])} | {_fmt(a['spread'])} |")
+    for n, why in sw.get("skipped", {}).items():
+        lines.append(f"\n{n}: not swept ({why})")
+    return lines + [""]
+
+
+def plot_sweep(path: str, sw: dict[str, Any]) -> None:
+    """Final return against the swept value (log x axis), one line per algorithm, 95% CI band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for n, a in sw["algos"].items():
+        x, mean, ci = np.asarray(a["values"]), np.asarray(a["mean"]), np.asarray(a["ci"], np.float64)
+        (line,) = ax.plot(x, mean, marker="o", label=f"{n} ({a['num_seeds']} seeds; {'+'.join(a['fields'])})")
+        if np.isfinite(ci).all():
+            ax.fill_between(x, ci[:, 0], ci[:, 1], color=line.get_color(), alpha=0.2)
+        if a.get("default"):
+            ax.axvline(a["default"], color=line.get_color(), ls=":", lw=1)
+    ax.set_xscale("log")
+    ax.set_xlabel(f"{sw['name']} (dotted: each algorithm's default)")
+    ax.set_ylabel("final deterministic eval return")
+    ax.set_title(f"Sensitivity to {sw['name']} (mean, 95% bootstrap CI over seeds)", fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def plot_learning_curves(path: str, study: dict[str, Any]) -> None:
@@ -551,17 +827,20 @@ def _jsonable(x: Any) -> Any:
 
 def write_report(out: str, study: dict[str, Any], early_fraction: float = 0.1, late_fraction: float = 0.25,
                  step_budgets: tuple[int, ...] = ()) -> dict[str, str]:
-    """Write OUT/{report.md, report.json, learning_curves.png, robustness.png}; returns their paths."""
+    """Write OUT/{report.md, report.json, learning_curves.png, robustness.png} (+ sweep.png with a sweep)."""
     os.makedirs(out, exist_ok=True)
     an = analyse(study, early_fraction, late_fraction, step_budgets)
     paths = {k: os.path.join(out, f) for k, f in (("md", "report.md"), ("json", "report.json"),
                                                    ("learning_curves", "learning_curves.png"),
                                                    ("robustness", "robustness.png"))}
+    if an.get("sweep", {}).get("algos"):
+        paths["sweep"] = os.path.join(out, "sweep.png")
+        plot_sweep(paths["sweep"], an["sweep"])
     with open(paths["md"], "w") as f:
         f.write(render_markdown(study, an))
     with open(paths["json"], "w") as f:
         json.dump(_jsonable({"meta": study["meta"], "definitions": DEFINITIONS, "paper": PAPER, "results": an,
-                             "raw": study["algos"]}), f, indent=1)
+                             "raw": study["algos"], "raw_sweep": study.get("sweep")}), f, indent=1)
     plot_learning_curves(paths["learning_curves"], study)
     plot_robustness(paths["robustness"], an)
     return paths
@@ -583,6 +862,27 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         presets.algo_module(a)
     for p in args.perturbations:
         robustness.spec(p)
+    if isinstance(args.gym_episodes, bool) or not isinstance(args.gym_episodes, int) or args.gym_episodes < 0:
+        raise ValueError(f"--gym-episodes must be an int >= 0, got {args.gym_episodes!r}")
+    gym_episodes = min(args.gym_episodes, eval_episodes)
+    sweeps: dict[str, tuple[tuple[str, ...], list[float]]] = {}
+    skipped: dict[str, str] = {}
+    if args.sweep:
+        if args.runs:
+            raise ValueError("--sweep trains its own runs: it cannot be combined with --runs")
+        for a in args.algos:
+            r = resolve_sweep(args.sweep, a, preset, args.quick)
+            if r is None:
+                skipped[a] = f"its config has no field {sweep_name(args.sweep)!r}"
+            else:
+                sweeps[a] = r
+        if not sweeps:
+            raise ValueError(f"--sweep {args.sweep!r}: none of {', '.join(args.algos)} has that field")
+    sweep_seeds = args.sweep_seeds if args.sweep_seeds is not None else num_seeds
+    if isinstance(sweep_seeds, bool) or not isinstance(sweep_seeds, int) or sweep_seeds < 1:
+        raise ValueError(f"--sweep-seeds must be a positive int, got {sweep_seeds!r}")
+    if args.quick:
+        sweep_seeds = min(sweep_seeds, 2)
     steps_cap = _parse_per_algo(args.total_env_steps, "total-env-steps")
     eval_cap = _parse_per_algo(args.eval_every, "eval-every")
     out = args.out or os.path.join(args.run_root, "report")
@@ -591,7 +891,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
             "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
             "args": asdict(args), "preset": preset, "num_seeds": num_seeds, "eval_episodes": eval_episodes,
             "eval_steps": eval_steps, "early_fraction": args.early_fraction, "late_fraction": args.late_fraction,
-            "time": time.strftime("%Y-%m-%d %H:%M:%S"), "notes": []}
+            "time": time.strftime("%Y-%m-%d %H:%M:%S"), "notes": [], "gym_episodes": gym_episodes}
     if args.runs:
         run_dirs = list(args.runs)
     else:
@@ -610,6 +910,17 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         evaluation = evaluate_run(run_dir, tuple(args.perturbations), eval_episodes, eval_steps, args.seed,
                                   args.reevaluate)
         data = collect(run_dir, evaluation)
+        if data["env"] == "walker2d" and gym_episodes > 0:
+            data["gym"] = _plain(gym_evaluate_run(run_dir, gym_episodes, eval_steps, args.seed, eval_episodes,
+                                                  args.reevaluate))
+            if gym_episodes < args.gym_episodes:
+                meta["gym_note"] = (f"--gym-episodes {args.gym_episodes} capped at the {eval_episodes} MJX "
+                                    "evaluation episodes whose initial states it reuses.")
+        elif gym_episodes == 0:
+            meta["gym_note"] = "disabled (--gym-episodes 0)."
+        else:
+            meta["gym_note"] = (f"the {data['env']} task (the --quick preset) has no Gymnasium equivalent; the "
+                                "check runs only for Walker2d runs.")
         name = data["algo"] if data["algo"] not in study["algos"] else f"{data['algo']}:{os.path.basename(run_dir)}"
         study["algos"][name] = data
         meta["env"] = data["env"]
@@ -620,6 +931,36 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         paths = write_report(out, study, args.early_fraction, args.late_fraction, tuple(args.step_budgets))
         print(f"[{name}] report updated in {out} (evaluation {data['eval_s']:.1f} s"
               f"{', cached' if evaluation['cached'] else ''})", flush=True)
+    if args.sweep:
+        paths = run_sweeps(args, study, sweeps, skipped, preset, sweep_seeds, steps_cap, eval_cap, out)
+    return paths
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
+
+
+def run_sweeps(args: Args, study: dict[str, Any], sweeps: dict, skipped: dict, preset: str, num_seeds: int,
+               steps_cap: dict, eval_cap: dict, out: str) -> dict[str, str]:
+    """Train (or reuse) each algorithm's sweep run, then rewrite the report with its section."""
+    from jaxrl_cc import runner
+
+    name = sweep_name(args.sweep)
+    study["sweep"] = {"spec": args.sweep, "name": name, "algos": {}, "skipped": dict(skipped)}
+    paths: dict[str, str] = {}
+    for algo, (fields, values) in sweeps.items():
+        run_dir = os.path.join(args.run_root, f"sweep-{name}", algo)
+        spec = "+".join(fields) + "=" + ",".join(f"{v:.6g}" for v in values)
+        try:
+            how = train(algo, run_dir, preset, num_seeds, args.seed, args.budget_s, steps_cap.get(algo),
+                        eval_cap.get(algo), args.checkpoint_every, args.retrain, sweep=spec)
+        except runner.NonFiniteError as err:  # one diverging value stops the whole vmapped program
+            study["sweep"]["skipped"][algo] = f"training stopped: {err}"
+            print(f"[{algo}] sweep {spec}: {err}", flush=True)
+        else:
+            print(f"[{algo}] sweep {spec} {how}: {run_dir}", flush=True)
+            study["sweep"]["algos"][algo] = collect_sweep(run_dir)
+        paths = write_report(out, study, args.early_fraction, args.late_fraction, tuple(args.step_budgets))
     return paths
 
 

@@ -1,0 +1,303 @@
+"""The study's hyperparameter sweep and its Gymnasium cross-simulator check.
+
+Cost (~45 s on one CPU core): one compiled MJX Walker2d step (unbatched, ~20 s), Gymnasium
+episodes of at most 30 steps, PointMass evaluations of fake run folders; the sweep's training
+is faked (and stopped before compiling where the runner's tied sweep is checked). A real
+tied-learning-rate TD3 sweep through `compare.main --quick` is marked slow (`-m slow`).
+"""
+
+import json
+import os
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrl_cc import checkpoint, gym_eval, policy_io, presets, runner
+from jaxrl_cc.algos import td3
+from tests.test_robustness import _fake_run, _fake_study
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+import compare  # noqa: E402
+
+E, T = 8, 20  # episodes and steps of the MJX-vs-Gymnasium rollouts
+
+
+def _untrained_td3(walker, key=0):
+    config = presets.algo_config("td3", "tiny")
+    init = jax.jit(lambda k: td3.init(k, config, walker.observation_size, walker.action_size).actor_params)
+    params = init(jax.random.PRNGKey(key))
+    return config, jax.tree_util.Partial(policy_io.deterministic_act, config), params
+
+
+# ------------------------------------------------------------------ Gymnasium vs MJX
+def test_gymnasium_rollout_matches_mjx_from_the_same_states(walker):
+    """Same initial states, same deterministic policy, 20 steps: MJX (float32, solver 8/8) vs CPU MuJoCo.
+
+    The untrained actor drives the walker to fall in ~15 steps, through contacts: a closed-loop
+    test of the whole path (obs -> float32 policy -> action -> physics -> reward -> health).
+    One-step reward errors are <= 2e-4 (tests/test_env.py); we observe <= 3e-5 on the 20-step
+    returns and allow 0.01 absolute plus 1e-3 relative. The MJX side steps one environment at
+    a time: the unbatched step compiles in about two thirds of the time of a vmapped one.
+    """
+    _, policy, params = _untrained_td3(walker)
+    step, act = jax.jit(walker.step), jax.jit(policy)
+    ret, length, term = np.zeros(E), np.zeros(E, np.int32), np.zeros(E)
+    qpos, qvel = [], []
+    for e, key in enumerate(jax.random.split(jax.random.PRNGKey(1), E)):
+        # committed to the device like the step's outputs: one compilation of the step, not two
+        state = jax.device_put(walker.reset(key), jax.devices()[0])
+        qpos.append(np.asarray(state.data.qpos)), qvel.append(np.asarray(state.data.qvel))
+        for _ in range(T):
+            state = step(state, act(params, state.obs))
+            ret[e] += float(state.reward)
+            length[e] += 1
+            if state.terminated or state.truncated:
+                term[e] = float(state.terminated)
+                break
+    assert step._cache_size() == 1
+    gym = gym_eval.evaluate_on_gymnasium(policy, params, E, seed=0, max_steps=T,
+                                         initial_states=(np.stack(qpos), np.stack(qvel)))
+    assert gym.returns.shape == gym.lengths.shape == gym.terminated.shape == (E,) and gym.lengths.dtype == np.int32
+    np.testing.assert_array_equal(gym.lengths, length)
+    np.testing.assert_array_equal(gym.terminated, term)
+    np.testing.assert_allclose(gym.returns, ret, rtol=1e-3, atol=1e-2)
+    assert term.any() and np.ptp(ret) > 0.1  # falls happen, and the episodes differ
+
+
+def test_gymnasium_evaluator_on_its_own_resets(walker):
+    _, policy, params = _untrained_td3(walker, key=3)
+    r = gym_eval.evaluate_on_gymnasium(policy, params, episodes=3, seed=5, max_steps=30)
+    assert r.returns.shape == (3,) and np.isfinite(r.returns).all()
+    assert r.lengths.dtype == np.int32 and ((1 <= r.lengths) & (r.lengths <= 30)).all()
+    assert len(set(r.returns.tolist())) == 3  # seeds 5, 6, 7: three different initial states
+    # the form policy_io.load_policy returns: parameters bound inside, params=None
+    bound = jax.tree_util.Partial(policy, params)
+    again = gym_eval.evaluate_on_gymnasium(bound, None, episodes=3, seed=5, max_steps=30)
+    np.testing.assert_array_equal(again.returns, r.returns)
+    with pytest.raises(ValueError, match="initial_states need 2 rows"):
+        gym_eval.evaluate_on_gymnasium(policy, params, 2, initial_states=(np.zeros((3, 9)), np.zeros((3, 9))))
+    with pytest.raises(ValueError, match="episodes must be a positive int"):
+        gym_eval.evaluate_on_gymnasium(policy, params, 0)
+
+
+def _fake_walker_run(run_dir, walker, num_seeds=2):
+    """A TD3 Walker2d run folder with random actor weights (nothing compiled: the state is built from shapes)."""
+    config, tc = presets.algo_config("td3", "tiny"), presets.train_config("td3", "tiny")
+    template = policy_io.state_template(td3, config, tc, walker, num_seeds)
+    rng = np.random.default_rng(0)
+    ts = jax.tree.map(lambda s: (0.3 * rng.standard_normal(s.shape)).astype(s.dtype)
+                      if jnp.issubdtype(s.dtype, jnp.floating) else np.zeros(s.shape, s.dtype), template)
+    labels = [f"seed={s}" for s in range(num_seeds)]
+    resolved = {"args": {"algo": "td3", "sweep": None}, "algo": "td3", "preset": "tiny", "env": "walker2d",
+                "labels": labels, "sweep_field": None, "sweep_values": [None],
+                "algo_config": runner._config_dict(config), "train_config": runner._config_dict(tc)}
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump(resolved, f, default=str)
+    checkpoint.save(os.path.join(run_dir, "checkpoint"), {"ts": ts, "eval_key": jax.random.PRNGKey(10_000)},
+                    meta={"config": resolved, "chunks_done": 1, "train_s": 1.0, "wall_s": 1.0})
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump({"env_steps_per_program": 1024, "train_s": 1.0, "final_eval_return": [0.0] * num_seeds}, f)
+    return ts
+
+
+def test_study_gym_check_on_a_walker_run_reuses_the_mjx_initial_states(tmp_path, walker, monkeypatch):
+    run_dir = str(tmp_path / "td3")
+    ts = _fake_walker_run(run_dir, walker)
+    seen = []
+    real = gym_eval.evaluate_on_gymnasium
+
+    def spy(policy, params, episodes, seed, max_steps, initial_states=None):
+        seen.append((params, initial_states))
+        return real(policy, params, episodes, seed, max_steps, initial_states)
+
+    monkeypatch.setattr(gym_eval, "evaluate_on_gymnasium", spy)
+    out = compare.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)
+    assert out["returns"].shape == out["lengths"].shape == (2, 2) and np.isfinite(out["returns"]).all()
+    assert not out["cached"] and len(seen) == 2
+    # program 1's parameters, and the initial states of the MJX evaluation's first 2 of 4 episodes
+    for got, want in zip(jax.tree.leaves(seen[1][0]), jax.tree.leaves(ts.agent.actor_params)):
+        np.testing.assert_array_equal(got, want[1])
+    keys = jax.random.split(jax.random.PRNGKey(20_000), 4)[:2]
+    np.testing.assert_allclose(seen[0][1][0], np.asarray(jax.vmap(walker.reset)(keys).data.qpos), atol=1e-7)
+    again = compare.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)
+    assert again["cached"] and len(seen) == 2
+    np.testing.assert_array_equal(again["returns"], out["returns"])
+
+
+def test_report_shows_mjx_and_gymnasium_side_by_side(tmp_path):
+    study = _fake_study(num_seeds=3)
+    rng = np.random.default_rng(1)
+    for a in study["algos"].values():
+        mjx = np.asarray(a["returns"])[:, 0, :2]
+        a["gym"] = {"returns": (mjx - 10.0 + rng.normal(0, 1, mjx.shape)).tolist(),
+                    "lengths": np.full(mjx.shape, 1000).tolist(), "terminated": np.zeros(mjx.shape).tolist(),
+                    "gym_s": 1.0}
+    paths = compare.write_report(str(tmp_path), study)
+    g = json.load(open(paths["json"]))["results"]["algos"]["td3"]["gymnasium"]
+    mjx = np.asarray(study["algos"]["td3"]["returns"])[:, 0, :2].mean(1)
+    assert g["episodes"] == 2 and g["mjx_return"]["mean"] == pytest.approx(mjx.mean())
+    assert g["difference"]["mean"] == pytest.approx(np.mean(np.asarray(study["algos"]["td3"]["gym"]["returns"]).mean(1) - mjx))
+    assert -12 < g["difference"]["mean"] < -8 and g["gym_length"] == 1000
+    md = open(paths["md"]).read()
+    assert "| algorithm | MJX return | Gymnasium return | Gymnasium - MJX (paired) |" in md and "| ppo | " in md
+    assert "sweep.png" not in os.listdir(tmp_path) and "Hyperparameter sensitivity" not in md
+
+
+# ------------------------------------------------------------------ the sweep
+def test_sweep_resolution():
+    fields, values = compare.resolve_sweep("lr", "sac", "default")
+    assert fields == ("actor_lr", "critic_lr", "alpha_lr") and values == [3e-5, 9.5e-5, 3e-4, 9.5e-4, 3e-3]
+    assert compare.resolve_sweep("lr", "td3", "cheap", quick=True) == (("actor_lr", "critic_lr"), [3.2e-4, 1e-3, 3.2e-3])
+    assert compare.resolve_sweep("lr", "ppo", "cheap", quick=True) == (("lr",), [9.5e-4, 3e-3, 9.5e-3])
+    assert compare.resolve_sweep("lr=1e-4,1e-3", "ppo", "default") == (("lr",), [1e-4, 1e-3])
+    assert compare.resolve_sweep("actor_lr=1e-4,1e-3", "ppo", "default") is None  # PPO has one lr: skipped
+    assert compare.resolve_sweep("tau+gamma=0.5,0.9", "td3", "default") == (("tau", "gamma"), [0.5, 0.9])
+    for spec, pattern in (("gamma", "give the values"), ("lr=1e-3", "at least two distinct"),
+                          ("lr=-1e-3,1e-3", "must be > 0"), ("=1,2", "expected lr")):
+        with pytest.raises(ValueError, match=pattern):
+            compare.resolve_sweep(spec, "td3", "default")
+    with pytest.raises(ValueError, match="none of ppo has that field"):
+        compare.main(compare.Args(algos=("ppo",), quick=True, sweep="actor_lr=1e-3,3e-3"), argv=[])
+    with pytest.raises(ValueError, match="cannot be combined with --runs"):
+        compare.main(compare.Args(runs=["x"], sweep="lr"), argv=[])
+
+
+def _fake_sweep_run(run_dir, algo, num_seeds, seed, sweep, preset="cheap"):
+    """A finished sweep run folder in runner.run's format: labels value-major, one final return per program."""
+    fields, values = sweep.split("=")
+    values = [float(v) for v in values.split(",")]
+    labels = [f"seed={seed + s},{fields}={v:g}" for v in values for s in range(num_seeds)]
+    final = [-10.0 + 3.0 * i + 0.5 * s for i in range(len(values)) for s in range(num_seeds)]
+    config = presets.algo_config(algo, preset)
+    os.makedirs(os.path.join(run_dir, "checkpoint"))
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump({"args": {"algo": algo, "sweep": sweep}, "algo": algo, "preset": preset, "env": "point_mass",
+                   "labels": labels, "sweep_field": fields, "sweep_values": values,
+                   "algo_config": runner._config_dict(config), "train_config": {}}, f, default=str)
+    with open(os.path.join(run_dir, "metrics.csv"), "w") as f:
+        f.write("program,env_steps,eval_return\n")
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump({"programs": labels, "final_eval_return": final, "env_steps_per_program": 1000, "train_s": 2.0,
+                   "compile_and_warmup_s": 1.0}, f)
+    return {"programs": labels}
+
+
+def test_quick_study_sweep_writes_plot_table_and_json(tmp_path, monkeypatch):
+    """--quick --sweep lr with the training faked (main runs as in test_robustness; sweep runs as above)."""
+    from PIL import Image
+
+    calls = []
+
+    def run(**kw):
+        calls.append((kw["algo"], kw.get("sweep"), kw["num_seeds"]))
+        if kw.get("sweep"):
+            return _fake_sweep_run(kw["run_dir"], kw["algo"], kw["num_seeds"], kw["seed"], kw["sweep"], kw["preset"])
+        return _fake_run(kw["run_dir"], kw["algo"], kw["num_seeds"], kw["preset"])
+
+    monkeypatch.setattr(runner, "run", run)
+    root = tmp_path / "runs"
+    args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",), sweep="lr")
+    paths = compare.main(args, argv=["--quick", "--sweep", "lr"])
+    assert calls == [("td3", None, 2), ("ppo", None, 2), ("td3", "actor_lr+critic_lr=0.00032,0.001,0.0032", 2),
+                     ("ppo", "lr=0.00095,0.003,0.0095", 2)]
+    js = json.load(open(paths["json"]))
+    sw = js["results"]["sweep"]["algos"]
+    assert sw["td3"]["fields"] == ["actor_lr", "critic_lr"] and sw["ppo"]["fields"] == ["lr"]
+    assert sw["td3"]["values"] == [3.2e-4, 1e-3, 3.2e-3] and sw["td3"]["default"] == 1e-3
+    np.testing.assert_allclose(sw["ppo"]["per_seed"], [[-10, -9.5], [-7, -6.5], [-4, -3.5]])  # [values, seeds]
+    np.testing.assert_allclose(sw["ppo"]["mean"], [-9.75, -6.75, -3.75])
+    assert sw["ppo"]["ci"][0] == [-10.0, -9.5] and sw["ppo"]["best_value"] == 9.5e-3 and sw["ppo"]["spread"] == 6.0
+    assert js["raw_sweep"]["algos"]["td3"]["run_dir"] == str(root / "sweep-lr" / "td3")
+    md = open(paths["md"]).read()
+    for text in ("## Hyperparameter sensitivity: final return against `lr`", "td3: actor_lr, critic_lr; ppo: lr",
+                 "| td3 | 0.001 (default) | 1 | -6.75 [-7, -6.5] | 2 |", "| ppo | 0.0095 | 3.17 |",
+                 "| ppo | 0.0095 | -3.75 | 0.00095 | -9.75 | 6 |", "no Gymnasium equivalent"):
+        assert text in md, text
+    with Image.open(paths["sweep"]) as im:
+        assert im.size[0] > 500 and np.asarray(im.convert("L")).std() > 5
+    # run again: the sweep run is reused; another grid in the same folder is refused
+    again = dict(algo="ppo", run_dir=str(root / "sweep-lr" / "ppo"), preset="cheap", num_seeds=2, seed=0,
+                 budget_s=None, total_env_steps=None, eval_every=None, checkpoint_every=5, retrain=False)
+    assert compare.train(**again, sweep="lr=0.00095,0.003,0.0095") == "reused" and len(calls) == 4
+    with pytest.raises(ValueError, match="was trained with sweep='lr=0.00095,0.003,0.0095', not 'lr=0.001,0.01'"):
+        compare.train(**again, sweep="lr=0.001,0.01")
+
+
+def test_runner_sets_tied_sweep_fields_together(tmp_path, monkeypatch):
+    """`runner.run(sweep="actor_lr+critic_lr=...")` gives each program both learning rates (stopped before compiling)."""
+    replaced = []
+    real_replace = td3.Config.replace
+
+    def replace(self, **changes):
+        replaced.append(changes)
+        return real_replace(self, **changes)
+
+    class Built(Exception):
+        pass
+
+    def stop(*_, **__):  # called right after the programs' configs are stacked
+        raise Built
+
+    monkeypatch.setattr(td3.Config, "replace", replace)
+    monkeypatch.setattr(runner.rb, "check_capacity", stop)
+    with pytest.raises(Built):
+        runner.run(algo="td3", preset="cheap", num_seeds=2, sweep="actor_lr+critic_lr=1e-3,3e-4",
+                   run_dir=str(tmp_path / "r"), quiet=True)
+    tied = [c for c in replaced if c]
+    assert tied == [{"actor_lr": 1e-3, "critic_lr": 1e-3}] * 2 + [{"actor_lr": 3e-4, "critic_lr": 3e-4}] * 2
+    with pytest.raises(ValueError, match="--sweep nonsense: not a numeric hyperparameter"):
+        runner.run(algo="td3", preset="cheap", sweep="actor_lr+nonsense=1,2", run_dir=str(tmp_path / "r"), quiet=True)
+
+
+@pytest.mark.slow
+def test_quick_study_real_sweep_trains_one_program(tmp_path, monkeypatch):
+    """--quick --sweep lr=...: the main runs faked, the sweep trained for real (~15 s of compilation)."""
+    from PIL import Image
+
+    real_run, calls, replaced = runner.run, [], []
+
+    def run(**kw):
+        calls.append(kw.get("sweep"))
+        if kw.get("sweep"):
+            return real_run(**kw)
+        return _fake_run(kw["run_dir"], kw["algo"], kw["num_seeds"], kw["preset"])
+
+    real_replace = td3.Config.replace
+
+    def replace(self, **changes):
+        replaced.append(changes)
+        return real_replace(self, **changes)
+
+    monkeypatch.setattr(runner, "run", run)
+    monkeypatch.setattr(td3.Config, "replace", replace)
+    root = tmp_path / "runs"
+    args = compare.Args(algos=("td3",), quick=True, num_seeds=1, run_root=str(root), perturbations=("mass",),
+                        sweep="lr=1e-3,3e-4", total_env_steps=["td3=1300"])
+    paths = compare.main(args, argv=["--quick", "--sweep", "lr=1e-3,3e-4"])
+    assert calls == [None, "actor_lr+critic_lr=0.001,0.0003"]
+    # both learning rates of each program were set to the value (runner's tied sweep)
+    assert {"actor_lr": 1e-3, "critic_lr": 1e-3} in replaced and {"actor_lr": 3e-4, "critic_lr": 3e-4} in replaced
+    summary = json.load(open(root / "sweep-lr" / "td3" / "summary.json"))
+    assert summary["programs"] == ["seed=0,actor_lr+critic_lr=0.001", "seed=0,actor_lr+critic_lr=0.0003"]
+    js = json.load(open(paths["json"]))
+    sw = js["results"]["sweep"]["algos"]["td3"]
+    assert sw["fields"] == ["actor_lr", "critic_lr"] and sw["values"] == [1e-3, 3e-4] and sw["default"] == 1e-3
+    np.testing.assert_allclose(np.asarray(sw["per_seed"]).ravel(), summary["final_eval_return"])
+    np.testing.assert_allclose(sw["mean"], summary["final_eval_return"])  # one seed: the mean is the value
+    md = open(paths["md"]).read()
+    for text in ("## Hyperparameter sensitivity: final return against `lr`", "| td3 | 0.001 (default) | 1 |",
+                 "| td3 | 0.0003 | 0.3 |", "td3: actor_lr, critic_lr", "no Gymnasium equivalent"):
+        assert text in md, text
+    with Image.open(paths["sweep"]) as im:
+        assert im.size[0] > 500 and np.asarray(im.convert("L")).std() > 5
+    # run again, the sweep run is reused; another grid in the same folder is refused
+    sweep_dir = str(root / "sweep-lr" / "td3")
+    again = dict(algo="td3", run_dir=sweep_dir, preset="cheap", num_seeds=1, seed=0, budget_s=None,
+                 total_env_steps=1300, eval_every=None, checkpoint_every=5, retrain=False)
+    assert compare.train(**again, sweep="actor_lr+critic_lr=0.001,0.0003") == "reused" and len(calls) == 2
+    with pytest.raises(ValueError, match="was trained with sweep='actor_lr\\+critic_lr=0.001,0.0003'"):
+        compare.train(**again, sweep="actor_lr+critic_lr=0.001,0.01")
