@@ -157,7 +157,10 @@ def test_neutral_reset_equals_no_perturbation(walker):
         a, b = reset(k), reset(k, neutral())
         np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
         np.testing.assert_array_equal(a.data.qvel, b.data.qvel)
-        np.testing.assert_array_equal(a.obs, b.obs)
+        # the state is bit-identical; the observation comes out of a different fused XLA program
+        # (the neutral perturbation's multiplications by 1 are traced), which may round the
+        # velocity part differently in the last float32 bit (seen: 4.7e-10 absolute)
+        np.testing.assert_allclose(a.obs, b.obs, rtol=1e-5, atol=1e-8)
     wide = reset(jax.random.PRNGKey(5), robustness.make("init_noise", 9.0))
     spread = np.abs(np.asarray(wide.data.qvel)).max()
     assert 0.005 < spread <= 0.05  # 10x the nominal U(+-0.005)
