@@ -1,0 +1,54 @@
+"""Execute the notebooks under notebooks/ top to bottom (CPU, small sizes); a failing cell fails the test.
+
+The notebooks are split over two test files so that `pytest -n 2 --dist loadfile` runs them on both
+workers (this file: about 65 s on one core; `test_notebooks_b.py`: about 45 s). `NOTEBOOKS_A` and
+`NOTEBOOKS_B` together must name every notebook (checked in `test_notebooks_b.py`).
+"""
+
+from __future__ import annotations
+
+import os
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+NOTEBOOK_DIR = os.path.join(REPO, "notebooks")
+NOTEBOOKS_A = ["01_dpg_by_hand.ipynb", "02_inside_sac.ipynb", "04_grad_through_mjx.ipynb"]
+# Halves XLA's CPU compile time, which dominates these notebooks, for a slightly slower run. conftest.py's
+# default XLA_FLAGS include it; it is added here when XLA_FLAGS came from elsewhere.
+FAST_COMPILE = "--xla_cpu_use_fusion_emitters=false"
+
+
+def kernel_env() -> dict[str, str]:
+    """The test's environment for the kernel: the repo importable, a headless matplotlib, fast-compile XLA flags.
+
+    The XLA flags of `conftest.py` are inherited; the persistent compilation cache is left out (every
+    program here is compiled once per run, so writing it would only cost time).
+    """
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([REPO] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env["MPLBACKEND"] = "Agg"
+    flags = env.get("XLA_FLAGS", "")
+    if FAST_COMPILE.split("=")[0] not in flags:
+        env["XLA_FLAGS"] = f"{flags} {FAST_COMPILE}".strip()
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    return env
+
+
+def execute_notebook(name: str) -> nbformat.NotebookNode:
+    """Run every cell of notebooks/NAME in a fresh kernel with notebooks/ as working directory.
+
+    Returns the executed notebook; the file on disk is not touched.
+    """
+    nb = nbformat.read(os.path.join(NOTEBOOK_DIR, name), as_version=4)
+    client = NotebookClient(nb, timeout=600, kernel_name="python3", record_timing=False,
+                            resources={"metadata": {"path": NOTEBOOK_DIR}})
+    client.execute(env=kernel_env())
+    return nb
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS_A)
+def test_notebook_runs(name):
+    execute_notebook(name)  # raises nbclient's CellExecutionError, with the cell and its traceback, on any error

@@ -1,0 +1,22 @@
+"""Execute the other half of the notebooks (see `test_notebooks_a.py`), and check that the halves cover them all."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import pytest
+
+from tests.test_notebooks_a import NOTEBOOK_DIR, NOTEBOOKS_A, execute_notebook
+
+NOTEBOOKS_B = ["03_clipped_double_q.ipynb", "05_sweeps_with_vmap.ipynb"]
+
+
+def test_every_notebook_is_executed_by_a_test():
+    present = sorted(os.path.basename(p) for p in glob.glob(os.path.join(NOTEBOOK_DIR, "*.ipynb")))
+    assert sorted(NOTEBOOKS_A + NOTEBOOKS_B) == present
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS_B)
+def test_notebook_runs(name):
+    execute_notebook(name)
