@@ -157,6 +157,10 @@ class Args:
     """evaluate again even where RUN_DIR/robustness.npz or gymnasium.npz matches the evaluation settings"""
     gym_episodes: int = 3
     """cross-simulator check: episodes per seed in Gymnasium's CPU Walker2d-v5 (0 disables; at most eval_episodes)"""
+    filmstrips: bool = True
+    """Walker2d runs: render each algorithm's median seed, nominal and under a push, into OUT/filmstrips"""
+    filmstrip_push: float = 10.0
+    """push impulse (N s, one shove per second) of the perturbed filmstrip"""
     sweep: str | None = None
     """hyperparameter sensitivity: 'lr' (every learning rate of each algorithm, 5 values around its default;
     3 with --quick), 'lr=V1,V2,...', or 'FIELD=V1,V2,...' / 'FIELD1+FIELD2=V1,...' (algorithms without the field
@@ -507,6 +511,58 @@ def collect(run_dir: str, evaluation: dict[str, Any]) -> dict[str, Any]:
             "cells": [list(c) for c in evaluation["cells"]], "eval_s": evaluation["eval_s"]}
 
 
+def median_program(returns) -> int:
+    """The program (seed) whose mean nominal return is the median one: `returns [S, P, E]`, cell 0 nominal.
+
+    With an even number of seeds, the lower of the two middle seeds.
+    """
+    per_seed = np.asarray(returns, float)[:, 0].mean(axis=-1)
+    return int(np.argsort(per_seed, kind="stable")[(len(per_seed) - 1) // 2])
+
+
+def render_filmstrips(run_dir: str, out: str, returns, push: float = 10.0, num_steps: int = 1000,
+                      width: int = 320, height: int = 240) -> dict[str, Any]:
+    """Filmstrips (and videos) of the run's median seed, nominal and under pushes, under OUT/filmstrips.
+
+    Returns {"program", "label", "nominal": {...}, "push": {...}} with paths relative to `out`,
+    or {"error": message} when no OpenGL context can be made (the report says so; nothing else fails).
+    """
+    from jaxrl_cc import policy_io, render
+
+    program = median_program(returns)
+    label = policy_io.read_config(run_dir)["labels"][program]
+    res: dict[str, Any] = {"program": program, "label": label}
+    folder = os.path.join(out, "filmstrips")
+    try:
+        for key, pert, sev in (("nominal", None, 0.0), ("push", "push", push)):
+            r = render.render_run(run_dir, program=program, perturbation=pert, severity=sev, num_steps=num_steps,
+                                  width=width, height=height, out_dir=folder, progress=False)
+            res[key] = {"filmstrip": os.path.relpath(r.filmstrip, out), "video": os.path.relpath(r.video, out),
+                        "return": r.episode_return, "length": r.episode_length, "fell": r.terminated}
+    except render.RenderUnavailable as err:
+        return {"error": str(err)}
+    return res
+
+
+def render_filmstrip_section(A: dict[str, Any]) -> list[str]:
+    have = {n: a["filmstrips"] for n, a in A.items() if a.get("filmstrips")}
+    if not have:
+        return []
+    lines = ["## Watch the walkers: median seed, nominal and pushed", "",
+             "Each algorithm's median seed (by mean nominal return), one deterministic episode from the same "
+             "initial state, nominal and with a shove on the torso every second.", ""]
+    for n, f in have.items():
+        if "error" in f:
+            lines += [f"**{n}**: not rendered ({f['error']})", ""]
+            continue
+        for key in ("nominal", "push"):
+            r = f[key]
+            lines += [f"**{n}**, {f['label']}, {key}: return {r['return']:.0f}, {r['length']} steps"
+                      f"{' (fell)' if r['fell'] else ''} ([video]({r['video']}))", "",
+                      f"![{n} {key}]({r['filmstrip']})", ""]
+    return lines
+
+
 # ------------------------------------------------------------------ the report
 def analyse(study: dict[str, Any], early_fraction: float = 0.1, late_fraction: float = 0.25,
             step_budgets: tuple[int, ...] = ()) -> dict[str, Any]:
@@ -671,6 +727,7 @@ def render_markdown(study: dict[str, Any], an: dict[str, Any]) -> str:
             lines.append(f"| {s:g} | " + " | ".join(row) + " |")
         lines.append("")
     lines += render_gym_section(meta, A)
+    lines += render_filmstrip_section({n: study["algos"][n] for n in names})
     if an.get("sweep") and (an["sweep"]["algos"] or an["sweep"]["skipped"]):
         lines += render_sweep_section(an["sweep"])
     lines += ["## Definitions", ""]
@@ -921,6 +978,8 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         else:
             meta["gym_note"] = (f"the {data['env']} task (the --quick preset) has no Gymnasium equivalent; the "
                                 "check runs only for Walker2d runs.")
+        if data["env"] == "walker2d" and args.filmstrips:
+            data["filmstrips"] = render_filmstrips(run_dir, out, data["returns"], args.filmstrip_push, eval_steps)
         name = data["algo"] if data["algo"] not in study["algos"] else f"{data['algo']}:{os.path.basename(run_dir)}"
         study["algos"][name] = data
         meta["env"] = data["env"]

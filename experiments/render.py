@@ -5,8 +5,8 @@
     python experiments/render.py RUN_DIR --perturbation mass --severity 0.5   # 1.5x heavier walker
     python experiments/render.py RUN_DIR --steps 300 --width 320 --height 240 --out-dir /tmp/videos
 
-Perturbations (severity 0 is nominal, larger is harder): mass (scale 1 + s), friction
-(scale 1 - s), actuator (gear scale 1 - s), obs_noise (std s), action_noise (std s).
+Perturbations (severity 0 is nominal, larger is harder; jaxrl_cc.robustness.SUITE): mass,
+friction, actuator, obs_noise, action_noise, push (N s per shove, one a second), init_noise.
 Headless rendering uses MUJOCO_GL=egl unless MUJOCO_GL is set. Writes
 OUT_DIR/{ALGO}_{LABEL}_{PERTURBATION}_return{R}_length{L}.{mp4|gif,png} (OUT_DIR defaults
 to RUN_DIR/videos) and prints the paths.
@@ -30,7 +30,7 @@ class Args:
     program: int = 0
     """which program of the vmapped run (seed index; with a sweep, the order of config.json's labels)"""
     perturbation: str = "none"
-    """none, mass, friction, actuator, obs_noise or action_noise"""
+    """none, mass, friction, actuator, obs_noise, action_noise, push or init_noise"""
     severity: float = 0.0
     """strength of the perturbation; 0 is nominal"""
     steps: int = 1000
