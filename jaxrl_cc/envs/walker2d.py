@@ -127,6 +127,10 @@ class Walker2d:
     error against Gymnasium is identical to 100/50 on all 256 reference states of
     `benchmarks/data/gym_reference.npz` (max 1.1e-4 on obs); 4/8 leaves 2 of them above 1e-3
     (max 0.028). See `benchmarks/solver_conformance_cpu.json`.
+
+    Differentiating through `step`: forward mode (`jax.jvp`) works with any settings; reverse
+    mode (`jax.grad`) cannot go through the solver's `while_loop`, so it needs
+    `solver_iterations=1` (which changes the physics). See `notebooks/04_grad_through_mjx.ipynb`.
     """
 
     obs_keys = INFO_KEYS
