@@ -48,6 +48,21 @@ def test_vmapped_seeds_equal_separate_runs(trainer):
     assert not np.allclose(np.asarray(m_v["critic_loss"][0]), np.asarray(m_v["critic_loss"][1]))
 
 
+def test_same_seed_gives_identical_parameters_and_different_seeds_differ(trainer):
+    """Determinism on CPU: two runs of one seed agree bit for bit, in parameters, optimizer and buffer."""
+    train = jax.jit(trainer.train, static_argnums=2)
+    a, ma = train(jax.random.PRNGKey(7), CFG, TC)
+    b, mb = train(jax.random.PRNGKey(7), CFG, TC)
+    paths = jax.tree_util.tree_flatten_with_path(a)[0]
+    for (path, x), y in zip(paths, jax.tree.leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=jax.tree_util.keystr(path))
+    np.testing.assert_array_equal(np.asarray(ma["critic_loss"]), np.asarray(mb["critic_loss"]))
+    c, _ = train(jax.random.PRNGKey(8), CFG, TC)
+    differ = [not np.array_equal(np.asarray(x), np.asarray(y))
+              for x, y in zip(jax.tree.leaves(a.agent.actor_params), jax.tree.leaves(c.agent.actor_params))]
+    assert all(differ)
+
+
 def test_learning_rate_sweep_is_vmappable(trainer):
     cfgs = jax.tree.map(lambda *x: jnp.stack([jnp.float32(v) for v in x]), CFG.replace(actor_lr=1e-4), CFG.replace(actor_lr=1e-2))
     keys = jnp.stack([jax.random.PRNGKey(0)] * 2)
