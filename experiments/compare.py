@@ -402,6 +402,25 @@ def collect_sweep(run_dir: str) -> dict[str, Any]:
             "compile_s": summary["compile_and_warmup_s"]}
 
 
+# ------------------------------------------------------------------ evaluation caches
+def _run_fingerprint(run_dir: str) -> list[Any]:
+    """What ties a cached evaluation to one training run: its env steps, training time and final returns."""
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        trained = json.load(f)
+    return [trained.get("env_steps_per_program"), trained.get("train_s"), trained.get("final_eval_return")]
+
+
+def _read_cache(path: str, settings: dict[str, Any], time_key: str) -> dict[str, Any] | None:
+    """returns/lengths/terminated and `time_key` of the npz at `path` if it was written with `settings`, else None."""
+    if not os.path.exists(path):
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        if json.loads(str(z["settings"])) != settings:
+            return None
+        return {"returns": z["returns"], "lengths": z["lengths"], "terminated": z["terminated"],
+                time_key: float(z[time_key]), "cached": True}
+
+
 # ------------------------------------------------------------------ cross-simulator check
 def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int, eval_episodes: int,
                      reevaluate: bool = False) -> dict[str, Any]:
@@ -418,20 +437,15 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
 
     from jaxrl_cc import gym_eval, policy_io
 
-    with open(os.path.join(run_dir, "summary.json")) as f:
-        trained = json.load(f)
-    settings = {"num_episodes": num_episodes, "num_steps": num_steps, "seed": seed, "env": "Walker2d-v5",
-                "eval_episodes": eval_episodes,
-                "run": [trained.get("env_steps_per_program"), trained.get("train_s"), trained.get("final_eval_return")]}
-    cache = os.path.join(run_dir, "gymnasium.npz")
-    if not reevaluate and os.path.exists(cache):
-        with np.load(cache, allow_pickle=False) as z:
-            if json.loads(str(z["settings"])) == settings:
-                return {"returns": z["returns"], "lengths": z["lengths"], "terminated": z["terminated"],
-                        "gym_s": float(z["gym_s"]), "cached": True}
-    algo, config, _, env, ts = policy_io.load_run(run_dir)
     if policy_io.read_config(run_dir)["env"] != "walker2d":
         raise ValueError(f"{run_dir!r}: the Gymnasium check needs a Walker2d run")
+    settings = {"num_episodes": num_episodes, "num_steps": num_steps, "seed": seed, "env": "Walker2d-v5",
+                "eval_episodes": eval_episodes, "run": _run_fingerprint(run_dir)}
+    cache = os.path.join(run_dir, "gymnasium.npz")
+    hit = None if reevaluate else _read_cache(cache, settings, "gym_s")
+    if hit is not None:
+        return hit
+    algo, config, _, env, ts = policy_io.load_run(run_dir)
     t0 = time.perf_counter()
     keys = jax.random.split(jax.random.PRNGKey(20_000 + seed), eval_episodes)[:num_episodes]
     start = jax.jit(jax.vmap(env.reset))(keys)  # the initial states of evaluate.evaluate's first G episodes
@@ -470,16 +484,12 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
     from jaxrl_cc import evaluate, policy_io, robustness
 
     perts, cells = robustness.grid(cells_names)
-    with open(os.path.join(run_dir, "summary.json")) as f:
-        trained = json.load(f)  # ties the cache to this training run
     settings = {"cells": [list(c) for c in cells], "num_episodes": num_episodes, "num_steps": num_steps, "seed": seed,
-                "run": [trained.get("env_steps_per_program"), trained.get("train_s"), trained.get("final_eval_return")]}
+                "run": _run_fingerprint(run_dir)}
     cache = os.path.join(run_dir, "robustness.npz")
-    if not reevaluate and os.path.exists(cache):
-        with np.load(cache, allow_pickle=False) as z:
-            if json.loads(str(z["settings"])) == settings:
-                return {"returns": z["returns"], "lengths": z["lengths"], "terminated": z["terminated"],
-                        "cells": cells, "eval_s": float(z["eval_s"]), "cached": True}
+    hit = None if reevaluate else _read_cache(cache, settings, "eval_s")
+    if hit is not None:
+        return {**hit, "cells": cells}
     algo, config, _, env, ts = policy_io.load_run(run_dir)
     policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
     t0 = time.perf_counter()
