@@ -131,8 +131,6 @@ def return_at(v: dict, step: int) -> np.ndarray:
 
 def _write(out: str, result: dict) -> None:
     os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-    with open(out + ".json", "w") as f:
-        json.dump(result, f, indent=2)
     common = at_common_steps(result)
     result["common_env_steps"] = common
     for v in result["variants"].values() if common is not None else ():
