@@ -540,13 +540,17 @@ def render_filmstrips(run_dir: str, out: str, returns, push: float = 10.0, num_s
     from jaxrl_cc import policy_io, render
 
     program = median_program(returns)
-    label = policy_io.read_config(run_dir)["labels"][program]
+    cfg = policy_io.read_config(run_dir)
+    label = cfg["labels"][program]
     res: dict[str, Any] = {"program": program, "label": label}
     folder = os.path.join(out, "filmstrips")
+    render.make_perturbation("push", push)  # a bad severity fails before the checkpoint is read
+    algo, config, _, env, ts = policy_io.load_run(run_dir)  # once, for both episodes
+    policy, _ = policy_io.policy_from_state(algo, config, ts, program)
     try:
         for key, pert, sev in (("nominal", None, 0.0), ("push", "push", push)):
-            r = render.render_run(run_dir, program=program, perturbation=pert, severity=sev, num_steps=num_steps,
-                                  width=width, height=height, out_dir=folder, progress=False)
+            r = render.render_policy(policy, env, folder, f"{cfg['algo']}_{label}", pert, sev, num_steps,
+                                     width, height, progress=False)
             res[key] = {"filmstrip": os.path.relpath(r.filmstrip, out), "video": os.path.relpath(r.video, out),
                         "return": r.episode_return, "length": r.episode_length, "fell": r.terminated}
     except render.RenderUnavailable as err:
