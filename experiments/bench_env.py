@@ -35,6 +35,8 @@ class Args:
     batch_sizes: list[int] = field(default_factory=lambda: [1024, 4096, 16384, 65536])
     steps: int = 100
     """env steps per timed call"""
+    autoreset_batches: list[int] | None = None
+    """batch sizes at which the auto-reset wrapper is also timed (default: every batch size)"""
     repeats: int = 3
     solver_batch: int = 4096
     solver_settings: list[str] = field(default_factory=lambda: ["8,8", "4,8", "2,4", "1,4", "16,16", "100,50"])
@@ -98,16 +100,19 @@ def throughput(args: Args, rows: list[dict], save) -> list[dict]:
         key = jax.random.PRNGKey(1)
         c_bare, t_bare = _time(bare_program(env, args.steps), state.data, key, repeats=args.repeats)
         c_env, t_env = _time(env_program(env, args.steps, env.action_size), state, key, repeats=args.repeats)
-        ar_state = jax.vmap(wrapped.reset)(keys)
-        c_ar, t_ar = _time(env_program(wrapped, args.steps, env.action_size), ar_state, key, repeats=args.repeats)
+        row_ar = {}
+        if args.autoreset_batches is None or b in args.autoreset_batches:
+            ar_state = jax.vmap(wrapped.reset)(keys)
+            c_ar, t_ar = _time(env_program(wrapped, args.steps, env.action_size), ar_state, key, repeats=args.repeats)
+            row_ar = {"autoreset_env_steps_per_s": b * args.steps / t_ar, "autoreset_over_bare": t_bare / t_ar,
+                      "autoreset_compile_s": c_ar}
         row = {
             "batch": b,
             "bare_mjx_steps_per_s": b * args.steps / t_bare,
             "env_steps_per_s": b * args.steps / t_env,
-            "autoreset_env_steps_per_s": b * args.steps / t_ar,
             "env_over_bare": t_bare / t_env,
-            "autoreset_over_bare": t_bare / t_ar,
-            "compile_s": {"bare": c_bare, "env": c_env, "autoreset": c_ar},
+            "compile_s": {"bare": c_bare, "env": c_env},
+            **row_ar,
         }
         print(json.dumps(row), flush=True)
         rows.append(row)
