@@ -1,0 +1,148 @@
+"""Soak run: one long training run at a large batch and buffer, watching memory and throughput.
+
+    python experiments/soak.py --budget-s 540 --num-seeds 8 --num-envs 1024 --batch-size 4096 \
+        --buffer-size 20000000 --out benchmarks/soak_h100.json          # one GPU, ~10 minutes
+    python experiments/soak.py --preset tiny --budget-s 5 --out /tmp/soak.json   # CPU smoke run
+
+Trains with `jaxrl_cc.runner.run` (checkpointing at the end, the numerical guards on) for
+`budget_s` seconds after compilation, while a background thread samples the device's
+`memory_stats()` every `sample_s` seconds. Writes one JSON with the command, device, package
+versions, the resolved config, memory samples over time (bytes in use, peak, limit), the
+throughput of every training chunk (env steps / s over all programs, from `metrics.csv`), and
+a slowdown figure: median throughput of the last third of the chunks over that of the first
+third (1.0 = no slowdown). A failure (non-finite value, out of memory, retrace warning) is
+recorded in the JSON with its message instead of being lost.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import jax
+import numpy as np
+import tyro
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from jaxrl_cc import checkpoint, runner  # noqa: E402
+
+
+@dataclass
+class Args:
+    algo: str = "sac"
+    preset: str = "default"
+    num_seeds: int = 8
+    num_envs: int | None = 1024
+    batch_size: int | None = 4096
+    buffer_size: int | None = 20_000_000
+    updates_per_step: int | None = None
+    eval_every: int | None = None
+    total_env_steps: int = 1_000_000_000
+    """env-step cap per program (the time budget stops the run first)"""
+    budget_s: float = 540.0
+    """wall-clock budget after compilation"""
+    sample_s: float = 5.0
+    """seconds between memory samples"""
+    set: list[str] = field(default_factory=list)
+    run_dir: str = "/tmp/soak_run"
+    out: str = "benchmarks/soak.json"
+
+
+def _memory() -> dict:
+    stats = jax.devices()[0].memory_stats() or {}
+    return {k: int(stats[k]) for k in ("bytes_in_use", "peak_bytes_in_use", "bytes_limit") if k in stats}
+
+
+def chunk_throughput(rows: list[dict], n_programs: int) -> list[dict]:
+    """Per-chunk env steps/s over all programs, from the runner's metrics.csv rows (one row per program per chunk)."""
+    firsts = rows[::n_programs]
+    steps_of = [int(float(r["env_steps"])) for r in firsts]
+    # every chunk has the same size, so the first one's env steps are the second one's
+    prev_steps = steps_of[0] - (steps_of[1] - steps_of[0]) if len(firsts) > 1 else None
+    out, prev_train = [], 0.0
+    for r, steps in zip(firsts, steps_of):
+        train_s = float(r["train_s"])
+        if prev_steps is not None and train_s > prev_train:
+            out.append({"env_steps": steps, "wall_s": float(r["wall_s"]),
+                        "env_steps_per_s": (steps - prev_steps) * n_programs / (train_s - prev_train)})
+        prev_steps, prev_train = steps, train_s
+    return out
+
+
+def slowdown(chunks: list[dict]) -> float | None:
+    """Median throughput of the last third of chunks / median of the first third (None if < 3 chunks)."""
+    if len(chunks) < 3:
+        return None
+    k = len(chunks) // 3
+    first = np.median([c["env_steps_per_s"] for c in chunks[:k]])
+    last = np.median([c["env_steps_per_s"] for c in chunks[-k:]])
+    return float(last / first)
+
+
+def main(args: Args) -> dict:
+    dev = jax.devices()[0]
+    result = {"command": "python experiments/soak.py " + " ".join(sys.argv[1:]),
+              "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
+              "args": vars(args), "memory_samples": [], "failure": None}
+    samples, stop = result["memory_samples"], threading.Event()
+    t0 = time.perf_counter()
+
+    def sampler():
+        while not stop.is_set():
+            samples.append({"t_s": round(time.perf_counter() - t0, 2), **_memory()})
+            stop.wait(args.sample_s)
+
+    thread = threading.Thread(target=sampler, daemon=True)
+    thread.start()
+    summary = None
+    try:
+        summary = runner.run(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, num_envs=args.num_envs,
+                             batch_size=args.batch_size, buffer_size=args.buffer_size,
+                             updates_per_step=args.updates_per_step, eval_every=args.eval_every,
+                             total_env_steps=args.total_env_steps, set=args.set, run_dir=args.run_dir,
+                             checkpoint=True, checkpoint_every=10**9, time_budget_s=args.budget_s)
+    except Exception as e:  # recorded, not lost: the soak's job is to report failures
+        result["failure"] = {"type": type(e).__name__, "message": str(e)[:4000],
+                             "traceback": traceback.format_exc()[-4000:]}
+    finally:
+        stop.set()
+        thread.join()
+        samples.append({"t_s": round(time.perf_counter() - t0, 2), **_memory()})
+    metrics_path = os.path.join(args.run_dir, "metrics.csv")
+    config_path = os.path.join(args.run_dir, "config.json")
+    if os.path.exists(config_path):
+        with open(config_path) as f:
+            result["config"] = json.load(f)
+    if os.path.exists(metrics_path):
+        with open(metrics_path) as f:
+            rows = list(csv.DictReader(f))
+        n = len(result.get("config", {}).get("labels", [])) or args.num_seeds
+        result["chunks"] = chunk_throughput(rows, n)
+        result["throughput_last_over_first_third"] = slowdown(result["chunks"])
+    if summary is not None:
+        result["summary"] = {k: summary[k] for k in ("final_eval_return_mean", "env_steps_per_program",
+                                                      "compile_and_warmup_s", "train_s", "env_steps_per_s_total",
+                                                      "updates_per_s_per_program", "traces", "compiles_per_loop_pass")}
+    peaks = [s["peak_bytes_in_use"] for s in samples if "peak_bytes_in_use" in s]
+    result["peak_bytes_in_use"] = max(peaks) if peaks else None
+    limits = [s["bytes_limit"] for s in samples if "bytes_limit" in s]
+    result["bytes_limit"] = limits[-1] if limits else None
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=2, default=str)
+    print(json.dumps({k: result.get(k) for k in ("failure", "peak_bytes_in_use", "bytes_limit",
+                                                  "throughput_last_over_first_third")}, default=str))
+    return result
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
