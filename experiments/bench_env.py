@@ -120,7 +120,7 @@ def throughput(args: Args, rows: list[dict], save) -> list[dict]:
     return rows
 
 
-def solver_sweep(args: Args, rows: list[dict], save) -> list[dict]:
+def solver_sweep(args: Args, rows: list[dict], save, throughput_rows: list[dict] = ()) -> list[dict]:
     ref = np.load(args.reference)
     for setting in args.solver_settings:
         it, ls = (int(x) for x in setting.split(","))
@@ -130,9 +130,16 @@ def solver_sweep(args: Args, rows: list[dict], save) -> list[dict]:
         obs_err = np.abs(np.asarray(out.obs) - ref["obs"]).max(axis=-1)
         rew_err = np.abs(np.asarray(out.reward) - ref["reward"])
         term_agree = float(np.mean(np.asarray(out.terminated) == ref["terminated"]))
-        keys = jax.random.split(jax.random.PRNGKey(0), args.solver_batch)
-        state = jax.vmap(env.reset)(keys)
-        c, t = _time(env_program(env, args.steps, env.action_size), state, jax.random.PRNGKey(1), repeats=args.repeats)
+        opt = Walker2d().mj_model.opt
+        default = (it, ls) == (opt.iterations, opt.ls_iterations)
+        measured = [r for r in throughput_rows if r["batch"] == args.solver_batch] if default else []
+        if measured:  # the default solver at this batch was timed above: reuse it, save a compile
+            c, t = measured[0]["compile_s"]["env"], args.solver_batch * args.steps / measured[0]["env_steps_per_s"]
+        else:
+            keys = jax.random.split(jax.random.PRNGKey(0), args.solver_batch)
+            state = jax.vmap(env.reset)(keys)
+            c, t = _time(env_program(env, args.steps, env.action_size), state, jax.random.PRNGKey(1),
+                         repeats=args.repeats)
         row = {
             "iterations": it,
             "ls_iterations": ls,
@@ -163,7 +170,7 @@ def main(args: Args) -> None:
     result["throughput"], result["solver_sweep"] = [], []
     save = lambda: _write(args.out, result)  # noqa: E731
     throughput(args, result["throughput"], save)
-    solver_sweep(args, result["solver_sweep"], save)
+    solver_sweep(args, result["solver_sweep"], save, result["throughput"])
 
 
 def _write(path: str, result: dict) -> None:
