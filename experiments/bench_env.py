@@ -41,21 +41,47 @@ class Args:
     solver_batch: int = 4096
     solver_settings: list[str] = field(default_factory=lambda: ["8,8", "4,8", "2,4", "1,4", "16,16", "100,50"])
     """ITERATIONS,LS_ITERATIONS pairs for the solver sweep"""
+    compile_workers: int = 8
+    """programs compiled concurrently in threads before timing (1: one after the other)"""
     reference: str = "benchmarks/data/gym_reference.npz"
     out: str = "benchmarks/env_throughput.json"
 
 
-def _time(fn, *args, repeats: int):
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(*args))  # warm
+def _time(fn, *args, repeats: int, compiled=None):
+    """(compile seconds, median run seconds); `compiled` = (executable, compile_s) from `compile_all`."""
+    if compiled is None:
+        t0 = time.perf_counter()
+        compiled = (jax.jit(fn).lower(*args).compile(), time.perf_counter() - t0)
+    exe, compile_s = compiled
+    jax.block_until_ready(exe(*args))  # warm
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
+        jax.block_until_ready(exe(*args))
         times.append(time.perf_counter() - t0)
     return compile_s, float(np.median(times))
+
+
+def compile_all(jobs: dict, workers: int) -> dict:
+    """Compile `{name: (fn, arg_specs)}` in `workers` threads (XLA compiles outside the GIL).
+
+    Returns `{name: (executable, compile_s)}`; with several workers each compile_s is that
+    program's wall-clock while sharing the host's cores with the others.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(item):
+        name, (fn, specs) = item
+        t0 = time.perf_counter()
+        exe = jax.jit(fn).lower(*specs).compile()
+        return name, (exe, time.perf_counter() - t0)
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        return dict(pool.map(one, jobs.items()))
+
+
+def _spec(f, *args):
+    return jax.eval_shape(f, *args)
 
 
 def bare_program(env: Walker2d, steps: int):
@@ -94,18 +120,31 @@ def env_program(env, steps: int, act_dim: int):
 def throughput(args: Args, rows: list[dict], save) -> list[dict]:
     env = Walker2d()
     wrapped = AutoReset(env)
+    key = jax.random.PRNGKey(1)
+    jobs = {}
+    for b in args.batch_sizes:
+        keys = jax.ShapeDtypeStruct((b, 2), jnp.uint32)
+        jobs[("bare", b)] = (bare_program(env, args.steps), (_spec(jax.vmap(env.reset), keys).data, key))
+        jobs[("env", b)] = (env_program(env, args.steps, env.action_size), (_spec(jax.vmap(env.reset), keys), key))
+        if args.autoreset_batches is None or b in args.autoreset_batches:
+            jobs[("autoreset", b)] = (env_program(wrapped, args.steps, env.action_size),
+                                      (_spec(jax.vmap(wrapped.reset), keys), key))
+    t0 = time.perf_counter()
+    compiled = compile_all(jobs, args.compile_workers)
+    print(f"compiled {len(jobs)} throughput programs in {time.perf_counter() - t0:.1f} s "
+          f"({args.compile_workers} worker(s))", flush=True)
     for b in args.batch_sizes:
         keys = jax.random.split(jax.random.PRNGKey(0), b)
         state = jax.vmap(env.reset)(keys)
-        key = jax.random.PRNGKey(1)
-        c_bare, t_bare = _time(bare_program(env, args.steps), state.data, key, repeats=args.repeats)
-        c_env, t_env = _time(env_program(env, args.steps, env.action_size), state, key, repeats=args.repeats)
+        c_bare, t_bare = _time(None, state.data, key, repeats=args.repeats, compiled=compiled.pop(("bare", b)))
+        c_env, t_env = _time(None, state, key, repeats=args.repeats, compiled=compiled.pop(("env", b)))
         row_ar = {}
-        if args.autoreset_batches is None or b in args.autoreset_batches:
+        if ("autoreset", b) in compiled:
             ar_state = jax.vmap(wrapped.reset)(keys)
-            c_ar, t_ar = _time(env_program(wrapped, args.steps, env.action_size), ar_state, key, repeats=args.repeats)
+            c_ar, t_ar = _time(None, ar_state, key, repeats=args.repeats, compiled=compiled.pop(("autoreset", b)))
             row_ar = {"autoreset_env_steps_per_s": b * args.steps / t_ar, "autoreset_over_bare": t_bare / t_ar,
                       "autoreset_compile_s": c_ar}
+        del state
         row = {
             "batch": b,
             "bare_mjx_steps_per_s": b * args.steps / t_bare,
@@ -122,24 +161,38 @@ def throughput(args: Args, rows: list[dict], save) -> list[dict]:
 
 def solver_sweep(args: Args, rows: list[dict], save, throughput_rows: list[dict] = ()) -> list[dict]:
     ref = np.load(args.reference)
+    opt = Walker2d().mj_model.opt
+    envs, jobs = {}, {}
+    keys_spec = jax.ShapeDtypeStruct((args.solver_batch, 2), jnp.uint32)
+    ref_qpos, ref_qvel = jnp.asarray(ref["qpos"], jnp.float32), jnp.asarray(ref["qvel"], jnp.float32)
     for setting in args.solver_settings:
         it, ls = (int(x) for x in setting.split(","))
-        env = Walker2d(solver_iterations=it, ls_iterations=ls)
-        start = jax.vmap(env.reset_to)(jnp.asarray(ref["qpos"], jnp.float32), jnp.asarray(ref["qvel"], jnp.float32))
-        out = jax.jit(jax.vmap(env.step))(start, jnp.asarray(ref["action"]))
+        env = envs[setting] = Walker2d(solver_iterations=it, ls_iterations=ls)
+        start = _spec(jax.vmap(env.reset_to), ref_qpos, ref_qvel)
+        jobs[("conformance", setting)] = (jax.vmap(env.step), (start, jnp.asarray(ref["action"])))
+        default = (it, ls) == (opt.iterations, opt.ls_iterations)
+        if not (default and any(r["batch"] == args.solver_batch for r in throughput_rows)):
+            jobs[("timed", setting)] = (env_program(env, args.steps, env.action_size),
+                                        (_spec(jax.vmap(env.reset), keys_spec), jax.random.PRNGKey(1)))
+    t0 = time.perf_counter()
+    compiled = compile_all(jobs, args.compile_workers)
+    print(f"compiled {len(jobs)} solver-sweep programs in {time.perf_counter() - t0:.1f} s", flush=True)
+    for setting in args.solver_settings:
+        it, ls = (int(x) for x in setting.split(","))
+        env = envs[setting]
+        start = jax.vmap(env.reset_to)(ref_qpos, ref_qvel)
+        out = compiled[("conformance", setting)][0](start, jnp.asarray(ref["action"]))
         obs_err = np.abs(np.asarray(out.obs) - ref["obs"]).max(axis=-1)
         rew_err = np.abs(np.asarray(out.reward) - ref["reward"])
         term_agree = float(np.mean(np.asarray(out.terminated) == ref["terminated"]))
-        opt = Walker2d().mj_model.opt
-        default = (it, ls) == (opt.iterations, opt.ls_iterations)
-        measured = [r for r in throughput_rows if r["batch"] == args.solver_batch] if default else []
-        if measured:  # the default solver at this batch was timed above: reuse it, save a compile
-            c, t = measured[0]["compile_s"]["env"], args.solver_batch * args.steps / measured[0]["env_steps_per_s"]
+        if ("timed", setting) not in compiled:  # the default solver at this batch was timed above: reuse it
+            measured = [r for r in throughput_rows if r["batch"] == args.solver_batch][0]
+            c, t = measured["compile_s"]["env"], args.solver_batch * args.steps / measured["env_steps_per_s"]
         else:
             keys = jax.random.split(jax.random.PRNGKey(0), args.solver_batch)
             state = jax.vmap(env.reset)(keys)
-            c, t = _time(env_program(env, args.steps, env.action_size), state, jax.random.PRNGKey(1),
-                         repeats=args.repeats)
+            c, t = _time(None, state, jax.random.PRNGKey(1), repeats=args.repeats,
+                         compiled=compiled.pop(("timed", setting)))
         row = {
             "iterations": it,
             "ls_iterations": ls,
