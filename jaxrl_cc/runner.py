@@ -12,6 +12,7 @@ import json
 import math
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import jax
@@ -258,8 +259,14 @@ def run(
     chunk_fn = jit(vm(chunk_body), (ts_sh, batch_sh), donate_argnums=0)
     eval_fn = jit(jax.vmap(eval_body, in_axes=(ts_axes, 0, cfg_axis)), batch_sh)
     ts = init_fn(keys, configs)
-    compiled_chunk = chunk_fn.lower(ts, configs).compile()
-    compiled_eval = eval_fn.lower(ts, keys, configs).compile()  # eval keys below get the keys' placement
+    # trace both programs here; on an accelerator, compile them in two threads (XLA compiles outside
+    # the GIL) while this thread runs the warm-up. On the CPU the host's cores also run the programs,
+    # and overlapping only slows everything (measured on 2 cores). Eval keys get the keys' placement.
+    lowered = (chunk_fn.lower(ts, configs), eval_fn.lower(ts, keys, configs))
+    pool = ThreadPoolExecutor(max_workers=1 if jax.default_backend() == "cpu" else 2)
+    compiling = [pool.submit(low.compile) for low in lowered]
+    if jax.default_backend() == "cpu":
+        jax.block_until_ready([f.result() for f in compiling])
     eval_key = jax.random.PRNGKey(10_000 + seed)
     ckpt_dir = os.path.join(run_dir, "checkpoint")
     rows, curve, start, train_s, wall0 = [], [], 0, 0.0, 0.0
@@ -274,6 +281,8 @@ def run(
         console.print(f"resumed {run_dir} after {start} evaluation(s), {int(rows[-1]['env_steps']) if rows else 0} env steps")
     else:
         ts = warm_fn(ts, configs)
+    compiled_chunk, compiled_eval = (f.result() for f in compiling)
+    pool.shutdown()
     jax.block_until_ready(ts)
     compile_s = time.perf_counter() - t0
     console.print(f"compiled and warmed up in {compile_s:.1f} s")
