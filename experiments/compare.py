@@ -161,6 +161,9 @@ class Args:
     """Walker2d runs: render each algorithm's median seed, nominal and under a push, into OUT/filmstrips"""
     filmstrip_push: float = 10.0
     """push impulse (N s, one shove per second) of the perturbed filmstrip"""
+    slim: bool = False
+    """after training, keep only the policy of each run (policy.msgpack) and delete its checkpoint (see `slim`):
+    the run folder shrinks to a few MB, to carry the study to another machine; it can no longer be resumed"""
     sweep: str | None = None
     """hyperparameter sensitivity: 'lr' (every learning rate of each algorithm, 5 values around its default;
     3 with --quick), 'lr=V1,V2,...', or 'FIELD=V1,V2,...' / 'FIELD1+FIELD2=V1,...' (algorithms without the field
@@ -283,7 +286,33 @@ def read_curves(run_dir: str) -> dict[str, Any]:
 
 
 def finished(run_dir: str) -> bool:
-    return all(os.path.exists(os.path.join(run_dir, p)) for p in ("summary.json", "metrics.csv", "checkpoint"))
+    """summary.json, metrics.csv, and the policy: the checkpoint, or policy.msgpack of a slimmed run."""
+    return (all(os.path.exists(os.path.join(run_dir, p)) for p in ("summary.json", "metrics.csv"))
+            and any(os.path.exists(os.path.join(run_dir, p)) for p in ("checkpoint", "policy.msgpack")))
+
+
+def slim(run_dir: str) -> int:
+    """Export the policy of a finished run (policy.msgpack), then delete its checkpoint; returns bytes freed.
+
+    A slimmed run keeps everything the study reads (config, metrics, summary, evaluation
+    caches, the actor parameters) in a few megabytes, so a study can be carried between
+    machines run by run; it can no longer be resumed or extended.
+    """
+    import shutil
+
+    from jaxrl_cc import policy_io
+
+    if not finished(run_dir):
+        raise FileNotFoundError(f"{run_dir!r} is not a finished run: nothing to slim")
+    if not os.path.exists(os.path.join(run_dir, policy_io.POLICY_FILE)):
+        policy_io.export_policy(run_dir)
+    freed = 0
+    for name in ("checkpoint", "checkpoint.old"):
+        path = os.path.join(run_dir, name)
+        if os.path.isdir(path):
+            freed += sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(path) for f in fs)
+            shutil.rmtree(path)
+    return freed
 
 
 def resumable(run_dir: str) -> bool:
@@ -445,7 +474,7 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
     hit = None if reevaluate else _read_cache(cache, settings, "gym_s")
     if hit is not None:
         return hit
-    algo, config, _, env, ts = policy_io.load_run(run_dir)
+    algo, config, env, actor_params = policy_io.load_actor_params(run_dir)
     t0 = time.perf_counter()
     keys = jax.random.split(jax.random.PRNGKey(20_000 + seed), eval_episodes)[:num_episodes]
     start = jax.jit(jax.vmap(env.reset))(keys)  # the initial states of evaluate.evaluate's first G episodes
@@ -454,7 +483,7 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
     n = len(policy_io.read_config(run_dir)["labels"])
     results = []
     for program in range(n):
-        params = jax.tree.map(lambda x: np.asarray(x[program]), ts.agent.actor_params)
+        params = jax.tree.map(lambda x: np.asarray(x[program]), actor_params)
         results.append(gym_eval.evaluate_on_gymnasium(policy, params, num_episodes, seed, num_steps,
                                                       initial_states=(qpos, qvel)))
     out = {k: np.stack([getattr(r, k) for r in results]) for k in ("returns", "lengths", "terminated")}
@@ -490,10 +519,10 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
     hit = None if reevaluate else _read_cache(cache, settings, "eval_s")
     if hit is not None:
         return {**hit, "cells": cells}
-    algo, config, _, env, ts = policy_io.load_run(run_dir)
+    algo, config, env, actor_params = policy_io.load_actor_params(run_dir)
     policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
     t0 = time.perf_counter()
-    result = evaluate.run_grid(env, policy, ts.agent.actor_params, jax.random.PRNGKey(20_000 + seed), perts,
+    result = evaluate.run_grid(env, policy, actor_params, jax.random.PRNGKey(20_000 + seed), perts,
                                num_episodes, num_steps)
     eval_s = time.perf_counter() - t0
     np.savez(cache, returns=result.returns, lengths=result.lengths, terminated=result.terminated,
@@ -545,8 +574,8 @@ def render_filmstrips(run_dir: str, out: str, returns, push: float = 10.0, num_s
     res: dict[str, Any] = {"program": program, "label": label}
     folder = os.path.join(out, "filmstrips")
     render.make_perturbation("push", push)  # a bad severity fails before the checkpoint is read
-    algo, config, _, env, ts = policy_io.load_run(run_dir)  # once, for both episodes
-    policy, _ = policy_io.policy_from_state(algo, config, ts, program)
+    algo, config, env, actor_params = policy_io.load_actor_params(run_dir)  # once, for both episodes
+    policy, _ = policy_io.policy_from_params(algo, config, actor_params, program)
     try:
         for key, pert, sev in (("nominal", None, 0.0), ("push", "push", push)):
             r = render.render_policy(policy, env, folder, f"{cfg['algo']}_{label}", pert, sev, num_steps,
@@ -972,12 +1001,15 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
     for i, run_dir in enumerate(run_dirs):
         if args.runs:
             if not finished(run_dir):
-                raise FileNotFoundError(f"{run_dir!r} is not a finished run (needs summary.json, metrics.csv, checkpoint/)")
+                raise FileNotFoundError(f"{run_dir!r} is not a finished run (needs summary.json, metrics.csv, and checkpoint/ "
+                                        "or policy.msgpack)")
         else:
             algo = args.algos[i]
             how = train(algo, run_dir, preset, num_seeds, args.seed, args.budget_s, steps_cap.get(algo),
                         eval_cap.get(algo), args.checkpoint_every, args.retrain)
             print(f"[{algo}] {how}: {run_dir}", flush=True)
+            if args.slim:
+                print(f"[{algo}] slimmed: {slim(run_dir) / 2**20:.1f} MiB of checkpoint deleted", flush=True)
         evaluation = evaluate_run(run_dir, tuple(args.perturbations), eval_episodes, eval_steps, args.seed,
                                   args.reevaluate)
         data = collect(run_dir, evaluation)

@@ -29,6 +29,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc import presets
@@ -110,6 +111,60 @@ def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainStat
     return algo, config, tc, env, ckpt.restore_train_state(directory, target)[0]
 
 
+POLICY_FILE = "policy.msgpack"
+
+
+def export_policy(run_dir: str) -> str:
+    """Write RUN_DIR/policy.msgpack: every program's actor parameters (leaves `[n_programs, ...]`).
+
+    It is what evaluation needs (for PPO/A2C the actor parameters hold the observation
+    normalizer too), without the replay buffer, critics and optimizer states: kilobytes to a
+    few megabytes instead of up to gigabytes, small enough to carry a finished run to another
+    machine. `load_actor_params` reads it when the checkpoint is gone. Written atomically.
+    """
+    from flax import serialization
+
+    *_, ts = load_run(run_dir)
+    path = os.path.join(run_dir, POLICY_FILE)
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(serialization.to_bytes(jax.tree.map(np.asarray, ts.agent.actor_params)))
+    os.replace(tmp, path)
+    return path
+
+
+def load_actor_params(run_dir: str) -> tuple[ModuleType, Any, Any, Any]:
+    """`(algo_module, algo_config, env, actor_params)` of a finished run, actor leaves `[n_programs, ...]`.
+
+    From RUN_DIR/checkpoint when it is there, else from RUN_DIR/policy.msgpack (`export_policy`).
+    """
+    directory = os.path.join(run_dir, "checkpoint")
+    path = os.path.join(run_dir, POLICY_FILE)
+    if os.path.isdir(os.path.join(directory, "state")) or os.path.isdir(directory + ".old") or not os.path.exists(path):
+        algo, config, _, env, ts = load_run(run_dir)
+        return algo, config, env, ts.agent.actor_params
+    from flax import serialization
+
+    cfg = read_config(run_dir)
+    algo = presets.algo_module(cfg["algo"])
+    config = _from_dict(algo.Config, cfg["algo_config"])
+    tc_cls = train_onpolicy.TrainConfig if cfg["algo"] in presets.ON_POLICY else TrainConfig
+    tc = _from_dict(tc_cls, cfg["train_config"])
+    env = make_env(cfg["env"])
+    template = state_template(algo, config, tc, env, len(cfg["labels"])).agent.actor_params
+    zeros = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
+    with open(path, "rb") as f:
+        blob = f.read()
+    try:
+        params = serialization.from_bytes(zeros, blob)
+    except (ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{path!r} does not hold the actor parameters of this run's config: {err}") from None
+    for got, want in zip(jax.tree.leaves(params), jax.tree.leaves(zeros)):
+        if np.shape(got) != want.shape:
+            raise ValueError(f"{path!r}: a leaf has shape {np.shape(got)}, the run's config needs {want.shape}")
+    return algo, config, env, params
+
+
 def deterministic_act(config: Any, params: Any, obs: jax.Array) -> jax.Array:
     """The deterministic action of the algorithm whose `Config` type `config` has (sac, td3/ddpg)."""
     algo = _ALGO_OF_CONFIG.get(type(config))
@@ -129,12 +184,17 @@ def policy_from_state(algo: ModuleType, config: Any, ts: TrainState, program: in
     the config and parameters as pytree leaves, so it can be passed *into* a jitted function
     (one compilation serves every program and run with the same network sizes).
     """
+    return policy_from_params(algo, config, ts.agent.actor_params, program)
+
+
+def policy_from_params(algo: ModuleType, config: Any, actor_params: Any, program: int = 0) -> tuple[Policy, Any]:
+    """`policy_from_state` from the actor parameters alone (leaves `[n_programs, ...]`, as `load_actor_params` gives)."""
     if _ALGO_OF_CONFIG.get(type(config)) is not algo:
         raise TypeError(f"config of type {type(config).__qualname__} does not belong to {algo.__name__}")
-    n = jax.tree.leaves(ts.agent.actor_params)[0].shape[0]
+    n = jax.tree.leaves(actor_params)[0].shape[0]
     if isinstance(program, bool) or not isinstance(program, int) or not 0 <= program < n:
         raise ValueError(f"program={program!r} is out of range: this run has {n} program(s), 0..{n - 1}")
-    params = jax.tree.map(lambda x: jnp.asarray(x[program]), ts.agent.actor_params)
+    params = jax.tree.map(lambda x: jnp.asarray(x[program]), actor_params)
     return jax.tree_util.Partial(deterministic_act, config, params), params
 
 

@@ -301,3 +301,34 @@ def test_quick_study_real_sweep_trains_one_program(tmp_path, monkeypatch):
     assert compare.train(**again, sweep="actor_lr+critic_lr=0.001,0.0003") == "reused" and len(calls) == 2
     with pytest.raises(ValueError, match="was trained with sweep='actor_lr\\+critic_lr=0.001,0.0003'"):
         compare.train(**again, sweep="actor_lr+critic_lr=0.001,0.01")
+
+
+def test_slimmed_run_evaluates_from_its_exported_policy(tmp_path, walker):
+    """`compare.slim` keeps the actor parameters (policy.msgpack) and drops the checkpoint; loading agrees."""
+    run_dir = str(tmp_path / "td3")
+    ts = _fake_walker_run(run_dir, walker)
+    with pytest.raises(FileNotFoundError, match="not a finished run"):  # no metrics.csv yet
+        compare.slim(run_dir)
+    with open(os.path.join(run_dir, "metrics.csv"), "w") as f:
+        f.write("program,env_steps,wall_s,train_s,eval_return\nseed=0,1024,1.0,1.0,0.0\nseed=1,1024,1.0,1.0,0.0\n")
+    assert compare.finished(run_dir)
+    freed = compare.slim(run_dir)
+    assert freed > 0 and not os.path.exists(os.path.join(run_dir, "checkpoint"))
+    assert compare.finished(run_dir) and not compare.resumable(run_dir)
+    algo, config, env, params = policy_io.load_actor_params(run_dir)
+    assert algo is td3 and env.observation_size == walker.observation_size
+    for got, want in zip(jax.tree.leaves(params), jax.tree.leaves(ts.agent.actor_params), strict=True):
+        np.testing.assert_array_equal(got, want)
+    policy, p1 = policy_io.policy_from_params(algo, config, params, program=1)
+    obs = jnp.ones((3, walker.observation_size))
+    np.testing.assert_array_equal(policy(obs), td3.act(p1, obs, jax.random.PRNGKey(0), config, True))
+    with pytest.raises(ValueError, match="out of range"):
+        policy_io.policy_from_params(algo, config, params, program=2)
+    # a policy file of another architecture is refused with a clear message
+    with open(os.path.join(run_dir, "config.json")) as f:
+        cfg = json.load(f)
+    cfg["algo_config"]["hidden_sizes"] = [8, 8]
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        json.dump(cfg, f)
+    with pytest.raises(ValueError, match="policy.msgpack"):
+        policy_io.load_actor_params(run_dir)
