@@ -92,18 +92,22 @@ def state_template(algo: ModuleType, config: Any, tc: TrainConfig, env: Any, num
     return jax.eval_shape(jax.vmap(lambda k: tr.init(k, config, tc), out_axes=axes), keys)
 
 
+def _setup(run_dir: str) -> tuple[dict[str, Any], ModuleType, Any, Any, Any]:
+    """`(config.json, algo_module, algo_config, train_config, env)` of a run folder."""
+    cfg = read_config(run_dir)
+    algo = presets.algo_module(cfg["algo"])
+    config = _from_dict(algo.Config, cfg["algo_config"])
+    tc_cls = train_onpolicy.TrainConfig if cfg["algo"] in presets.ON_POLICY else TrainConfig
+    return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"])
+
+
 def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainState]:
     """`(algo_module, algo_config, train_config, env, trainstate)` of a finished run.
 
     `trainstate` is the whole final TrainState (leaves `[n_programs, ...]`, except the
     shared `agent.step` counter, a scalar), as numpy arrays restored from `RUN_DIR/checkpoint`.
     """
-    cfg = read_config(run_dir)
-    algo = presets.algo_module(cfg["algo"])
-    config = _from_dict(algo.Config, cfg["algo_config"])
-    tc_cls = train_onpolicy.TrainConfig if cfg["algo"] in presets.ON_POLICY else TrainConfig
-    tc = _from_dict(tc_cls, cfg["train_config"])
-    env = make_env(cfg["env"])
+    cfg, algo, config, tc, env = _setup(run_dir)
     directory = os.path.join(run_dir, "checkpoint")
     if not os.path.isdir(os.path.join(directory, "state")) and not os.path.isdir(directory + ".old"):
         raise FileNotFoundError(f"run folder {run_dir!r} has no checkpoint/ (trained with --no-checkpoint?)")
@@ -145,12 +149,7 @@ def load_actor_params(run_dir: str) -> tuple[ModuleType, Any, Any, Any]:
         return algo, config, env, ts.agent.actor_params
     from flax import serialization
 
-    cfg = read_config(run_dir)
-    algo = presets.algo_module(cfg["algo"])
-    config = _from_dict(algo.Config, cfg["algo_config"])
-    tc_cls = train_onpolicy.TrainConfig if cfg["algo"] in presets.ON_POLICY else TrainConfig
-    tc = _from_dict(tc_cls, cfg["train_config"])
-    env = make_env(cfg["env"])
+    cfg, algo, config, tc, env = _setup(run_dir)
     template = state_template(algo, config, tc, env, len(cfg["labels"])).agent.actor_params
     zeros = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     with open(path, "rb") as f:
