@@ -1009,7 +1009,9 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
                         eval_cap.get(algo), args.checkpoint_every, args.retrain)
             print(f"[{algo}] {how}: {run_dir}", flush=True)
             if args.slim:
-                print(f"[{algo}] slimmed: {slim(run_dir) / 2**20:.1f} MiB of checkpoint deleted", flush=True)
+                freed = slim(run_dir)
+                print(f"[{algo}] " + (f"slimmed: {freed / 2**20:.1f} MiB of checkpoint deleted" if freed
+                                      else "already slim"), flush=True)
         evaluation = evaluate_run(run_dir, tuple(args.perturbations), eval_episodes, eval_steps, args.seed,
                                   args.reevaluate)
         data = collect(run_dir, evaluation)
