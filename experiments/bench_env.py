@@ -34,7 +34,11 @@ from jaxrl_cc.envs.wrappers import AutoReset
 class Args:
     batch_sizes: list[int] = field(default_factory=lambda: [1024, 4096, 16384, 65536])
     steps: int = 100
-    """env steps per timed call"""
+    """env steps per timed call (at most; see transitions_per_call)"""
+    transitions_per_call: int = 409_600
+    """cap on batch x steps per timed call: a batch B runs max(min_steps, min(steps, this // B)) steps,
+    so that large batches stay within a device command (65536 x 100 steps take ~65 s per call on an H100)"""
+    min_steps: int = 10
     autoreset_batches: list[int] | None = None
     """batch sizes at which the auto-reset wrapper is also timed (default: every batch size)"""
     repeats: int = 3
@@ -84,6 +88,11 @@ def _spec(f, *args):
     return jax.eval_shape(f, *args)
 
 
+def steps_for(args: Args, batch: int) -> int:
+    """Env steps per timed call at `batch` (see `Args.transitions_per_call`)."""
+    return max(args.min_steps, min(args.steps, args.transitions_per_call // batch))
+
+
 def bare_program(env: Walker2d, steps: int):
     model, frame_skip, nu = env.model, env.frame_skip, env.action_size
 
@@ -124,16 +133,18 @@ def throughput(args: Args, rows: list[dict], save) -> list[dict]:
     jobs = {}
     for b in args.batch_sizes:
         keys = jax.ShapeDtypeStruct((b, 2), jnp.uint32)
-        jobs[("bare", b)] = (bare_program(env, args.steps), (_spec(jax.vmap(env.reset), keys).data, key))
-        jobs[("env", b)] = (env_program(env, args.steps, env.action_size), (_spec(jax.vmap(env.reset), keys), key))
+        n = steps_for(args, b)
+        jobs[("bare", b)] = (bare_program(env, n), (_spec(jax.vmap(env.reset), keys).data, key))
+        jobs[("env", b)] = (env_program(env, n, env.action_size), (_spec(jax.vmap(env.reset), keys), key))
         if args.autoreset_batches is None or b in args.autoreset_batches:
-            jobs[("autoreset", b)] = (env_program(wrapped, args.steps, env.action_size),
+            jobs[("autoreset", b)] = (env_program(wrapped, n, env.action_size),
                                       (_spec(jax.vmap(wrapped.reset), keys), key))
     t0 = time.perf_counter()
     compiled = compile_all(jobs, args.compile_workers)
     print(f"compiled {len(jobs)} throughput programs in {time.perf_counter() - t0:.1f} s "
           f"({args.compile_workers} worker(s))", flush=True)
     for b in args.batch_sizes:
+        n = steps_for(args, b)
         keys = jax.random.split(jax.random.PRNGKey(0), b)
         state = jax.vmap(env.reset)(keys)
         c_bare, t_bare = _time(None, state.data, key, repeats=args.repeats, compiled=compiled.pop(("bare", b)))
@@ -142,13 +153,14 @@ def throughput(args: Args, rows: list[dict], save) -> list[dict]:
         if ("autoreset", b) in compiled:
             ar_state = jax.vmap(wrapped.reset)(keys)
             c_ar, t_ar = _time(None, ar_state, key, repeats=args.repeats, compiled=compiled.pop(("autoreset", b)))
-            row_ar = {"autoreset_env_steps_per_s": b * args.steps / t_ar, "autoreset_over_bare": t_bare / t_ar,
+            row_ar = {"autoreset_env_steps_per_s": b * n / t_ar, "autoreset_over_bare": t_bare / t_ar,
                       "autoreset_compile_s": c_ar}
         del state
         row = {
             "batch": b,
-            "bare_mjx_steps_per_s": b * args.steps / t_bare,
-            "env_steps_per_s": b * args.steps / t_env,
+            "steps_per_call": n,
+            "bare_mjx_steps_per_s": b * n / t_bare,
+            "env_steps_per_s": b * n / t_env,
             "env_over_bare": t_bare / t_env,
             "compile_s": {"bare": c_bare, "env": c_env},
             **row_ar,
@@ -172,7 +184,7 @@ def solver_sweep(args: Args, rows: list[dict], save, throughput_rows: list[dict]
         jobs[("conformance", setting)] = (jax.vmap(env.step), (start, jnp.asarray(ref["action"])))
         default = (it, ls) == (opt.iterations, opt.ls_iterations)
         if not (default and any(r["batch"] == args.solver_batch for r in throughput_rows)):
-            jobs[("timed", setting)] = (env_program(env, args.steps, env.action_size),
+            jobs[("timed", setting)] = (env_program(env, steps_for(args, args.solver_batch), env.action_size),
                                         (_spec(jax.vmap(env.reset), keys_spec), jax.random.PRNGKey(1)))
     t0 = time.perf_counter()
     compiled = compile_all(jobs, args.compile_workers)
@@ -187,7 +199,7 @@ def solver_sweep(args: Args, rows: list[dict], save, throughput_rows: list[dict]
         term_agree = float(np.mean(np.asarray(out.terminated) == ref["terminated"]))
         if ("timed", setting) not in compiled:  # the default solver at this batch was timed above: reuse it
             measured = [r for r in throughput_rows if r["batch"] == args.solver_batch][0]
-            c, t = measured["compile_s"]["env"], args.solver_batch * args.steps / measured["env_steps_per_s"]
+            c, t = measured["compile_s"]["env"], args.solver_batch * measured["steps_per_call"] / measured["env_steps_per_s"]
         else:
             keys = jax.random.split(jax.random.PRNGKey(0), args.solver_batch)
             state = jax.vmap(env.reset)(keys)
@@ -197,7 +209,7 @@ def solver_sweep(args: Args, rows: list[dict], save, throughput_rows: list[dict]
             "iterations": it,
             "ls_iterations": ls,
             "batch": args.solver_batch,
-            "env_steps_per_s": args.solver_batch * args.steps / t,
+            "env_steps_per_s": args.solver_batch * steps_for(args, args.solver_batch) / t,
             "obs_max_abs_err": float(obs_err.max()),
             "obs_median_abs_err": float(np.median(obs_err)),
             "reward_max_abs_err": float(rew_err.max()),
@@ -218,7 +230,8 @@ def main(args: Args) -> None:
         "device": f"{device.platform}:{device.device_kind}",
         "python": platform.python_version(),
         "packages": checkpoint.package_versions(),
-        "steps_per_call": args.steps,
+        "max_steps_per_call": args.steps,
+        "transitions_per_call": args.transitions_per_call,
     }
     result["throughput"], result["solver_sweep"] = [], []
     save = lambda: _write(args.out, result)  # noqa: E731
