@@ -36,7 +36,7 @@ class Args:
     steps: int = 100
     """env steps per timed call (at most; see transitions_per_call)"""
     transitions_per_call: int = 409_600
-    """cap on batch x steps per timed call: a batch B runs max(min_steps, min(steps, this // B)) steps,
+    """cap on batch x steps per timed call: a batch B runs min(steps, max(min_steps, this // B)) steps,
     so that large batches stay within a device command (65536 x 100 steps take ~65 s per call on an H100)"""
     min_steps: int = 10
     autoreset_batches: list[int] | None = None
@@ -51,11 +51,8 @@ class Args:
     out: str = "benchmarks/env_throughput.json"
 
 
-def _time(fn, *args, repeats: int, compiled=None):
-    """(compile seconds, median run seconds); `compiled` = (executable, compile_s) from `compile_all`."""
-    if compiled is None:
-        t0 = time.perf_counter()
-        compiled = (jax.jit(fn).lower(*args).compile(), time.perf_counter() - t0)
+def _time(compiled, *args, repeats: int):
+    """(compile seconds, median run seconds) of `compiled` = (executable, compile_s) from `compile_all`."""
     exe, compile_s = compiled
     jax.block_until_ready(exe(*args))  # warm
     times = []
@@ -84,13 +81,9 @@ def compile_all(jobs: dict, workers: int) -> dict:
         return dict(pool.map(one, jobs.items()))
 
 
-def _spec(f, *args):
-    return jax.eval_shape(f, *args)
-
-
 def steps_for(args: Args, batch: int) -> int:
     """Env steps per timed call at `batch` (see `Args.transitions_per_call`)."""
-    return max(args.min_steps, min(args.steps, args.transitions_per_call // batch))
+    return min(args.steps, max(args.min_steps, args.transitions_per_call // batch))
 
 
 def bare_program(env: Walker2d, steps: int):
@@ -134,11 +127,11 @@ def throughput(args: Args, rows: list[dict], save) -> list[dict]:
     for b in args.batch_sizes:
         keys = jax.ShapeDtypeStruct((b, 2), jnp.uint32)
         n = steps_for(args, b)
-        jobs[("bare", b)] = (bare_program(env, n), (_spec(jax.vmap(env.reset), keys).data, key))
-        jobs[("env", b)] = (env_program(env, n, env.action_size), (_spec(jax.vmap(env.reset), keys), key))
+        jobs[("bare", b)] = (bare_program(env, n), (jax.eval_shape(jax.vmap(env.reset), keys).data, key))
+        jobs[("env", b)] = (env_program(env, n, env.action_size), (jax.eval_shape(jax.vmap(env.reset), keys), key))
         if args.autoreset_batches is None or b in args.autoreset_batches:
             jobs[("autoreset", b)] = (env_program(wrapped, n, env.action_size),
-                                      (_spec(jax.vmap(wrapped.reset), keys), key))
+                                      (jax.eval_shape(jax.vmap(wrapped.reset), keys), key))
     t0 = time.perf_counter()
     compiled = compile_all(jobs, args.compile_workers)
     print(f"compiled {len(jobs)} throughput programs in {time.perf_counter() - t0:.1f} s "
@@ -147,12 +140,12 @@ def throughput(args: Args, rows: list[dict], save) -> list[dict]:
         n = steps_for(args, b)
         keys = jax.random.split(jax.random.PRNGKey(0), b)
         state = jax.vmap(env.reset)(keys)
-        c_bare, t_bare = _time(None, state.data, key, repeats=args.repeats, compiled=compiled.pop(("bare", b)))
-        c_env, t_env = _time(None, state, key, repeats=args.repeats, compiled=compiled.pop(("env", b)))
+        c_bare, t_bare = _time(compiled.pop(("bare", b)), state.data, key, repeats=args.repeats)
+        c_env, t_env = _time(compiled.pop(("env", b)), state, key, repeats=args.repeats)
         row_ar = {}
         if ("autoreset", b) in compiled:
             ar_state = jax.vmap(wrapped.reset)(keys)
-            c_ar, t_ar = _time(None, ar_state, key, repeats=args.repeats, compiled=compiled.pop(("autoreset", b)))
+            c_ar, t_ar = _time(compiled.pop(("autoreset", b)), ar_state, key, repeats=args.repeats)
             row_ar = {"autoreset_env_steps_per_s": b * n / t_ar, "autoreset_over_bare": t_bare / t_ar,
                       "autoreset_compile_s": c_ar}
         del state
@@ -174,18 +167,19 @@ def throughput(args: Args, rows: list[dict], save) -> list[dict]:
 def solver_sweep(args: Args, rows: list[dict], save, throughput_rows: list[dict] = ()) -> list[dict]:
     ref = np.load(args.reference)
     opt = Walker2d().mj_model.opt
+    # the default solver at solver_batch, if the throughput table timed it: reused, not compiled again
+    measured = next((r for r in throughput_rows if r["batch"] == args.solver_batch), None)
     envs, jobs = {}, {}
     keys_spec = jax.ShapeDtypeStruct((args.solver_batch, 2), jnp.uint32)
     ref_qpos, ref_qvel = jnp.asarray(ref["qpos"], jnp.float32), jnp.asarray(ref["qvel"], jnp.float32)
     for setting in args.solver_settings:
         it, ls = (int(x) for x in setting.split(","))
         env = envs[setting] = Walker2d(solver_iterations=it, ls_iterations=ls)
-        start = _spec(jax.vmap(env.reset_to), ref_qpos, ref_qvel)
+        start = jax.eval_shape(jax.vmap(env.reset_to), ref_qpos, ref_qvel)
         jobs[("conformance", setting)] = (jax.vmap(env.step), (start, jnp.asarray(ref["action"])))
-        default = (it, ls) == (opt.iterations, opt.ls_iterations)
-        if not (default and any(r["batch"] == args.solver_batch for r in throughput_rows)):
+        if measured is None or (it, ls) != (opt.iterations, opt.ls_iterations):
             jobs[("timed", setting)] = (env_program(env, steps_for(args, args.solver_batch), env.action_size),
-                                        (_spec(jax.vmap(env.reset), keys_spec), jax.random.PRNGKey(1)))
+                                        (jax.eval_shape(jax.vmap(env.reset), keys_spec), jax.random.PRNGKey(1)))
     t0 = time.perf_counter()
     compiled = compile_all(jobs, args.compile_workers)
     print(f"compiled {len(jobs)} solver-sweep programs in {time.perf_counter() - t0:.1f} s", flush=True)
@@ -197,14 +191,12 @@ def solver_sweep(args: Args, rows: list[dict], save, throughput_rows: list[dict]
         obs_err = np.abs(np.asarray(out.obs) - ref["obs"]).max(axis=-1)
         rew_err = np.abs(np.asarray(out.reward) - ref["reward"])
         term_agree = float(np.mean(np.asarray(out.terminated) == ref["terminated"]))
-        if ("timed", setting) not in compiled:  # the default solver at this batch was timed above: reuse it
-            measured = [r for r in throughput_rows if r["batch"] == args.solver_batch][0]
+        if ("timed", setting) not in compiled:  # the default solver at this batch was timed above
             c, t = measured["compile_s"]["env"], args.solver_batch * measured["steps_per_call"] / measured["env_steps_per_s"]
         else:
             keys = jax.random.split(jax.random.PRNGKey(0), args.solver_batch)
             state = jax.vmap(env.reset)(keys)
-            c, t = _time(None, state, jax.random.PRNGKey(1), repeats=args.repeats,
-                         compiled=compiled.pop(("timed", setting)))
+            c, t = _time(compiled.pop(("timed", setting)), state, jax.random.PRNGKey(1), repeats=args.repeats)
         row = {
             "iterations": it,
             "ls_iterations": ls,
