@@ -65,7 +65,8 @@ def _is_oom(err: BaseException) -> bool:
         s in text for s in ("RESOURCE_EXHAUSTED", "Out of memory", "out of memory", "OOM"))
 
 
-def _memory() -> dict:
+def device_memory() -> dict:
+    """The first device's bytes in use, peak and limit, where the backend reports them (not the CPU)."""
     import jax
 
     stats = jax.devices()[0].memory_stats() if hasattr(jax.devices()[0], "memory_stats") else None
@@ -98,7 +99,7 @@ def measure(args: Args, algo: str, num_seeds: int) -> dict:
     except Exception as err:  # noqa: BLE001 - an OOM (or any failure) is a result, not a crash
         entry.update(status="oom" if _is_oom(err) else "error", wall_s=round(time.perf_counter() - t0, 2),
                      error=f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"[:500],
-                     memory=_memory())
+                     memory=device_memory())
         return entry
     rows = runner._read_csv(os.path.join(run_dir, "metrics.csv"))
     last = None
@@ -112,7 +113,7 @@ def measure(args: Args, algo: str, num_seeds: int) -> dict:
         env_steps_per_s_total=s["env_steps_per_s_total"], env_steps_per_s_total_last_chunk=last,
         env_steps_per_s_per_seed=s["env_steps_per_s_total"] / num_seeds,
         updates_per_s_per_program=s["updates_per_s_per_program"],
-        final_eval_return_mean=s["final_eval_return_mean"], memory=_memory(),
+        final_eval_return_mean=s["final_eval_return_mean"], memory=device_memory(),
     )
     return entry
 

@@ -466,7 +466,8 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
 
     from jaxrl_cc import gym_eval, policy_io
 
-    if policy_io.read_config(run_dir)["env"] != "walker2d":
+    cfg = policy_io.read_config(run_dir)
+    if cfg["env"] != "walker2d":
         raise ValueError(f"{run_dir!r}: the Gymnasium check needs a Walker2d run")
     settings = {"num_episodes": num_episodes, "num_steps": num_steps, "seed": seed, "env": "Walker2d-v5",
                 "eval_episodes": eval_episodes, "run": _run_fingerprint(run_dir)}
@@ -480,7 +481,7 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
     start = jax.jit(jax.vmap(env.reset))(keys)  # the initial states of evaluate.evaluate's first G episodes
     qpos, qvel = np.asarray(start.data.qpos), np.asarray(start.data.qvel)
     policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
-    n = len(policy_io.read_config(run_dir)["labels"])
+    n = len(cfg["labels"])
     results = []
     for program in range(n):
         params = jax.tree.map(lambda x: np.asarray(x[program]), actor_params)

@@ -33,6 +33,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from bench_seeds import device_memory  # noqa: E402
+
 from jaxrl_cc import checkpoint, runner  # noqa: E402
 
 
@@ -55,11 +57,6 @@ class Args:
     set: list[str] = field(default_factory=list)
     run_dir: str = "/tmp/soak_run"
     out: str = "benchmarks/soak.json"
-
-
-def _memory() -> dict:
-    stats = jax.devices()[0].memory_stats() or {}
-    return {k: int(stats[k]) for k in ("bytes_in_use", "peak_bytes_in_use", "bytes_limit") if k in stats}
 
 
 def chunk_throughput(rows: list[dict], n_programs: int) -> list[dict]:
@@ -98,7 +95,7 @@ def main(args: Args) -> dict:
 
     def sampler():
         while not stop.is_set():
-            samples.append({"t_s": round(time.perf_counter() - t0, 2), **_memory()})
+            samples.append({"t_s": round(time.perf_counter() - t0, 2), **device_memory()})
             stop.wait(args.sample_s)
 
     thread = threading.Thread(target=sampler, daemon=True)
@@ -116,7 +113,7 @@ def main(args: Args) -> dict:
     finally:
         stop.set()
         thread.join()
-        samples.append({"t_s": round(time.perf_counter() - t0, 2), **_memory()})
+        samples.append({"t_s": round(time.perf_counter() - t0, 2), **device_memory()})
     metrics_path = os.path.join(args.run_dir, "metrics.csv")
     config_path = os.path.join(args.run_dir, "config.json")
     if os.path.exists(config_path):

@@ -101,6 +101,12 @@ def _setup(run_dir: str) -> tuple[dict[str, Any], ModuleType, Any, Any, Any]:
     return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"])
 
 
+def _has_checkpoint(run_dir: str) -> bool:
+    """RUN_DIR/checkpoint holds a state, or the previous one a killed save left as checkpoint.old."""
+    directory = os.path.join(run_dir, "checkpoint")
+    return os.path.isdir(os.path.join(directory, "state")) or os.path.isdir(directory + ".old")
+
+
 def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainState]:
     """`(algo_module, algo_config, train_config, env, trainstate)` of a finished run.
 
@@ -109,7 +115,7 @@ def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainStat
     """
     cfg, algo, config, tc, env = _setup(run_dir)
     directory = os.path.join(run_dir, "checkpoint")
-    if not os.path.isdir(os.path.join(directory, "state")) and not os.path.isdir(directory + ".old"):
+    if not _has_checkpoint(run_dir):
         raise FileNotFoundError(f"run folder {run_dir!r} has no checkpoint/ (trained with --no-checkpoint?)")
     target = state_template(algo, config, tc, env, len(cfg["labels"]))
     return algo, config, tc, env, ckpt.restore_train_state(directory, target)[0]
@@ -142,9 +148,8 @@ def load_actor_params(run_dir: str) -> tuple[ModuleType, Any, Any, Any]:
 
     From RUN_DIR/checkpoint when it is there, else from RUN_DIR/policy.msgpack (`export_policy`).
     """
-    directory = os.path.join(run_dir, "checkpoint")
     path = os.path.join(run_dir, POLICY_FILE)
-    if os.path.isdir(os.path.join(directory, "state")) or os.path.isdir(directory + ".old") or not os.path.exists(path):
+    if _has_checkpoint(run_dir) or not os.path.exists(path):
         algo, config, _, env, ts = load_run(run_dir)
         return algo, config, env, ts.agent.actor_params
     from flax import serialization

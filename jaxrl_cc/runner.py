@@ -263,10 +263,12 @@ def run(
     # the GIL) while this thread runs the warm-up. On the CPU the host's cores also run the programs,
     # and overlapping only slows everything (measured on 2 cores). Eval keys get the keys' placement.
     lowered = (chunk_fn.lower(ts, configs), eval_fn.lower(ts, keys, configs))
-    pool = ThreadPoolExecutor(max_workers=1 if jax.default_backend() == "cpu" else 2)
+    on_cpu = backend == "cpu"
+    pool = ThreadPoolExecutor(max_workers=1 if on_cpu else 2)
     compiling = [pool.submit(low.compile) for low in lowered]
-    if jax.default_backend() == "cpu":
-        jax.block_until_ready([f.result() for f in compiling])
+    if on_cpu:  # finish compiling before the warm-up runs
+        for f in compiling:
+            f.result()
     eval_key = jax.random.PRNGKey(10_000 + seed)
     ckpt_dir = os.path.join(run_dir, "checkpoint")
     rows, curve, start, train_s, wall0 = [], [], 0, 0.0, 0.0
