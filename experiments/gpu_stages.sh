@@ -30,6 +30,11 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 # A later stage on the same (still warm) machine reuses the compiled programs of an earlier one;
 # the JSONs record the cache folder, and a compile time read from a cache hit says so there.
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
+# A fresh machine of the same GPU model can start from the cache of an earlier command: carry
+# .jax_cache.tgz (unpacked from the $OUT/jax_cache.tgz an earlier command returned; git-ignored).
+if [ -f .jax_cache.tgz ] && [ ! -d "$JAX_COMPILATION_CACHE_DIR" ]; then
+  mkdir -p "$JAX_COMPILATION_CACHE_DIR" && tar xzf .jax_cache.tgz -C "$JAX_COMPILATION_CACHE_DIR"
+fi
 { nvidia-smi -L; nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
   python3 -m pip show jax jaxlib flax optax mujoco mujoco-mjx brax orbax-checkpoint 2>/dev/null | grep -E '^(Name|Version)'
 } > "$OUT/gpu.txt" 2>&1
@@ -86,4 +91,9 @@ for stage in "$@"; do
        exit 2 ;;
   esac
 done
+# hand the compilation cache back when it is small enough to come back (16 MiB a file)
+if [ -d "$JAX_COMPILATION_CACHE_DIR" ]; then
+  tar czf /tmp/jax_cache.tgz -C "$JAX_COMPILATION_CACHE_DIR" . 2>/dev/null
+  [ "$(stat -c %s /tmp/jax_cache.tgz)" -lt 15000000 ] && cp /tmp/jax_cache.tgz "$OUT/jax_cache.tgz"
+fi
 tail -n 5 "$OUT"/*.log
