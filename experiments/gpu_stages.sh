@@ -9,11 +9,12 @@
 # command gets: run one per call (determinism and precision fit together).
 # Stages:
 #   sac_vs_brax   ours (5 vmapped seeds) and Brax's SAC, 220 s each, one command   (issue: SAC)
-#   sac_8min      ours alone, 470 s: the 8-minute goal and the return at 1M steps   (SAC)
-#   td3_8min      TD3, 5 seeds, 470 s                                               (TD3)
+#   sac_8min      ours alone, 410 s after compiling (8 minutes with it): the 8-minute goal and the
+#                 return at 1M steps                                                (SAC)
+#   td3_8min      TD3, 5 seeds, 410 s                                               (TD3)
 #   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, to 1M steps (TD3)
-#   ppo_vs_brax   ours and Brax's PPO, 220 s each                                   (PPO)
-#   ppo_8min      ours alone, 470 s                                                 (PPO)
+#   ppo_vs_brax   ours and Brax's PPO, 200 s each                                   (PPO)
+#   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
 #   soak          540 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed  (reliability)
 #   determinism   3 short SAC runs: same bits? cost of deterministic ops            (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
@@ -50,10 +51,10 @@ vs_brax() {  # ALGO OURS_S BRAX_S NAME
 for stage in "$@"; do
   case "$stage" in
     sac_vs_brax) vs_brax sac 220 220 sac_vs_brax ;;
-    sac_8min)    vs_brax sac 470 0 sac_8min ;;
-    td3_8min)    vs_brax td3 470 0 td3_8min ;;
-    ppo_vs_brax) vs_brax ppo 220 220 ppo_vs_brax ;;
-    ppo_8min)    vs_brax ppo 470 0 ppo_8min ;;
+    sac_8min)    vs_brax sac 410 0 sac_8min ;;
+    td3_8min)    vs_brax td3 410 0 td3_8min ;;
+    ppo_vs_brax) vs_brax ppo 200 200 ppo_vs_brax ;;
+    ppo_8min)    vs_brax ppo 400 0 ppo_8min ;;
     ablation)
       timeout 590 python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps 1000000 \
         --eval-every 250000 --budget-s 400 --run-root /tmp/td3_ablation --out /tmp/td3_ablation_out > "$OUT/ablation.log" 2>&1
