@@ -1,7 +1,8 @@
 """Named configurations: `(algo_config, train_config)` for each algorithm and preset.
 
 * `default`: what `experiments/run.py --algo ALGO` runs; sized for one GPU (Walker2d-v5).
-* `tiny`:    a smoke run that finishes in about a minute on a 2-core CPU (most of it compiling).
+* `tiny`:    a smoke run: about 2 to 3 minutes on a 2-core CPU, nearly all of it compiling its four programs
+             (reset, warm-up, training chunk, evaluation; measured 2:25 to 2:38 for 2 seeds of SAC).
 * `cheap`:   the PointMass task, for learning tests on CPU.
 """
 
