@@ -41,11 +41,11 @@ fi
 } > "$OUT/gpu.txt" 2>&1
 
 vs_brax() {  # ALGO OURS_S BRAX_S NAME
-  local run=/tmp/$4_run
+  # the run folder is under $OUT: its metrics.csv (rewritten after every evaluation) comes back
+  # even from a command cut off by its time limit
   timeout 590 python3 experiments/bench_vs_brax.py --algo "$1" --num-seeds 5 --budget-s "$2" --brax-budget-s "$3" \
-    --run-dir "$run" --out "$OUT/$4.json" > "$OUT/$4.log" 2>&1
+    --run-dir "$OUT/$4_run" --out "$OUT/$4.json" > "$OUT/$4.log" 2>&1
   echo "$4 rc $?"
-  cp "$run/metrics.csv" "$OUT/$4_metrics.csv" 2>/dev/null
 }
 
 for stage in "$@"; do
@@ -93,7 +93,8 @@ for stage in "$@"; do
   esac
 done
 # hand the compilation cache back when it is small enough to come back (16 MiB a file)
-if [ -d "$JAX_COMPILATION_CACHE_DIR" ]; then
+# (SAVE_JAX_CACHE=1; it is one of the 8 files a command may return)
+if [ "${SAVE_JAX_CACHE:-0}" = 1 ] && [ -d "$JAX_COMPILATION_CACHE_DIR" ]; then
   tar czf /tmp/jax_cache.tgz -C "$JAX_COMPILATION_CACHE_DIR" . 2>/dev/null
   [ "$(stat -c %s /tmp/jax_cache.tgz)" -lt 15000000 ] && cp /tmp/jax_cache.tgz "$OUT/jax_cache.tgz"
 fi

@@ -338,6 +338,7 @@ def run(
                         if isinstance(v, float):
                             writer.add_scalar(f"{label}/{k2}", v, env_steps)
             curve.append((env_steps, np.asarray(metrics["eval_return"])))
+            _write_csv(os.path.join(run_dir, "metrics.csv"), rows)  # a run cut off keeps its curve so far
             progress.update(task, completed=env_steps, sps=f"{sps:,.0f}",
                             ret=f"{float(np.mean(metrics['eval_return'])):.1f}")
             if checkpoint and (i + 1) % checkpoint_every == 0 and i + 1 < tc.num_evals:
