@@ -31,6 +31,7 @@ import jax
 import numpy as np
 import tyro
 
+from bench_seeds import write_json  # noqa: E402  (experiments/ is on sys.path when run as a script)
 from jaxrl_cc import checkpoint, runner
 
 
@@ -197,30 +198,24 @@ def main(args: Args) -> None:
     at_1m = [i for i, s in enumerate(steps) if s >= 1_000_000]
     result["ours_return_at_1M"] = summary["curve_eval_return"][at_1m[0]] if at_1m else None
     result["ours_steps_at_1M"] = int(steps[at_1m[0]]) if at_1m else None
-    _write(args.out, result)
+    write_json(args.out, result)
     if args.brax_budget_s > 0:
         result["brax"] = []
         def save_partial(curve):  # a seed in progress, in case the command is cut off
-            _write(args.out, {**result, "brax_in_progress": curve})
+            write_json(args.out, {**result, "brax_in_progress": curve})
 
         for s in range(args.brax_seeds):
             result["brax"].append(brax_train(args.algo, args.brax_budget_s, args.seed + s, brax_overrides,
                                              on_eval=save_partial))
-            _write(args.out, result)
+            write_json(args.out, result)
         result["comparison"] = compare(summary, mean_curve, result["brax"])
-        _write(args.out, result)
+        write_json(args.out, result)
     print(json.dumps({k: v for k, v in result.items() if k in ("comparison", "ours_return_at_1M")}, indent=1))
 
 
 def _cache_entries(path: str | None) -> int:
     """Entries in the persistent compilation cache before this run (>0: compile times may be cache hits)."""
     return len(os.listdir(path)) if path and os.path.isdir(path) else 0
-
-
-def _write(path, result):
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(result, f, indent=2, default=str)
 
 
 if __name__ == "__main__":

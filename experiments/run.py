@@ -2,7 +2,7 @@
 
     python experiments/run.py --algo sac                       # GPU default: 5M steps per seed
     python experiments/run.py --algo td3 --num-seeds 5
-    python experiments/run.py --algo sac --preset tiny         # ~1 minute on a CPU
+    python experiments/run.py --algo sac --preset tiny         # ~2-3 minutes on a 2-core CPU (compiling)
     python experiments/run.py --algo sac --sweep actor_lr=1e-4,3e-4,1e-3 --num-seeds 3
     python experiments/run.py --algo sac --set gamma=0.98 --set tau=0.01
     python experiments/run.py --algo sac --num-seeds 8 --devices all    # seeds sharded over every GPU

@@ -294,8 +294,7 @@ def run(
     compile_s = time.perf_counter() - t0
     console.print(f"compiled and warmed up in {compile_s:.1f} s")
 
-    def save_checkpoint(chunks_done: int) -> None:
-        _write_csv(os.path.join(run_dir, "metrics.csv"), rows)
+    def save_checkpoint(chunks_done: int) -> None:  # metrics.csv is already current (written after each pass)
         ckpt.save_train_state(ckpt_dir, ts, eval_key,
                               meta={"config": resolved, "chunks_done": chunks_done, "train_s": train_s,
                                     "wall_s": wall0 + time.perf_counter() - t_start})
