@@ -93,7 +93,9 @@ for stage in "$@"; do
   esac
 done
 # hand the compilation cache back when it is small enough to come back (16 MiB a file)
-# (SAVE_JAX_CACHE=1; it is one of the 8 files a command may return)
+# (SAVE_JAX_CACHE=1; it is one of the 8 files a command may return, and a vs-Brax stage already
+# returns 8: gpu.txt, its JSON and log, and its run folder's config, metrics, plot, summary and
+# TensorBoard events; so pair it only with the other stages)
 if [ "${SAVE_JAX_CACHE:-0}" = 1 ] && [ -d "$JAX_COMPILATION_CACHE_DIR" ]; then
   tar czf /tmp/jax_cache.tgz -C "$JAX_COMPILATION_CACHE_DIR" . 2>/dev/null
   [ "$(stat -c %s /tmp/jax_cache.tgz)" -lt 15000000 ] && cp /tmp/jax_cache.tgz "$OUT/jax_cache.tgz"
