@@ -182,7 +182,8 @@ def main(args: Args) -> None:
     result = {"command": "python experiments/bench_vs_brax.py " + " ".join(sys.argv[1:]),
               "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
               "jax_compilation_cache_dir": os.environ.get("JAX_COMPILATION_CACHE_DIR"),
-              "jax_cache_had_entries": _cache_entries(os.environ.get("JAX_COMPILATION_CACHE_DIR")) > 0}
+              "jax_cache_entries_before": _cache_entries(os.environ.get("JAX_COMPILATION_CACHE_DIR"))}
+    result["jax_cache_had_entries"] = result["jax_cache_entries_before"] > 0
     total = args.total_env_steps or (200_000_000 if args.algo in ("ppo", "a2c") else 5_000_000)
     summary = runner.run(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, seed=args.seed,
                          total_env_steps=total, num_envs=args.num_envs,
@@ -214,8 +215,11 @@ def main(args: Args) -> None:
 
 
 def _cache_entries(path: str | None) -> int:
-    """Entries in the persistent compilation cache before this run (>0: compile times may be cache hits)."""
-    return len(os.listdir(path)) if path and os.path.isdir(path) else 0
+    """Compiled programs in the persistent compilation cache before this run (>0: compile times may be
+    cache hits). Counts JAX's `*-cache` entry files only, not its `*-atime` stamps or lock file."""
+    if not path or not os.path.isdir(path):
+        return 0
+    return sum(name.endswith("-cache") for name in os.listdir(path))
 
 
 if __name__ == "__main__":
