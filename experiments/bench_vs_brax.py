@@ -183,7 +183,6 @@ def main(args: Args) -> None:
               "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
               "jax_compilation_cache_dir": os.environ.get("JAX_COMPILATION_CACHE_DIR"),
               "jax_cache_entries_before": _cache_entries(os.environ.get("JAX_COMPILATION_CACHE_DIR"))}
-    result["jax_cache_had_entries"] = result["jax_cache_entries_before"] > 0
     total = args.total_env_steps or (200_000_000 if args.algo in ("ppo", "a2c") else 5_000_000)
     summary = runner.run(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, seed=args.seed,
                          total_env_steps=total, num_envs=args.num_envs,

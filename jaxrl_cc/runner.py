@@ -352,7 +352,6 @@ def run(
                 break
     if writer is not None:
         writer.close()
-    _write_csv(os.path.join(run_dir, "metrics.csv"), rows)
     _plot(os.path.join(run_dir, "learning_curve.png"), curve, labels, algo, env_name)
     final = curve[-1][1]
     iters = len(curve) * tc.iters_per_eval
