@@ -40,10 +40,10 @@ fi
   python3 -m pip show jax jaxlib flax optax mujoco mujoco-mjx brax orbax-checkpoint 2>/dev/null | grep -E '^(Name|Version)'
 } > "$OUT/gpu.txt" 2>&1
 
-vs_brax() {  # ALGO OURS_S BRAX_S NAME   (OURS_S=... in the environment overrides ours' budget)
+vs_brax() {  # ALGO OURS_S BRAX_S NAME   (OURS_S=... and BRAX_S=... in the environment override the budgets)
   # the run folder is under $OUT: its metrics.csv (rewritten after every evaluation) comes back
   # even from a command cut off by its time limit
-  timeout 590 python3 experiments/bench_vs_brax.py --algo "$1" --num-seeds 5 --budget-s "${OURS_S:-$2}" --brax-budget-s "$3" \
+  timeout 590 python3 experiments/bench_vs_brax.py --algo "$1" --num-seeds 5 --budget-s "${OURS_S:-$2}" --brax-budget-s "${BRAX_S:-$3}" \
     --run-dir "$OUT/$4_run" --out "$OUT/$4.json" > "$OUT/$4.log" 2>&1
   echo "$4 rc $?"
 }
