@@ -142,9 +142,25 @@ def brax_train(algo: str, budget_s: float, seed: int, overrides: dict | None = N
 
 
 def time_to(curve_wall, curve_ret, target):
+    """Wall-clock of the first evaluation whose return is >= `target` (None if none is)."""
     for w, r in zip(curve_wall, curve_ret):
         if r >= target:
             return w
+    return None
+
+
+def time_bracket(curve_wall, curve_ret, target, start_s):
+    """(earliest, latest) wall-clock at which the return can have first reached `target`.
+
+    Evaluations are the only observations: the crossing lies after the last evaluation below
+    `target` before the first one at or above it (or after `start_s`, when training began, if
+    the first evaluation already is), and no later than that first one. None if never reached.
+    """
+    prev = start_s
+    for w, r in zip(curve_wall, curve_ret):
+        if r >= target:
+            return (float(prev), float(w))
+        prev = w
     return None
 
 
@@ -161,10 +177,17 @@ def compare(summary: dict, mean_curve: np.ndarray, brax: list[dict]) -> dict:
     common = 0.9 * min(float(np.max(mean_curve)), float(np.max(b_ret)))
     t_ours, t_brax = time_to(ours_wall, mean_curve, common), time_to(b_wall, b_ret, common)
     horizon = min(float(ours_wall[-1]), float(b_wall[-1]))
+    # what the evaluation points allow: each side's crossing lies in a bracket, so the ratio does too
+    # (ours starts training after compiling; Brax's curve starts with an evaluation at step 0)
+    b_ours = time_bracket(ours_wall, mean_curve, common, summary["compile_and_warmup_s"])
+    b_brax = time_bracket(b_wall, b_ret, common, b_wall[0])
+    bounds = (b_brax[0] / b_ours[1], b_brax[1] / b_ours[0]) if (b_ours and b_brax) else None
     return {
         "timing": "wall-clock from the start of training including compilation, both sides",
         "common_return": common, "ours_wall_s_to_common": t_ours, "brax_wall_s_to_common": t_brax,
         "brax_over_ours_time_ratio": (t_brax / t_ours) if (t_ours and t_brax) else None,
+        "ours_crossing_bracket_s": b_ours, "brax_crossing_bracket_s": b_brax,
+        "time_ratio_bounds_from_eval_points": bounds,
         "equal_wall_s": horizon,
         "ours_mean_return_at_equal_wall": float(np.interp(horizon, ours_wall, mean_curve)),
         "brax_mean_return_at_equal_wall": float(np.interp(horizon, b_wall, b_ret)),
@@ -210,7 +233,40 @@ def main(args: Args) -> None:
             write_json(args.out, result)
         result["comparison"] = compare(summary, mean_curve, result["brax"])
         write_json(args.out, result)
+        plot_vs_brax(result, os.path.splitext(args.out)[0] + ".png")
     print(json.dumps({k: v for k, v in result.items() if k in ("comparison", "ours_return_at_1M")}, indent=1))
+
+
+def plot_vs_brax(result: dict, path: str) -> None:
+    """Both learning curves against wall-clock from the start (compilation included): ours as the
+    mean over its seeds with each seed faint, Brax's per seed; the common return dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ours = result["ours"]
+    wall = np.asarray(ours["curve_wall_s_total"])
+    rets = np.asarray(ours["curve_eval_return"])  # [evals, seeds]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.plot(wall, rets, color="C0", alpha=0.25, lw=1)
+    ax.plot(wall, rets.mean(axis=1), "o-", color="C0", lw=2,
+            label=f"jaxrl_cc {ours['algo']} (mean of {rets.shape[1]} vmapped seeds)")
+    for i, b in enumerate(result.get("brax", [])):
+        ax.plot(b["wall_s_total"], b["eval_return"], "s-", color="C3", lw=2,
+                label=f"Brax {ours['algo']} (one seed per run)" if i == 0 else None)
+    cmp = result.get("comparison")
+    if cmp:
+        ax.axhline(cmp["common_return"], ls="--", color="gray", lw=1,
+                   label=f"common return {cmp['common_return']:.0f}")
+    ax.axvline(ours["compile_and_warmup_s"], ls=":", color="C0", lw=1, label="ours: compiled, training starts")
+    ax.set_xlabel("wall-clock from the start, compilation included [s]")
+    ax.set_ylabel("deterministic eval return")
+    ax.set_title(f"Walker2d-v5 on MJX, {result['device'].split(':')[-1]}")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def _cache_entries(path: str | None) -> int:

@@ -1,0 +1,49 @@
+"""The vs-Brax comparison arithmetic (time to a common return, its bracket) and plot, on made-up curves."""
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+import bench_vs_brax  # noqa: E402
+
+
+def _result():
+    ours = {"algo": "ppo", "compile_and_warmup_s": 60.0, "curve_wall_s_total": [100.0, 150.0, 200.0],
+            "curve_eval_return": [[100.0, 300.0], [500.0, 700.0], [1000.0, 1400.0]]}  # means 200, 600, 1200
+    brax = [{"env_steps": [0, 10, 20], "eval_return": [10.0, 400.0, 800.0], "wall_s_total": [50.0, 120.0, 190.0]}]
+    return ours, brax
+
+
+def test_compare_hand_computed():
+    ours, brax = _result()
+    mean = np.mean(np.asarray(ours["curve_eval_return"]), axis=1)
+    c = bench_vs_brax.compare(ours, mean, brax)
+    # common = 0.9 * min(1200, 800) = 720: ours first >= 720 at 200 s (600 at 150 s), Brax at 190 s (400 at 120 s)
+    assert c["common_return"] == pytest.approx(720.0)
+    assert c["ours_wall_s_to_common"] == 200.0 and c["brax_wall_s_to_common"] == 190.0
+    assert c["brax_over_ours_time_ratio"] == pytest.approx(0.95)
+    assert c["ours_crossing_bracket_s"] == (150.0, 200.0) and c["brax_crossing_bracket_s"] == (120.0, 190.0)
+    assert c["time_ratio_bounds_from_eval_points"] == pytest.approx((120 / 200, 190 / 150))
+    # equal wall-clock = the shorter run, 190 s: ours interpolated between 150 s (600) and 200 s (1200)
+    assert c["equal_wall_s"] == 190.0
+    assert c["ours_mean_return_at_equal_wall"] == pytest.approx(600 + 0.8 * 600)
+    assert c["brax_mean_return_at_equal_wall"] == pytest.approx(800.0)
+
+
+def test_bracket_starts_when_training_starts():
+    # reached at the first evaluation: the crossing lies between the start and that evaluation
+    assert bench_vs_brax.time_bracket([100.0, 150.0], [900.0, 950.0], 500.0, 60.0) == (60.0, 100.0)
+    assert bench_vs_brax.time_bracket([100.0, 150.0], [1.0, 2.0], 500.0, 60.0) is None
+
+
+def test_plot_writes_png(tmp_path):
+    ours, brax = _result()
+    mean = np.mean(np.asarray(ours["curve_eval_return"]), axis=1)
+    result = {"device": "cpu:cpu", "ours": ours, "brax": brax,
+              "comparison": bench_vs_brax.compare(ours, mean, brax)}
+    path = tmp_path / "vs.png"
+    bench_vs_brax.plot_vs_brax(result, str(path))
+    assert path.stat().st_size > 5000
