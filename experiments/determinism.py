@@ -122,14 +122,15 @@ def main(args: Args, argv: list[str]) -> dict:
             result["runs"][name] = {"status": "error", "stderr_tail": proc.stderr[-3000:]}
         else:
             result["runs"][name] = {"status": "ok", **run_summary(run_dir)}
+        # compare as soon as a pair has finished, so a command cut off during C keeps A against B
+        done = {k for k, r in result["runs"].items() if r["status"] == "ok"}
+        if name == "B" and {"A", "B"} <= done:
+            result["A_vs_B_same_flags"] = compare_states(os.path.join(work, "A"), os.path.join(work, "B"))
+        if name == "C" and {"A", "C"} <= done:
+            result["A_vs_C_deterministic_ops"] = compare_states(os.path.join(work, "A"), os.path.join(work, "C"))
+            result["deterministic_over_default_steps_per_s"] = (
+                result["runs"]["C"]["env_steps_per_s_total"] / result["runs"]["A"]["env_steps_per_s_total"])
         write_json(args.out, result)
-    ok = all(r["status"] == "ok" for r in result["runs"].values())
-    if ok:
-        result["A_vs_B_same_flags"] = compare_states(os.path.join(work, "A"), os.path.join(work, "B"))
-        result["A_vs_C_deterministic_ops"] = compare_states(os.path.join(work, "A"), os.path.join(work, "C"))
-        result["deterministic_over_default_steps_per_s"] = (
-            result["runs"]["C"]["env_steps_per_s_total"] / result["runs"]["A"]["env_steps_per_s_total"])
-    write_json(args.out, result)
     print(json.dumps({k: v for k, v in result.items() if k.startswith(("A_vs", "deterministic_over"))
                       }, indent=1, default=str)[:4000])
     return result
