@@ -132,6 +132,12 @@ class Args:
     """per-algorithm env-step caps, ALGO=N ..., e.g. --total-env-steps ppo=20000000 td3=500000"""
     eval_every: list[str] = field(default_factory=list)
     """per-algorithm evaluation periods in env steps, ALGO=N ..., e.g. --eval-every ppo=1000000"""
+    stop_at_return: list[str] = field(default_factory=list)
+    """per-algorithm target returns, ALGO=R ...: training stops after the first evaluation whose mean over
+    seeds reaches R (e.g. --stop-at-return sac=4500 td3=4500 ppo=4000, the goals of their issues)"""
+    train_only: bool = False
+    """train (and --slim) the runs, then stop: no evaluation, no report (a later command without it
+    reuses the finished runs and evaluates them)"""
     runs: list[str] = field(default_factory=list)
     """finished run folders to compare instead of training (the algorithm is read from config.json)"""
     run_root: str = "runs/compare"
@@ -331,7 +337,7 @@ def resumable(run_dir: str) -> bool:
 
 def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budget_s: float | None,
           total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool,
-          sweep: str | None = None) -> str:
+          sweep: str | None = None, stop_at_return: float | None = None) -> str:
     """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
 
     `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
@@ -350,7 +356,7 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
                              "another --run-root")
     if finished(run_dir):
         return "reused"
-    common = dict(total_env_steps=total_env_steps, checkpoint_every=checkpoint_every)
+    common = dict(total_env_steps=total_env_steps, checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
     if resumable(run_dir):
         spent = checkpoint.load_meta(os.path.join(run_dir, "checkpoint")).get("wall_s", 0.0)
         left = None if budget_s is None else max(1.0, budget_s - spent)
@@ -494,16 +500,18 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
     return {**out, "gym_s": gym_s, "cached": False}
 
 
-def _parse_per_algo(items: list[str], what: str) -> dict[str, int]:
+def _parse_per_algo(items: list[str], what: str, cast=lambda v: int(float(v))) -> dict[str, Any]:
     out = {}
     for item in items:
         if "=" not in item:
             raise ValueError(f"--{what} expects ALGO=N, got {item!r}")
         algo, value = item.split("=", 1)
         try:
-            out[algo] = int(float(value))
+            out[algo] = cast(value)
         except ValueError:
             raise ValueError(f"--{what} {item!r}: N must be a number") from None
+        if not math.isfinite(out[algo]):
+            raise ValueError(f"--{what} {item!r}: N must be finite")
     return out
 
 
@@ -987,6 +995,14 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         sweep_seeds = min(sweep_seeds, 2)
     steps_cap = _parse_per_algo(args.total_env_steps, "total-env-steps")
     eval_cap = _parse_per_algo(args.eval_every, "eval-every")
+    stop_at = _parse_per_algo(args.stop_at_return, "stop-at-return", float)
+    for what, per_algo in (("total-env-steps", steps_cap), ("eval-every", eval_cap), ("stop-at-return", stop_at)):
+        unknown = sorted(set(per_algo) - set(args.algos))
+        if unknown and not args.runs:
+            raise ValueError(f"--{what}: {', '.join(unknown)} not among --algos ({', '.join(args.algos)})")
+    if args.train_only and (args.runs or args.sweep):
+        raise ValueError("--train-only trains RUN_ROOT/ALGO: it cannot be combined with --runs (already trained) "
+                         "or --sweep")
     out = args.out or os.path.join(args.run_root, "report")
     dev = jax.devices()[0]
     meta = {"command": "python experiments/compare.py " + " ".join(sys.argv[1:] if argv is None else argv),
@@ -1008,12 +1024,14 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         else:
             algo = args.algos[i]
             how = train(algo, run_dir, preset, num_seeds, args.seed, args.budget_s, steps_cap.get(algo),
-                        eval_cap.get(algo), args.checkpoint_every, args.retrain)
+                        eval_cap.get(algo), args.checkpoint_every, args.retrain, stop_at_return=stop_at.get(algo))
             print(f"[{algo}] {how}: {run_dir}", flush=True)
             if args.slim:
                 freed = slim(run_dir)
                 print(f"[{algo}] " + (f"slimmed: {freed / 2**20:.1f} MiB of checkpoint deleted" if freed
                                       else "already slim"), flush=True)
+            if args.train_only:
+                continue
         evaluation = evaluate_run(run_dir, tuple(args.perturbations), eval_episodes, eval_steps, args.seed,
                                   args.reevaluate)
         data = collect(run_dir, evaluation)
@@ -1040,6 +1058,8 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         paths = write_report(out, study, args.early_fraction, args.late_fraction, tuple(args.step_budgets))
         print(f"[{name}] report updated in {out} (evaluation {data['eval_s']:.1f} s"
               f"{', cached' if evaluation['cached'] else ''})", flush=True)
+    if args.train_only:
+        return {}
     if args.sweep:
         paths = run_sweeps(args, study, sweeps, skipped, preset, sweep_seeds, steps_cap, eval_cap, out)
     return paths

@@ -19,6 +19,14 @@
 #   determinism   3 short SAC runs: same bits? cost of deterministic ops            (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
 #   precision     the env at 4096 with default and with highest matmul precision: error and speed (env)
+#   train_sac, train_td3, train_ppo
+#                 one algorithm's 5 seeds trained as the study trains them (runs/compare/ALGO), stopping at
+#                 the first evaluation whose mean reaches its issue's goal (SAC, TD3 4500; PPO 4000; GOAL=R
+#                 overrides) or after 410 s (OURS_S): the 8-minute result and the study's run at once.
+#                 Returns the run's summary, metrics, config and curve, and $OUT/study.tgz: carry it
+#                 as .study.tgz into the next train_* or study_eval call, which unpacks it
+#   study_eval    the study (perturbation grid, Gymnasium check, filmstrips, report) of the finished
+#                 runs in .study.tgz, nothing trained; carry .gl and .study.tgz; STUDY_ALGOS="td3 sac ppo"
 #   study_td3, study_sac, study_ppo
 #                 the comparative study, one algorithm per command (300 s of training each, then
 #                 its perturbation grid, Gymnasium check and report), each adding to the last:
@@ -90,8 +98,28 @@ for stage in "$@"; do
         > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
       tar czf "$OUT/study.tgz" runs/compare ;;
+    train_sac|train_td3|train_ppo)  # the 8-minute goal and the study's training in one run, carried on
+      algo=${stage#train_}
+      case "$algo" in ppo) goal=4000 ;; *) goal=4500 ;; esac
+      [ -f .study.tgz ] && [ ! -d runs/compare ] && tar xzf .study.tgz
+      timeout 560 python3 experiments/compare.py --algos "$algo" --train-only --slim --budget-s "${OURS_S:-410}" \
+        --stop-at-return "$algo=${GOAL:-$goal}" --checkpoint-every 1000 --run-root runs/compare > "$OUT/$stage.log" 2>&1
+      echo "$stage rc $?"
+      for f in summary.json metrics.csv config.json learning_curve.png; do
+        cp "runs/compare/$algo/$f" "$OUT/${stage}_$f" 2>/dev/null
+      done
+      tar czf "$OUT/study.tgz" --exclude='*/tb' runs/compare ;;
+    study_eval)  # the study from the runs the train_* stages left: evaluation, Gymnasium check, report
+      [ -f .study.tgz ] && [ ! -d runs/compare ] && tar xzf .study.tgz
+      if ls .gl/*.deb >/dev/null 2>&1; then for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig; fi
+      export __EGL_VENDOR_LIBRARY_FILENAMES=${__EGL_VENDOR_LIBRARY_FILENAMES:-/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json}
+      [ -f "$__EGL_VENDOR_LIBRARY_FILENAMES" ] || unset __EGL_VENDOR_LIBRARY_FILENAMES
+      MUJOCO_GL=egl timeout 560 python3 experiments/compare.py --algos ${STUDY_ALGOS:-td3 sac ppo} --slim \
+        --run-root runs/compare > "$OUT/$stage.log" 2>&1
+      echo "$stage rc $?"
+      tar czf "$OUT/study.tgz" --exclude='*/tb' runs/compare ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak" \
-         "determinism multi_gpu precision study_td3 study_sac study_ppo"
+         "determinism multi_gpu precision study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac
 done

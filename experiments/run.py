@@ -64,6 +64,10 @@ class Args:
     """'all' or N: shard the programs (seeds x sweep values, a multiple of the device count) over the first N devices"""
     shard_envs: bool = False
     """(ppo/a2c) shard each program's environments over --devices instead, gradients averaged across devices"""
+    time_budget_s: float | None = None
+    """wall-clock budget after compiling: stop before an evaluation period that would end past it"""
+    stop_at_return: float | None = None
+    """stop after the first evaluation whose mean return over all programs is at least this"""
     video: bool = False
     """at the end, render the first program's deterministic policy (RUN_DIR/videos: GIF/MP4 + filmstrip)"""
 

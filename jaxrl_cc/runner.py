@@ -106,6 +106,7 @@ def run(
     checkpoint: bool = True,
     quiet: bool = False,
     time_budget_s: float | None = None,
+    stop_at_return: float | None = None,
     algo_config: Any = None,
     rollout_length: int | None = None,
     resume: str | None = None,
@@ -131,6 +132,11 @@ def run(
     the run stops before an evaluation period (chunk + evaluation) that would end past the budget,
     judged by how long the last one took, so it ends within the budget unless a period slows down.
     At least one period runs.
+
+    `stop_at_return` ends the run after the first evaluation whose return, averaged over all
+    programs (seeds x sweep values), is at least this value: "reached R within T seconds" then
+    costs no more device time than it takes. `summary["stopped_by"]` says what ended the run:
+    "return", "time_budget" or "total_env_steps".
     """
     from rich.console import Console
 
@@ -156,6 +162,9 @@ def run(
         run_dir = resume
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be a positive int, got {checkpoint_every!r}")
+    if stop_at_return is not None and (isinstance(stop_at_return, bool) or not isinstance(stop_at_return, (int, float))
+                                       or not np.isfinite(stop_at_return)):
+        raise ValueError(f"stop_at_return must be a finite number (a mean eval return) or None, got {stop_at_return!r}")
     module = presets.algo_module(algo)
     if not isinstance(num_seeds, int) or num_seeds < 1:
         raise ValueError(f"num_seeds must be a positive int, got {num_seeds!r}")
@@ -308,6 +317,7 @@ def run(
                TextColumn("{task.fields[sps]} steps/s"), TextColumn("eval {task.fields[ret]}"),
                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
     last_saved = start
+    stopped_by = "total_env_steps"
     with Progress(*columns, console=console, disable=quiet) as progress:
         done0 = int(curve[-1][0]) if curve else tc.warmup_iters * steps_per_iter
         task = progress.add_task(algo, total=total, completed=done0, sps="-", ret="-")
@@ -346,7 +356,14 @@ def run(
             loop_compiles.append(_COMPILES[0] - compiles0)
             now = time.perf_counter()
             pass_s = now - t1  # this evaluation period: chunk, evaluation, logging, checkpoint
+            mean_return = float(np.mean(metrics["eval_return"]))
+            if stop_at_return is not None and mean_return >= stop_at_return:
+                stopped_by = "return"
+                console.print(f"mean eval return {mean_return:.1f} >= {stop_at_return:g} (stop_at_return): stopping "
+                              f"after {env_steps} env steps ({now - t_start - wall0:.0f} s after compiling)")
+                break
             if budget_exhausted(now - t_start - wall0, pass_s, time_budget_s):
+                stopped_by = "time_budget"
                 console.print(f"time budget of {time_budget_s:.0f} s: stopping after {env_steps} env steps "
                               f"({now - t_start - wall0:.0f} s; one more evaluation period takes {pass_s:.0f} s)")
                 break
@@ -369,6 +386,7 @@ def run(
         "state_devices": sharding.devices_of(ts),
         "traces": dict(traces),
         "compiles_per_loop_pass": loop_compiles,
+        "stopped_by": stopped_by, "stop_at_return": stop_at_return, "time_budget_s": time_budget_s,
     }
     if any(loop_compiles[1:]):
         console.print(f"[yellow]warning: XLA compiled during later training chunks {loop_compiles}: "

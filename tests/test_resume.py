@@ -37,6 +37,23 @@ def test_resume_equals_uninterrupted_run(tmp_path, algo):
     rows_part = runner._read_csv(os.path.join(part, "metrics.csv"))
     assert [r["eval_return"] for r in rows_full] == [r["eval_return"] for r in rows_part]
     assert len(rows_full) == 2 * 2
+    assert summary["stopped_by"] == "total_env_steps"
+
+
+def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp_path):
+    """The same cheap SAC programs as the resume test (compiled once): a target every policy already
+    beats stops after one evaluation; one no policy can reach leaves the run to its step count."""
+    t1, t2 = TOTALS["sac"]
+    low = runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=str(tmp_path / "low"),
+                     quiet=True, stop_at_return=-1e9, checkpoint=False)
+    assert low["stopped_by"] == "return" and len(low["curve_env_steps"]) == 1 and low["stop_at_return"] == -1e9
+    high = runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=str(tmp_path / "high"),
+                      quiet=True, stop_at_return=1e9, checkpoint=False)
+    assert high["stopped_by"] == "total_env_steps" and len(high["curve_env_steps"]) == 2
+    assert high["curve_eval_return"][0] == low["curve_eval_return"][0]  # the stop changes nothing before it
+    for bad in (float("nan"), float("inf"), True, "4500"):
+        with pytest.raises(ValueError, match="stop_at_return must be a finite number"):
+            runner.run(algo="sac", preset="cheap", run_dir=str(tmp_path / "bad"), quiet=True, stop_at_return=bad)
 
 
 def test_nan_stops_the_run_naming_step_and_component_and_keeps_last_checkpoint(tmp_path, monkeypatch):

@@ -365,3 +365,29 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
     assert list(js["results"]["algos"]) == ["ppo"] and np.asarray(js["raw"]["ppo"]["returns"]).shape == (2, 9, 4)
     with pytest.raises(FileNotFoundError, match="is not a finished run"):
         compare.main(compare.Args(runs=[str(tmp_path)]), argv=[])
+
+
+def test_study_train_only_then_evaluate_with_per_algorithm_targets(tmp_path, monkeypatch):
+    """--train-only trains (with each algorithm's --stop-at-return passed to the runner) and writes no
+    report; the same study without it then reuses the finished runs and only evaluates them."""
+    calls = []
+
+    def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, stop_at_return=None, **kw):
+        calls.append((algo, stop_at_return))
+        return _fake_run(run_dir, algo, num_seeds, preset)
+
+    monkeypatch.setattr(runner, "run", fake_run)
+    root = tmp_path / "runs"
+    args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
+                        stop_at_return=["td3=-5.5"], train_only=True)
+    assert compare.main(args, argv=[]) == {}
+    assert calls == [("td3", -5.5), ("ppo", None)]
+    assert compare.finished(str(root / "td3")) and not os.path.exists(root / "report")
+    paths = compare.main(compare.Args(**{**args.__dict__, "train_only": False}), argv=[])
+    assert len(calls) == 2 and os.path.exists(paths["json"])  # nothing trained again
+    for bad, match in ((dict(stop_at_return=["sac=4500"]), "--stop-at-return: sac not among --algos"),
+                       (dict(stop_at_return=["td3=nan"]), "must be finite"),
+                       (dict(stop_at_return=["td3=high"]), "N must be a number"),
+                       (dict(runs=[str(root / "td3")]), "--train-only trains RUN_ROOT/ALGO")):
+        with pytest.raises(ValueError, match=match):
+            compare.main(compare.Args(**{**args.__dict__, **bad}), argv=[])
