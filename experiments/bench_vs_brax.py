@@ -141,14 +141,6 @@ def brax_train(algo: str, budget_s: float, seed: int, overrides: dict | None = N
     return curve
 
 
-def time_to(curve_wall, curve_ret, target):
-    """Wall-clock of the first evaluation whose return is >= `target` (None if none is)."""
-    for w, r in zip(curve_wall, curve_ret):
-        if r >= target:
-            return w
-    return None
-
-
 def time_bracket(curve_wall, curve_ret, target, start_s):
     """(earliest, latest) wall-clock at which the return can have first reached `target`.
 
@@ -175,12 +167,13 @@ def compare(summary: dict, mean_curve: np.ndarray, brax: list[dict]) -> dict:
     b_wall = np.mean([b["wall_s_total"][:n] for b in brax], axis=0)
     ours_wall = np.asarray(summary["curve_wall_s_total"])
     common = 0.9 * min(float(np.max(mean_curve)), float(np.max(b_ret)))
-    t_ours, t_brax = time_to(ours_wall, mean_curve, common), time_to(b_wall, b_ret, common)
     horizon = min(float(ours_wall[-1]), float(b_wall[-1]))
     # what the evaluation points allow: each side's crossing lies in a bracket, so the ratio does too
-    # (ours starts training after compiling; Brax's curve starts with an evaluation at step 0)
+    # (ours starts training after compiling; Brax's curve starts with an evaluation at step 0); the
+    # time to the common return is the bracket's end, the first evaluation at or above it
     b_ours = time_bracket(ours_wall, mean_curve, common, summary["compile_and_warmup_s"])
     b_brax = time_bracket(b_wall, b_ret, common, b_wall[0])
+    t_ours, t_brax = (b_ours[1] if b_ours else None), (b_brax[1] if b_brax else None)
     bounds = (b_brax[0] / b_ours[1], b_brax[1] / b_ours[0]) if (b_ours and b_brax) else None
     return {
         "timing": "wall-clock from the start of training including compilation, both sides",

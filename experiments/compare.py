@@ -1058,9 +1058,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         paths = write_report(out, study, args.early_fraction, args.late_fraction, tuple(args.step_budgets))
         print(f"[{name}] report updated in {out} (evaluation {data['eval_s']:.1f} s"
               f"{', cached' if evaluation['cached'] else ''})", flush=True)
-    if args.train_only:
-        return {}
-    if args.sweep:
+    if args.sweep:  # (refused with --train-only, which has written no report: paths is {})
         paths = run_sweeps(args, study, sweeps, skipped, preset, sweep_seeds, steps_cap, eval_cap, out)
     return paths
 

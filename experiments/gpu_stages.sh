@@ -59,6 +59,18 @@ vs_brax() {  # ALGO OURS_S BRAX_S NAME   (OURS_S=... and BRAX_S=... in the envir
   echo "$4 rc $?"
 }
 
+gl_setup() {  # filmstrips render through EGL: unpack the GL loaders carried in .gl (see the device README)
+  if ls .gl/*.deb >/dev/null 2>&1; then for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig; fi
+  export __EGL_VENDOR_LIBRARY_FILENAMES=${__EGL_VENDOR_LIBRARY_FILENAMES:-/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json}
+  [ -f "$__EGL_VENDOR_LIBRARY_FILENAMES" ] || unset __EGL_VENDOR_LIBRARY_FILENAMES
+}
+study_unpack() {  # the runs of earlier train_* commands, carried as .study.tgz
+  if [ -f .study.tgz ] && [ ! -d runs/compare ]; then tar xzf .study.tgz; fi
+}
+study_pack() {  # hand them back (TensorBoard events left out) for the next command to carry
+  tar czf "$OUT/study.tgz" --exclude='*/tb' runs/compare
+}
+
 for stage in "$@"; do
   case "$stage" in
     sac_vs_brax) vs_brax sac 220 220 sac_vs_brax ;;
@@ -90,10 +102,7 @@ for stage in "$@"; do
       done ;;
     study_td3|study_sac|study_ppo)  # the study, one algorithm per command, carried between machines
       case "$stage" in study_td3) algos="td3" ;; study_sac) algos="td3 sac" ;; *) algos="td3 sac ppo" ;; esac
-      # filmstrips render through EGL: unpack the GL loaders carried in .gl (see the device README)
-      if ls .gl/*.deb >/dev/null 2>&1; then for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig; fi
-      export __EGL_VENDOR_LIBRARY_FILENAMES=${__EGL_VENDOR_LIBRARY_FILENAMES:-/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json}
-      [ -f "$__EGL_VENDOR_LIBRARY_FILENAMES" ] || unset __EGL_VENDOR_LIBRARY_FILENAMES
+      gl_setup
       MUJOCO_GL=egl timeout 570 python3 experiments/compare.py --algos $algos --slim --budget-s 300 --run-root runs/compare \
         > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
@@ -101,23 +110,21 @@ for stage in "$@"; do
     train_sac|train_td3|train_ppo)  # the 8-minute goal and the study's training in one run, carried on
       algo=${stage#train_}
       case "$algo" in ppo) goal=4000 ;; *) goal=4500 ;; esac
-      [ -f .study.tgz ] && [ ! -d runs/compare ] && tar xzf .study.tgz
+      study_unpack
       timeout 560 python3 experiments/compare.py --algos "$algo" --train-only --slim --budget-s "${OURS_S:-410}" \
         --stop-at-return "$algo=${GOAL:-$goal}" --checkpoint-every 1000 --run-root runs/compare > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
       for f in summary.json metrics.csv config.json learning_curve.png; do
         cp "runs/compare/$algo/$f" "$OUT/${stage}_$f" 2>/dev/null
       done
-      tar czf "$OUT/study.tgz" --exclude='*/tb' runs/compare ;;
+      study_pack ;;
     study_eval)  # the study from the runs the train_* stages left: evaluation, Gymnasium check, report
-      [ -f .study.tgz ] && [ ! -d runs/compare ] && tar xzf .study.tgz
-      if ls .gl/*.deb >/dev/null 2>&1; then for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig; fi
-      export __EGL_VENDOR_LIBRARY_FILENAMES=${__EGL_VENDOR_LIBRARY_FILENAMES:-/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json}
-      [ -f "$__EGL_VENDOR_LIBRARY_FILENAMES" ] || unset __EGL_VENDOR_LIBRARY_FILENAMES
+      study_unpack
+      gl_setup
       MUJOCO_GL=egl timeout 560 python3 experiments/compare.py --algos ${STUDY_ALGOS:-td3 sac ppo} --slim \
         --run-root runs/compare > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
-      tar czf "$OUT/study.tgz" --exclude='*/tb' runs/compare ;;
+      study_pack ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak" \
          "determinism multi_gpu precision study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;

@@ -348,15 +348,14 @@ def run(
                             writer.add_scalar(f"{label}/{k2}", v, env_steps)
             curve.append((env_steps, np.asarray(metrics["eval_return"])))
             _write_csv(os.path.join(run_dir, "metrics.csv"), rows)  # a run cut off keeps its curve so far
-            progress.update(task, completed=env_steps, sps=f"{sps:,.0f}",
-                            ret=f"{float(np.mean(metrics['eval_return'])):.1f}")
+            mean_return = float(np.mean(metrics["eval_return"]))  # over all programs
+            progress.update(task, completed=env_steps, sps=f"{sps:,.0f}", ret=f"{mean_return:.1f}")
             if checkpoint and (i + 1) % checkpoint_every == 0 and i + 1 < tc.num_evals:
                 save_checkpoint(i + 1)
                 last_saved = i + 1
             loop_compiles.append(_COMPILES[0] - compiles0)
             now = time.perf_counter()
             pass_s = now - t1  # this evaluation period: chunk, evaluation, logging, checkpoint
-            mean_return = float(np.mean(metrics["eval_return"]))
             if stop_at_return is not None and mean_return >= stop_at_return:
                 stopped_by = "return"
                 console.print(f"mean eval return {mean_return:.1f} >= {stop_at_return:g} (stop_at_return): stopping "
