@@ -3,7 +3,7 @@
 #
 #   bash experiments/gpu_stages.sh STAGE [STAGE ...]      # on the device machine, from the repo root
 #
-# Installs the wheels carried in .whl (see ../shared/GPU.md), records the GPU and package
+# Installs the wheels carried in .whl (built by experiments/gpu_wheels.sh; see ../shared/GPU.md), records the GPU and package
 # versions, then runs each stage under its own timeout, writing results, logs and metrics under
 # $OUT (at most 8 files come back from a device command). Most stages take close to the 600 s a
 # command gets: run one per call (determinism and precision fit together). train_* and study_eval
@@ -47,6 +47,7 @@ tlimit() {  # min(N, seconds left before the deadline less 15)
 wheels=$(ls .whl/*.whl | sort -V | awk -F/ '{split($NF, p, "-"); w[tolower(p[1])] = $0} END {for (k in w) print w[k]}')
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $wheels || exit 1
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+python3 -c "import gymnasium" 2>/dev/null || { echo "gymnasium is not in .whl: build it with experiments/gpu_wheels.sh"; exit 1; }
 # A later stage on the same (still warm) machine reuses the compiled programs of an earlier one;
 # the JSONs record the cache folder, and a compile time read from a cache hit says so there.
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}
