@@ -24,7 +24,7 @@
 #                 one algorithm's 5 seeds trained as the study trains them (runs/compare/ALGO), stopping at
 #                 the first evaluation whose mean reaches its issue's goal (SAC, TD3 4500; PPO 4000; GOAL=R
 #                 overrides) or after 410 s (OURS_S): the 8-minute result and the study's run at once.
-#                 Returns the run's summary, metrics, config and curve, and $OUT/study.tgz: carry it
+#                 Returns the run's summary and log, and $OUT/study.tgz (all runs so far): carry it
 #                 as .study.tgz into the next train_* or study_eval call, which unpacks it
 #   study_eval    the study (perturbation grid, Gymnasium check, filmstrips, report) of the finished
 #                 runs in .study.tgz, nothing trained; carry .gl and .study.tgz; STUDY_ALGOS="td3 sac ppo"
@@ -127,9 +127,8 @@ for stage in "$@"; do
       timeout "$lim" python3 experiments/compare.py --algos "$algo" --train-only --slim --budget-s "$budget" \
         --stop-at-return "$algo=${GOAL:-$goal}" --checkpoint-every 1000 --run-root runs/compare > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
-      for f in summary.json metrics.csv config.json learning_curve.png; do
-        cp "runs/compare/$algo/$f" "$OUT/${stage}_$f" 2>/dev/null
-      done
+      # the run's config, metrics and curve travel in study.tgz (at most 8 files come back)
+      cp "runs/compare/$algo/summary.json" "$OUT/${stage}_summary.json" 2>/dev/null
       study_pack ;;
     study_eval)  # the study from the runs the train_* stages left: evaluation, Gymnasium check, report
       study_unpack
