@@ -121,8 +121,9 @@ for stage in "$@"; do
       case "$algo" in ppo) goal=4000 ;; *) goal=4500 ;; esac
       study_unpack
       lim=$(tlimit 560)
-      # the training budget (after compiling, ~80 s) ends 120 s before the limit, so the run ends by itself
-      budget=$(( lim - 120 )); [ "$budget" -gt "${OURS_S:-410}" ] && budget=${OURS_S:-410}
+      # the training budget (after compiling, ~80 s) ends TRAIN_PAD (120) s before the limit, so the
+      # run ends by itself with its checkpoint and summary
+      budget=$(( lim - ${TRAIN_PAD:-120} )); [ "$budget" -gt "${OURS_S:-410}" ] && budget=${OURS_S:-410}
       if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
       timeout "$lim" python3 experiments/compare.py --algos "$algo" --train-only --slim --budget-s "$budget" \
         --stop-at-return "$algo=${GOAL:-$goal}" --checkpoint-every 1000 --run-root runs/compare > "$OUT/$stage.log" 2>&1
