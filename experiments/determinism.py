@@ -3,11 +3,12 @@
     python experiments/determinism.py --out benchmarks/determinism_h100.json    # GPU: 3 short SAC runs
     python experiments/determinism.py --preset cheap --out /tmp/det.json        # CPU smoke run (PointMass)
 
-Trains the same configuration three times, each in a fresh process: runs A and B with the
-default XLA flags, run C with `--xla_gpu_deterministic_ops=true` added to `XLA_FLAGS`. Then it
-compares the whole final training state (parameters, optimizer states, replay buffer,
-environment states, keys) leaf by leaf: A against B says whether a run reproduces itself, A
-against C what the deterministic kernels change. It also records every run's per-evaluation
+Trains the same configuration up to four times, each in a fresh process: runs A and B with the
+default XLA flags, runs C and D with `--xla_gpu_deterministic_ops=true` added to `XLA_FLAGS`
+(`--runs` picks which). Then it compares the whole final training state (parameters, optimizer
+states, replay buffer, environment states, keys) leaf by leaf: A against B says whether a run
+reproduces itself, C against D whether it does with deterministic kernels, A against C what
+those kernels change. It also records every run's per-evaluation
 returns and its env steps/s, so the cost of deterministic mode is a ratio measured in the same
 command. A persistent compilation cache is shared by the runs with equal flags, so B does not
 pay A's compilation again. On the CPU all three are expected to agree bit for bit
@@ -33,6 +34,8 @@ if ROOT not in sys.path:
 from bench_seeds import default_total_env_steps, write_json  # noqa: E402
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+PAIRS = (("A", "B", "A_vs_B_same_flags"), ("C", "D", "C_vs_D_deterministic_ops_same_flags"),
+         ("A", "C", "A_vs_C_deterministic_ops"))
 
 
 @dataclass
@@ -49,6 +52,8 @@ class Args:
     work_dir: str | None = None
     """where the three run folders go (default: a fresh temporary folder)"""
     out: str = "benchmarks/determinism.json"
+    runs: tuple[str, ...] = ("A", "B", "C", "D")
+    """which runs, in this order: A and B default flags, C and D deterministic ops"""
     child: str | None = None
     """internal: train one run into this folder and exit"""
 
@@ -107,7 +112,12 @@ def main(args: Args, argv: list[str]) -> dict:
     work = args.work_dir or tempfile.mkdtemp(prefix="determinism_")
     dev = jax.devices()[0]
     base_flags = os.environ.get("XLA_FLAGS", "")
-    runs = {"A": base_flags, "B": base_flags, "C": f"{base_flags} {DETERMINISTIC_FLAG}".strip()}
+    det_flags = f"{base_flags} {DETERMINISTIC_FLAG}".strip()
+    flag_sets = {"A": base_flags, "B": base_flags, "C": det_flags, "D": det_flags}
+    bad = [r for r in args.runs if r not in flag_sets]
+    if bad or len(set(args.runs)) != len(args.runs) or not args.runs:
+        raise ValueError(f"runs must be distinct names out of A, B, C, D, got {args.runs!r}")
+    runs = {r: flag_sets[r] for r in args.runs}
     result = {"command": "python experiments/determinism.py " + " ".join(argv),
               "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
               "args": {k: v for k, v in vars(args).items() if k != "child"},
@@ -124,14 +134,14 @@ def main(args: Args, argv: list[str]) -> dict:
             result["runs"][name] = {"status": "ok", **run_summary(run_dir)}
         # compare as soon as a pair has finished, so a command cut off during C keeps A against B
         done = {k for k, r in result["runs"].items() if r["status"] == "ok"}
-        if name == "B" and {"A", "B"} <= done:
-            result["A_vs_B_same_flags"] = compare_states(os.path.join(work, "A"), os.path.join(work, "B"))
-        if name == "C" and {"A", "C"} <= done:
-            result["A_vs_C_deterministic_ops"] = compare_states(os.path.join(work, "A"), os.path.join(work, "C"))
+        for x, y, key in PAIRS:
+            if name in (x, y) and {x, y} <= done:
+                result[key] = compare_states(os.path.join(work, x), os.path.join(work, y))
+        if name in ("A", "C") and {"A", "C"} <= done:
             result["deterministic_over_default_steps_per_s"] = (
                 result["runs"]["C"]["env_steps_per_s_total"] / result["runs"]["A"]["env_steps_per_s_total"])
         write_json(args.out, result)
-    print(json.dumps({k: v for k, v in result.items() if k.startswith(("A_vs", "deterministic_over"))
+    print(json.dumps({k: v for k, v in result.items() if k.startswith(("A_vs", "C_vs", "deterministic_over"))
                       }, indent=1, default=str)[:4000])
     return result
 

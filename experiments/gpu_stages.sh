@@ -17,7 +17,7 @@
 #   ppo_vs_brax   ours and Brax's PPO, 200 s each                                   (PPO)
 #   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
 #   soak          540 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed  (reliability)
-#   determinism   3 short SAC runs: same bits? cost of deterministic ops            (reliability)
+#   determinism   4 short SAC runs (A, B default; C, D deterministic ops): same bits? its cost (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
 #   precision     the env at 4096 with default and with highest matmul precision: error and speed (env)
 #   train_sac, train_td3, train_ppo
@@ -96,7 +96,9 @@ for stage in "$@"; do
       timeout 590 python3 experiments/soak.py --budget-s 540 --out "$OUT/soak.json" > "$OUT/soak.log" 2>&1
       echo "soak rc $?" ;;
     determinism)
-      timeout 590 python3 experiments/determinism.py --out "$OUT/determinism.json" > "$OUT/determinism.log" 2>&1
+      # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 122880" (deterministic ops twice)
+      timeout "$(tlimit 590)" python3 experiments/determinism.py --out "$OUT/determinism.json" ${DET_ARGS:-} \
+        > "$OUT/determinism.log" 2>&1
       echo "determinism rc $?" ;;
     multi_gpu)  # the sharded seed sweep on every device count of the host (1 only, on a one-GPU kind)
       NCCL_NVLS_ENABLE=0 timeout 590 python3 experiments/bench_multi_gpu.py --num-seeds 16 \

@@ -1,4 +1,4 @@
-"""experiments/determinism.py on the CPU: three runs of one seed in fresh processes agree bit for bit,
+"""experiments/determinism.py on the CPU: four runs of one seed in fresh processes agree bit for bit,
 and the comparison reports a real difference when there is one."""
 
 import json
@@ -12,14 +12,16 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 import determinism  # noqa: E402
 
 
-def test_three_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
+def test_four_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
     argv = ["--preset", "cheap", "--num-seeds", "1", "--eval-every", "1000", "--work-dir", str(tmp_path / "w"),
             "--out", str(tmp_path / "det.json")]
     args = determinism.Args(preset="cheap", num_seeds=1, eval_every=1000, work_dir=str(tmp_path / "w"),
                             out=str(tmp_path / "det.json"))
     result = determinism.main(args, argv)
     assert all(r["status"] == "ok" for r in result["runs"].values()), result["runs"]
+    assert set(result["runs"]) == {"A", "B", "C", "D"}
     assert result["A_vs_B_same_flags"]["identical"] and result["A_vs_C_deterministic_ops"]["identical"]
+    assert result["C_vs_D_deterministic_ops_same_flags"]["identical"]
     assert result["A_vs_B_same_flags"]["leaves"] > 20  # the whole state, not just the actor
     assert result["runs"]["A"]["curve_eval_return"] == result["runs"]["B"]["curve_eval_return"]
     assert json.load(open(tmp_path / "det.json"))["total_env_steps_per_seed"] == result["total_env_steps_per_seed"]
@@ -32,3 +34,11 @@ def test_three_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path
     assert any("actor_params" in d["leaf"] for d in diff["differing"])
     assert np.isfinite(diff["actor_params_max_abs_diff"])
     shutil.rmtree(tmp_path / "w")
+
+
+def test_runs_are_validated(tmp_path):
+    import pytest
+
+    for runs in [("A", "E"), ("A", "A"), ()]:
+        with pytest.raises(ValueError, match="runs must be distinct names out of A, B, C, D"):
+            determinism.main(determinism.Args(runs=runs, out=str(tmp_path / "x.json")), [])
