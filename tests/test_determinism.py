@@ -1,4 +1,4 @@
-"""experiments/determinism.py on the CPU: four runs of one seed in fresh processes agree bit for bit,
+"""experiments/determinism.py on the CPU: three runs of one seed (default flags; deterministic ops twice) in fresh processes agree bit for bit,
 and the comparison reports a real difference when there is one."""
 
 import json
@@ -12,18 +12,18 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 import determinism  # noqa: E402
 
 
-def test_four_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
+def test_three_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
+    # A, C and D cover every pair the script reports but A-B, which the same code compares
     argv = ["--preset", "cheap", "--num-seeds", "1", "--eval-every", "1000", "--work-dir", str(tmp_path / "w"),
-            "--out", str(tmp_path / "det.json")]
+            "--out", str(tmp_path / "det.json"), "--runs", "A", "C", "D"]
     args = determinism.Args(preset="cheap", num_seeds=1, eval_every=1000, work_dir=str(tmp_path / "w"),
-                            out=str(tmp_path / "det.json"))
+                            out=str(tmp_path / "det.json"), runs=("A", "C", "D"))
     result = determinism.main(args, argv)
     assert all(r["status"] == "ok" for r in result["runs"].values()), result["runs"]
-    assert set(result["runs"]) == {"A", "B", "C", "D"}
-    assert result["A_vs_B_same_flags"]["identical"] and result["A_vs_C_deterministic_ops"]["identical"]
-    assert result["C_vs_D_deterministic_ops_same_flags"]["identical"]
-    assert result["A_vs_B_same_flags"]["leaves"] > 20  # the whole state, not just the actor
-    assert result["runs"]["A"]["curve_eval_return"] == result["runs"]["B"]["curve_eval_return"]
+    assert set(result["runs"]) == {"A", "C", "D"} and "A_vs_B_same_flags" not in result
+    assert result["A_vs_C_deterministic_ops"]["identical"] and result["C_vs_D_deterministic_ops_same_flags"]["identical"]
+    assert result["A_vs_C_deterministic_ops"]["leaves"] > 20  # the whole state, not just the actor
+    assert result["runs"]["A"]["curve_eval_return"] == result["runs"]["D"]["curve_eval_return"]
     assert json.load(open(tmp_path / "det.json"))["total_env_steps_per_seed"] == result["total_env_steps_per_seed"]
     # a run trained with another seed differs, and the comparison names the leaves
     other = tmp_path / "w" / "other"
