@@ -96,7 +96,7 @@ for stage in "$@"; do
       timeout 590 python3 experiments/soak.py --budget-s 540 --out "$OUT/soak.json" > "$OUT/soak.log" 2>&1
       echo "soak rc $?" ;;
     determinism)
-      # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 122880" (deterministic ops twice)
+      # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 71680 --eval-every 51200" (deterministic ops twice, short)
       timeout "$(tlimit 590)" python3 experiments/determinism.py --out "$OUT/determinism.json" ${DET_ARGS:-} \
         > "$OUT/determinism.log" 2>&1
       echo "determinism rc $?" ;;
