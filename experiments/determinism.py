@@ -1,6 +1,6 @@
 """Run-to-run determinism on the device: same seed, same bits? And what XLA's deterministic mode costs.
 
-    python experiments/determinism.py --out benchmarks/determinism_h100.json    # GPU: 3 short SAC runs
+    python experiments/determinism.py --out benchmarks/determinism_h100.json    # GPU: 4 short SAC runs
     python experiments/determinism.py --preset cheap --out /tmp/det.json        # CPU smoke run (PointMass)
 
 Trains the same configuration up to four times, each in a fresh process: runs A and B with the
@@ -11,7 +11,7 @@ reproduces itself, C against D whether it does with deterministic kernels, A aga
 those kernels change. It also records every run's per-evaluation
 returns and its env steps/s, so the cost of deterministic mode is a ratio measured in the same
 command. A persistent compilation cache is shared by the runs with equal flags, so B does not
-pay A's compilation again. On the CPU all three are expected to agree bit for bit
+pay A's compilation again. On the CPU all four are expected to agree bit for bit
 (`tests/test_train.py` checks that in-process).
 """
 
@@ -50,7 +50,7 @@ class Args:
     """transitions per seed between evaluations (None: the preset's)"""
     set: list[str] = field(default_factory=list)
     work_dir: str | None = None
-    """where the three run folders go (default: a fresh temporary folder)"""
+    """where the run folders go (default: a fresh temporary folder)"""
     out: str = "benchmarks/determinism.json"
     runs: tuple[str, ...] = ("A", "B", "C", "D")
     """which runs, in this order: A and B default flags, C and D deterministic ops"""
@@ -105,6 +105,9 @@ def main(args: Args, argv: list[str]) -> dict:
     if args.child:
         train_child(args)
         return {}
+    # checked before JAX starts a backend or a work folder is made
+    if not args.runs or len(set(args.runs)) != len(args.runs) or not set(args.runs) <= set("ABCD"):
+        raise ValueError(f"runs must be distinct names out of A, B, C, D, got {args.runs!r}")
     import jax
 
     from jaxrl_cc import checkpoint
@@ -114,9 +117,6 @@ def main(args: Args, argv: list[str]) -> dict:
     base_flags = os.environ.get("XLA_FLAGS", "")
     det_flags = f"{base_flags} {DETERMINISTIC_FLAG}".strip()
     flag_sets = {"A": base_flags, "B": base_flags, "C": det_flags, "D": det_flags}
-    bad = [r for r in args.runs if r not in flag_sets]
-    if bad or len(set(args.runs)) != len(args.runs) or not args.runs:
-        raise ValueError(f"runs must be distinct names out of A, B, C, D, got {args.runs!r}")
     runs = {r: flag_sets[r] for r in args.runs}
     result = {"command": "python experiments/determinism.py " + " ".join(argv),
               "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),

@@ -1,5 +1,5 @@
-"""experiments/determinism.py on the CPU: three runs of one seed (default flags; deterministic ops twice) in fresh processes agree bit for bit,
-and the comparison reports a real difference when there is one."""
+"""experiments/determinism.py on the CPU: three runs of one seed in fresh processes (default flags;
+deterministic ops twice) agree bit for bit, and the comparison reports a real difference when there is one."""
 
 import json
 import os
