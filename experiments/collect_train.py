@@ -24,7 +24,7 @@ import numpy as np
 from jaxrl_cc.stats import iqm, mean_ci
 
 GOALS = {"sac": 4500.0, "td3": 4500.0, "ppo": 4000.0, "ddpg": 4500.0, "a2c": 4000.0}
-RUN_FILES = ("summary.json", "metrics.csv", "config.json", "learning_curve.png")
+RUN_FILES = ("summary.json", "metrics.csv", "config.json", "learning_curve.png", "policy.msgpack")
 
 
 def at_steps(steps: np.ndarray, returns: np.ndarray, target: int) -> dict:

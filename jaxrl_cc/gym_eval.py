@@ -46,9 +46,24 @@ def load_state(env: Any, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
     return u._get_obs()
 
 
-def _batched_policy(policy_fn: Callable[..., jax.Array], params: Any) -> Callable[[np.ndarray], np.ndarray]:
-    """`obs [E, obs_dim] (numpy) -> action [E, act_dim] (numpy float64)`, jitted once, on the CPU."""
+def _batched_policy(
+    policy_fn: Callable[..., jax.Array], params: Any, stochastic: bool = False
+) -> Callable[..., np.ndarray]:
+    """`obs [E, obs_dim] (numpy) -> action [E, act_dim] (numpy float64)`, jitted once, on the CPU.
+
+    With `stochastic`, `act(obs, keys [E])` calls `policy_fn(params, obs, key)` per episode.
+    """
     cpu = jax.devices("cpu")[0]
+    if stochastic:
+        jitted = jax.jit(jax.vmap(lambda p, o, k: policy_fn(p, o, k), in_axes=(None, 0, 0)))
+        args = jax.device_put(params, cpu)
+
+        def act_stochastic(obs: np.ndarray, keys: jax.Array) -> np.ndarray:
+            with jax.default_device(cpu):
+                a = jitted(args, jnp.asarray(obs, jnp.float32), jax.device_put(keys, cpu))
+            return np.asarray(a, np.float64)
+
+        return act_stochastic
     if params is None:
         fn, args = jax.vmap(lambda p, o: p(o), in_axes=(None, 0)), policy_fn
         if not isinstance(policy_fn, jax.tree_util.Partial):  # a plain function cannot be a traced argument
@@ -74,6 +89,7 @@ def evaluate_on_gymnasium(
     max_steps: int = 1000,
     initial_states: tuple[np.ndarray, np.ndarray] | None = None,
     env_id: str = "Walker2d-v5",
+    key: jax.Array | None = None,
 ) -> GymResult:
     """Run the deterministic policy for `episodes` episodes of at most `max_steps` in `gymnasium.make(env_id)`.
 
@@ -85,6 +101,10 @@ def evaluate_on_gymnasium(
     qvel [E, nv])` it then starts from that state instead (`load_state`). An episode ends at
     termination, at Gymnasium's TimeLimit (1000 steps) or after `max_steps` steps; rewards
     count up to and including that step, as in `evaluate.evaluate`.
+
+    With `key` the policy is stochastic: `policy_fn(params, obs, key) -> action` (e.g. the
+    algorithm's `act` with `deterministic=False`), each step's key split from `key` and then
+    one per episode; `params` must be given.
     """
     import gymnasium as gym
 
@@ -100,13 +120,19 @@ def evaluate_on_gymnasium(
                 raise ValueError(f"evaluate_on_gymnasium: initial_states need {episodes} rows (one per episode), "
                                  f"got qpos {qpos.shape} and qvel {qvel.shape}")
             obs = np.stack([load_state(env, qpos[e], qvel[e]) for e, env in enumerate(envs)])
-        act = _batched_policy(policy_fn, params)
+        if key is not None and params is None:
+            raise ValueError("evaluate_on_gymnasium: a stochastic policy (key given) needs params, got params=None")
+        act = _batched_policy(policy_fn, params, stochastic=key is not None)
         returns = np.zeros(episodes, np.float64)
         lengths = np.zeros(episodes, np.int32)
         terminated = np.zeros(episodes, np.float32)
         alive = np.ones(episodes, bool)
         for _ in range(max_steps):
-            actions = act(obs)
+            if key is None:
+                actions = act(obs)
+            else:
+                key, step_key = jax.random.split(key)
+                actions = act(obs, jax.random.split(step_key, episodes))
             for e in np.flatnonzero(alive):
                 o, r, term, trunc, _ = envs[e].step(actions[e])
                 obs[e] = o

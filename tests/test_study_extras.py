@@ -332,3 +332,44 @@ def test_slimmed_run_evaluates_from_its_exported_policy(tmp_path, walker):
         json.dump(cfg, f)
     with pytest.raises(ValueError, match="policy.msgpack"):
         policy_io.load_actor_params(run_dir)
+
+
+def test_gymnasium_stochastic_policy_is_keyed_and_zero_noise_is_deterministic(walker):
+    config, policy, params = _untrained_td3(walker, key=4)
+
+    def noisy(cfg):
+        return jax.tree_util.Partial(lambda c, p, o, k: td3.act(p, o, k, c, False), cfg)
+
+    det = gym_eval.evaluate_on_gymnasium(policy, params, 3, seed=2, max_steps=30)
+    quiet = gym_eval.evaluate_on_gymnasium(noisy(config.replace(exploration_noise=0.0)), params, 3, seed=2,
+                                           max_steps=30, key=jax.random.PRNGKey(0))
+    # clip(mu + 0) = mu: the same episodes, up to float32 rounding of the actor in another compiled program
+    np.testing.assert_array_equal(quiet.lengths, det.lengths)
+    np.testing.assert_allclose(quiet.returns, det.returns, rtol=1e-5, atol=1e-4)
+    loud = noisy(config.replace(exploration_noise=0.5))
+    a = gym_eval.evaluate_on_gymnasium(loud, params, 3, seed=2, max_steps=30, key=jax.random.PRNGKey(0))
+    b = gym_eval.evaluate_on_gymnasium(loud, params, 3, seed=2, max_steps=30, key=jax.random.PRNGKey(0))
+    c = gym_eval.evaluate_on_gymnasium(loud, params, 3, seed=2, max_steps=30, key=jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(a.returns, b.returns)
+    assert not np.array_equal(a.returns, det.returns) and not np.array_equal(a.returns, c.returns)
+    with pytest.raises(ValueError, match="needs params, got params=None"):
+        gym_eval.evaluate_on_gymnasium(loud, None, 2, key=jax.random.PRNGKey(0))
+
+
+def test_policy_health_plays_each_program_both_ways(tmp_path, walker):
+    import policy_health
+
+    run_dir = str(tmp_path / "td3")
+    ts = _fake_walker_run(run_dir, walker)
+    out = policy_health.health(run_dir, episodes=2, steps=25, seed=7)
+    assert [p["label"] for p in out["programs"]] == ["seed=0", "seed=1"]
+    config = presets.algo_config("td3", "tiny")
+    params1 = jax.tree.map(lambda x: np.asarray(x[1]), ts.agent.actor_params)
+    direct = gym_eval.evaluate_on_gymnasium(jax.tree_util.Partial(policy_io.deterministic_act, config),
+                                            params1, 2, 7, 25)
+    p1 = out["programs"][1]
+    np.testing.assert_array_equal(p1["deterministic"]["returns"], direct.returns)
+    assert p1["mjx_last_eval"] == 0.0 and len(p1["stochastic"]["returns"]) == 2
+    assert p1["stochastic"]["returns"] != p1["deterministic"]["returns"]  # exploration noise 0.1 moves it
+    with pytest.raises(ValueError, match="episodes must be a positive int, got 0"):
+        policy_health.health(run_dir, episodes=0)
