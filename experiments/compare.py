@@ -135,6 +135,10 @@ class Args:
     stop_at_return: list[str] = field(default_factory=list)
     """per-algorithm target returns, ALGO=R ...: training stops after the first evaluation whose mean over
     seeds reaches R (e.g. --stop-at-return sac=4500 td3=4500 ppo=4000, the goals of their issues)"""
+    buffer_size: list[str] = field(default_factory=list)
+    """per-algorithm replay capacities (transitions per seed) of off-policy algorithms, ALGO=N ...,
+    e.g. --buffer-size sac=5000000 (default: the preset's; a run already in RUN_ROOT with another
+    capacity is an error, not silently reused)"""
     train_only: bool = False
     """train (and --slim) the runs, then stop: no evaluation, no report (a later command without it
     reuses the finished runs and evaluates them)"""
@@ -337,7 +341,7 @@ def resumable(run_dir: str) -> bool:
 
 def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budget_s: float | None,
           total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool,
-          sweep: str | None = None, stop_at_return: float | None = None) -> str:
+          sweep: str | None = None, stop_at_return: float | None = None, buffer_size: int | None = None) -> str:
     """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
 
     `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
@@ -354,6 +358,10 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
         if (saved or None) != (sweep or None):
             raise ValueError(f"{run_dir!r} was trained with sweep={saved!r}, not {sweep!r}: pass --retrain or "
                              "another --run-root")
+        kept = policy_io.read_config(run_dir).get("train_config", {}).get("buffer_size")
+        if buffer_size is not None and kept != buffer_size:
+            raise ValueError(f"{run_dir!r} was trained with buffer_size={kept!r}, not {buffer_size!r}: pass "
+                             "--retrain or another --run-root")
     if finished(run_dir):
         return "reused"
     common = dict(total_env_steps=total_env_steps, checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
@@ -363,7 +371,7 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
         runner.run(resume=run_dir, time_budget_s=left, **common)
         return "resumed"
     runner.run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir, time_budget_s=budget_s,
-               eval_every=eval_every, sweep=sweep, **common)
+               eval_every=eval_every, sweep=sweep, buffer_size=buffer_size, **common)
     return "trained"
 
 
@@ -996,7 +1004,13 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
     steps_cap = _parse_per_algo(args.total_env_steps, "total-env-steps")
     eval_cap = _parse_per_algo(args.eval_every, "eval-every")
     stop_at = _parse_per_algo(args.stop_at_return, "stop-at-return", float)
-    for what, per_algo in (("total-env-steps", steps_cap), ("eval-every", eval_cap), ("stop-at-return", stop_at)):
+    buffer_cap = _parse_per_algo(args.buffer_size, "buffer-size")
+    on_policy = sorted(a for a in buffer_cap if a in ("ppo", "a2c"))
+    if on_policy:
+        raise ValueError(f"--buffer-size: {', '.join(on_policy)} has no replay buffer (off-policy algorithms: "
+                         "sac, td3, ddpg)")
+    for what, per_algo in (("total-env-steps", steps_cap), ("eval-every", eval_cap), ("stop-at-return", stop_at),
+                           ("buffer-size", buffer_cap)):
         unknown = sorted(set(per_algo) - set(args.algos))
         if unknown and not args.runs:
             raise ValueError(f"--{what}: {', '.join(unknown)} not among --algos ({', '.join(args.algos)})")
@@ -1024,7 +1038,8 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         else:
             algo = args.algos[i]
             how = train(algo, run_dir, preset, num_seeds, args.seed, args.budget_s, steps_cap.get(algo),
-                        eval_cap.get(algo), args.checkpoint_every, args.retrain, stop_at_return=stop_at.get(algo))
+                        eval_cap.get(algo), args.checkpoint_every, args.retrain, stop_at_return=stop_at.get(algo),
+                        buffer_size=buffer_cap.get(algo))
             print(f"[{algo}] {how}: {run_dir}", flush=True)
             if args.slim:
                 freed = slim(run_dir)

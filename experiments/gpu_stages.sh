@@ -25,7 +25,9 @@
 #                 the first evaluation whose mean reaches its issue's goal (SAC, TD3 4500; PPO 4000; GOAL=R
 #                 overrides) or after 410 s (OURS_S): the 8-minute result and the study's run at once.
 #                 Returns the run's summary and log, and $OUT/study.tgz (all runs so far): carry it
-#                 as .study.tgz into the next train_* or study_eval call, which unpacks it
+#                 as .study.tgz into the next train_* or study_eval call, which unpacks it.
+#                 TRAIN_ARGS passes more options to compare.py, e.g. "--buffer-size sac=5000000 --retrain"
+#                 (--retrain replaces that algorithm's run in .study.tgz; without it a finished run is reused)
 #   study_eval    the study (perturbation grid, Gymnasium check, filmstrips, report) of the finished
 #                 runs in .study.tgz, nothing trained; carry .gl and .study.tgz; STUDY_ALGOS="td3 sac ppo"
 #   study_td3, study_sac, study_ppo
@@ -128,7 +130,8 @@ for stage in "$@"; do
       budget=$(( lim - ${TRAIN_PAD:-120} )); [ "$budget" -gt "${OURS_S:-410}" ] && budget=${OURS_S:-410}
       if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
       timeout "$lim" python3 experiments/compare.py --algos "$algo" --train-only --slim --budget-s "$budget" \
-        --stop-at-return "$algo=${GOAL:-$goal}" --checkpoint-every 1000 --run-root runs/compare > "$OUT/$stage.log" 2>&1
+        --stop-at-return "$algo=${GOAL:-$goal}" --checkpoint-every 1000 --run-root runs/compare ${TRAIN_ARGS:-} \
+        > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
       # the run's config, metrics and curve travel in study.tgz (at most 8 files come back)
       cp "runs/compare/$algo/summary.json" "$OUT/${stage}_summary.json" 2>/dev/null

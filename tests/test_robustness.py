@@ -391,3 +391,26 @@ def test_study_train_only_then_evaluate_with_per_algorithm_targets(tmp_path, mon
                        (dict(runs=[str(root / "td3")]), "--train-only trains RUN_ROOT/ALGO")):
         with pytest.raises(ValueError, match=match):
             compare.main(compare.Args(**{**args.__dict__, **bad}), argv=[])
+
+
+def test_study_buffer_size_per_algorithm_reaches_the_runner_and_is_never_silently_dropped(tmp_path, monkeypatch):
+    calls = []
+
+    def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, buffer_size=None, **kw):
+        calls.append((algo, buffer_size))
+        return _fake_run(run_dir, algo, num_seeds, preset)
+
+    monkeypatch.setattr(runner, "run", fake_run)
+    root = tmp_path / "runs"
+    kept = presets.train_config("td3", "cheap").buffer_size  # what _fake_run records as trained
+    args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
+                        buffer_size=[f"td3={kept}"], train_only=True)
+    assert compare.main(args, argv=[]) == {}
+    assert calls == [("td3", kept), ("ppo", None)]
+    assert compare.main(args, argv=[]) == {} and len(calls) == 2  # same capacity: reused
+    with pytest.raises(ValueError, match=rf"trained with buffer_size={kept}, not 123: pass --retrain"):
+        compare.main(compare.Args(**{**args.__dict__, "buffer_size": ["td3=123"]}), argv=[])
+    with pytest.raises(ValueError, match="--buffer-size: ppo has no replay buffer"):
+        compare.main(compare.Args(**{**args.__dict__, "buffer_size": ["ppo=1000"]}), argv=[])
+    with pytest.raises(ValueError, match="--buffer-size: sac not among --algos"):
+        compare.main(compare.Args(**{**args.__dict__, "buffer_size": ["sac=1000"]}), argv=[])
