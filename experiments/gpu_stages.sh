@@ -16,7 +16,8 @@
 #   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, to 1M steps (TD3)
 #   ppo_vs_brax   ours and Brax's PPO, 200 s each                                   (PPO)
 #   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
-#   soak          540 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed  (reliability)
+#   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
+#                 command of ~590 s with its compile and final checkpoint      (reliability)
 #   determinism   4 short SAC runs (A, B default; C, D deterministic ops): same bits? its cost (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
 #   precision     the env at 4096 with default and with highest matmul precision: error and speed (env)
@@ -95,7 +96,12 @@ for stage in "$@"; do
       echo "ablation rc $?"
       cp /tmp/td3_ablation_out.json /tmp/td3_ablation_out.md /tmp/td3_ablation_out.png "$OUT/" 2>/dev/null ;;
     soak)
-      timeout 590 python3 experiments/soak.py --budget-s 540 --out "$OUT/soak.json" > "$OUT/soak.log" 2>&1
+      # training budget = the limit less SOAK_PAD (170 s: compiling ~100 s, then the final checkpoint
+      # of the whole state, 27.5 GB of replay buffer included); soak.py rewrites its JSON every 30 s,
+      # so a run cut off in that checkpoint still hands back what it measured
+      lim=$(tlimit 590); budget=$(( lim - ${SOAK_PAD:-170} ))
+      if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
+      timeout "$lim" python3 experiments/soak.py --budget-s "$budget" --out "$OUT/soak.json" > "$OUT/soak.log" 2>&1
       echo "soak rc $?" ;;
     determinism)
       # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 71680 --eval-every 51200" (deterministic ops twice, short)

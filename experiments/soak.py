@@ -11,7 +11,8 @@ versions, the resolved config, memory samples over time (bytes in use, peak, lim
 throughput of every training chunk (env steps / s over all programs, from `metrics.csv`), and
 a slowdown figure: median throughput of the last third of the chunks over that of the first
 third (1.0 = no slowdown). A failure (non-finite value, out of memory, retrace warning) is
-recorded in the JSON with its message instead of being lost.
+recorded in the JSON with its message instead of being lost. The JSON is rewritten while the
+run goes (`status: running`), so one killed from outside keeps what it measured.
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ class Args:
     """wall-clock budget after compilation"""
     sample_s: float = 5.0
     """seconds between memory samples"""
+    write_every: int = 6
+    """rewrite the JSON (status "running") every this many memory samples"""
     set: list[str] = field(default_factory=list)
     run_dir: str = "/tmp/soak_run"
     out: str = "benchmarks/soak.json"
@@ -88,17 +91,61 @@ def slowdown(chunks: list[dict]) -> float | None:
     return float(last / first)
 
 
+def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) -> dict:
+    """`result` completed from what is on disk and in memory now: config, chunks, summary, peaks."""
+    metrics_path = os.path.join(args.run_dir, "metrics.csv")
+    config_path = os.path.join(args.run_dir, "config.json")
+    if os.path.exists(config_path):
+        with open(config_path) as f:
+            result["config"] = json.load(f)
+    if os.path.exists(metrics_path):
+        with open(metrics_path) as f:
+            rows = list(csv.DictReader(f))
+        n = len(result.get("config", {}).get("labels", [])) or args.num_seeds
+        result["chunks"] = chunk_throughput(rows, n)
+        result["throughput_last_over_first_third"] = slowdown(result["chunks"])
+    if summary is not None:
+        result["summary"] = {k: summary[k] for k in ("final_eval_return_mean", "env_steps_per_program",
+                                                      "compile_and_warmup_s", "train_s", "env_steps_per_s_total",
+                                                      "updates_per_s_per_program", "traces", "compiles_per_loop_pass")}
+    snapshot = list(samples)
+    result["memory_samples"] = snapshot
+    peaks = [m["peak_bytes_in_use"] for m in snapshot if "peak_bytes_in_use" in m]
+    result["peak_bytes_in_use"] = max(peaks) if peaks else None
+    limits = [m["bytes_limit"] for m in snapshot if "bytes_limit" in m]
+    result["bytes_limit"] = limits[-1] if limits else None
+    return result
+
+
+def write_json(path: str, result: dict) -> None:
+    """Atomically: a reader (or a kill) never sees half a file."""
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(result, f, indent=2, default=str)
+    os.replace(tmp, path)
+
+
 def main(args: Args) -> dict:
     dev = jax.devices()[0]
     result = {"command": "python experiments/soak.py " + " ".join(sys.argv[1:]),
               "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
-              "args": vars(args), "memory_samples": [], "failure": None}
-    samples, stop = result["memory_samples"], threading.Event()
+              "args": vars(args), "status": "running", "memory_samples": [], "failure": None}
+    samples, stop = [], threading.Event()
     t0 = time.perf_counter()
 
     def sampler():
+        # the JSON is rewritten every `write_every` samples, so a run killed from outside (a command's
+        # time limit) still leaves its memory samples and the chunks finished so far
+        k = 0
         while not stop.is_set():
             samples.append({"t_s": round(time.perf_counter() - t0, 2), **device_memory()})
+            k += 1
+            if k % args.write_every == 0:
+                try:
+                    write_json(args.out, fill(dict(result), args, samples, None))
+                except (OSError, ValueError):  # metrics.csv mid-write: the next round gets it
+                    pass
             stop.wait(args.sample_s)
 
     thread = threading.Thread(target=sampler, daemon=True)
@@ -117,29 +164,12 @@ def main(args: Args) -> dict:
         stop.set()
         thread.join()
         samples.append({"t_s": round(time.perf_counter() - t0, 2), **device_memory()})
-    metrics_path = os.path.join(args.run_dir, "metrics.csv")
-    config_path = os.path.join(args.run_dir, "config.json")
-    if os.path.exists(config_path):
-        with open(config_path) as f:
-            result["config"] = json.load(f)
-    if os.path.exists(metrics_path):
-        with open(metrics_path) as f:
-            rows = list(csv.DictReader(f))
-        n = len(result.get("config", {}).get("labels", [])) or args.num_seeds
-        result["chunks"] = chunk_throughput(rows, n)
-        result["throughput_last_over_first_third"] = slowdown(result["chunks"])
-    if summary is not None:
-        result["summary"] = {k: summary[k] for k in ("final_eval_return_mean", "env_steps_per_program",
-                                                      "compile_and_warmup_s", "train_s", "env_steps_per_s_total",
-                                                      "updates_per_s_per_program", "traces", "compiles_per_loop_pass")}
-    peaks = [s["peak_bytes_in_use"] for s in samples if "peak_bytes_in_use" in s]
-    result["peak_bytes_in_use"] = max(peaks) if peaks else None
-    limits = [s["bytes_limit"] for s in samples if "bytes_limit" in s]
-    result["bytes_limit"] = limits[-1] if limits else None
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(result, f, indent=2, default=str)
-    print(json.dumps({k: result.get(k) for k in ("failure", "peak_bytes_in_use", "bytes_limit",
+    result["status"] = "failed" if result["failure"] else "finished"
+    # the runner's wall time includes the final checkpoint of the whole state, buffer included
+    result["wall_s_total"] = round(time.perf_counter() - t0, 2)
+    fill(result, args, samples, summary)
+    write_json(args.out, result)
+    print(json.dumps({k: result.get(k) for k in ("status", "failure", "peak_bytes_in_use", "bytes_limit",
                                                   "throughput_last_over_first_third")}, default=str))
     return result
 

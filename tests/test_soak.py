@@ -25,3 +25,37 @@ def test_slowdown_is_last_third_over_first_third():
     chunks = [{"env_steps_per_s": v} for v in (100, 100, 90, 90, 50, 50)]
     assert soak.slowdown(chunks) == 0.5
     assert soak.slowdown(chunks[:2]) is None
+
+
+def _args(tmp_path, **kw):
+    return soak.Args(**{"preset": "cheap", "num_seeds": 2, "num_envs": None, "batch_size": None, "buffer_size": None,
+                        "eval_every": None, "total_env_steps": 10**9, "budget_s": 2.0, "sample_s": 0.02,
+                        "write_every": 1, "run_dir": str(tmp_path / "run"), "out": str(tmp_path / "soak.json"), **kw})
+
+
+def test_soak_json_is_written_while_the_run_goes_and_a_failure_is_recorded(tmp_path, monkeypatch):
+    import json
+    import time
+
+    seen = []
+
+    def fake_run(**kw):  # stands in for a long run: the sampler must have written the JSON meanwhile
+        time.sleep(0.5)
+        seen.append(json.load(open(tmp_path / "soak.json")))
+        raise FloatingPointError("non-finite critic_loss at env step 1234 in seed=1")
+
+    monkeypatch.setattr(soak.runner, "run", fake_run)
+    out = soak.main(_args(tmp_path))
+    assert seen and seen[0]["status"] == "running" and seen[0]["failure"] is None
+    assert out["status"] == "failed" and out["failure"]["type"] == "FloatingPointError"
+    assert "env step 1234" in out["failure"]["message"]
+    on_disk = json.load(open(tmp_path / "soak.json"))
+    assert on_disk["status"] == "failed" and len(on_disk["memory_samples"]) >= len(seen[0]["memory_samples"]) >= 1
+    assert not os.path.exists(str(tmp_path / "soak.json") + ".tmp")
+
+
+def test_soak_cheap_run_end_to_end(tmp_path):
+    out = soak.main(_args(tmp_path, write_every=10**6, eval_every=256, budget_s=3.0))
+    assert out["status"] == "finished" and out["failure"] is None
+    assert out["summary"]["traces"]["chunk"] == 1 and len(out["chunks"]) >= 2  # throughput of every chunk after the first
+    assert out["wall_s_total"] >= out["summary"]["train_s"]
