@@ -19,6 +19,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, field
 
 import jax
@@ -53,6 +54,9 @@ class Args:
     """run each variant in its own process, all at once, on the same device"""
     memory_fraction: float = 0.18
     """with --parallel: XLA_PYTHON_CLIENT_MEM_FRACTION of each process"""
+    deadline_s: float | None = None
+    """with --parallel: seconds from the start after which variants still running are stopped and
+    the finished ones merged (a command's time limit then keeps them instead of losing all)"""
 
 
 def main(args: Args) -> dict:
@@ -84,6 +88,7 @@ def main(args: Args) -> dict:
 
 def _parallel(args: Args) -> dict:
     """One process per variant, concurrently; merge their JSONs into OUT.json/.md/.png."""
+    t0 = time.monotonic()
     procs = []
     for v in args.variants:
         cmd = [sys.executable, os.path.abspath(__file__), "--variants", v, "--no-parallel", "--num-seeds",
@@ -94,10 +99,8 @@ def _parallel(args: Args) -> dict:
         env = dict(os.environ, XLA_PYTHON_CLIENT_MEM_FRACTION=str(args.memory_fraction))
         log = open(f"{args.out}.part-{v}.log", "w")
         procs.append((v, subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log))
-    failed = []
-    for v, p, log in procs:
-        if p.wait() != 0:
-            failed.append(v)
+    failed, stopped = wait_all([(v, p) for v, p, _ in procs], args.deadline_s, t0)
+    for _, _, log in procs:
         log.close()
     dev = jax.devices()[0]
     result = {"command": "python experiments/ablation_td3.py " + " ".join(sys.argv[1:]),
@@ -110,10 +113,38 @@ def _parallel(args: Args) -> dict:
                 result["variants"].update(json.load(f)["variants"])
     if failed:
         result["failed"] = failed
+    if stopped:
+        result["stopped_at_deadline"] = stopped
     _write(args.out, result)
-    if failed:
-        raise RuntimeError(f"variants {failed} failed; see {args.out}.part-VARIANT.log")
+    if failed or stopped:
+        raise RuntimeError(f"variants {failed} failed and {stopped} were stopped at the {args.deadline_s} s deadline; "
+                           f"see {args.out}.part-VARIANT.log (the others are merged in {args.out}.json)")
     return result
+
+
+def wait_all(procs: list[tuple[str, subprocess.Popen]], deadline_s: float | None, t0: float,
+             grace_s: float = 10.0) -> tuple[list[str], list[str]]:
+    """Wait for every process; past `deadline_s` seconds from `t0` terminate the rest (kill after `grace_s`).
+
+    Returns `(failed, stopped)`: the names that exited non-zero on their own, and those stopped.
+    """
+    failed, stopped = [], []
+    for name, p in procs:
+        left = None if deadline_s is None else max(0.0, deadline_s - (time.monotonic() - t0))
+        try:
+            rc = p.wait(timeout=left)
+        except subprocess.TimeoutExpired:
+            p.terminate()
+            try:
+                p.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            stopped.append(name)
+            continue
+        if rc != 0:
+            failed.append(name)
+    return failed, stopped
 
 
 def at_common_steps(result: dict) -> int | None:

@@ -91,8 +91,13 @@ for stage in "$@"; do
     ppo_vs_brax) vs_brax ppo 200 200 ppo_vs_brax ;;
     ppo_8min)    vs_brax ppo 400 0 ppo_8min ;;
     ablation)
-      timeout 590 python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps 1000000 \
-        --eval-every 250000 --budget-s 400 --run-root /tmp/td3_ablation --out /tmp/td3_ablation_out > "$OUT/ablation.log" 2>&1
+      # each variant's training budget (after compiling; five compile at once, ~200 s) = the limit less
+      # ABLATION_PAD (240 s); variants still running 25 s before the limit are stopped and the rest merged
+      lim=$(tlimit 590); budget=$(( lim - ${ABLATION_PAD:-240} ))
+      if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
+      timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps 1000000 \
+        --eval-every 250000 --budget-s "$budget" --deadline-s $(( lim - 25 )) --run-root /tmp/td3_ablation \
+        --out /tmp/td3_ablation_out > "$OUT/ablation.log" 2>&1
       echo "ablation rc $?"
       cp /tmp/td3_ablation_out.json /tmp/td3_ablation_out.md /tmp/td3_ablation_out.png "$OUT/" 2>/dev/null ;;
     soak)

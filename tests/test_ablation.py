@@ -1,0 +1,84 @@
+"""experiments/ablation_td3.py: the variants' configs, the common-step comparison, the report, the deadline."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+import ablation_td3  # noqa: E402
+
+
+def _variant(steps, returns, final_steps=None):
+    r = np.asarray(returns, float)
+    return {"curve_env_steps": steps, "curve_eval_return": r.tolist(), "mean": float(r[-1].mean()),
+            "env_steps": final_steps or steps[-1], "wall_s": 10.0}
+
+
+def test_return_at_interpolates_each_seed_and_common_steps_is_the_least_reached():
+    v = _variant([100, 300], [[0.0, 10.0], [200.0, 50.0]])
+    np.testing.assert_allclose(ablation_td3.return_at(v, 200), [100.0, 30.0])  # halfway, per seed
+    np.testing.assert_allclose(ablation_td3.return_at(v, 300), [200.0, 50.0])
+    result = {"variants": {"TD3": v, "DDPG (all three off)": _variant([100, 200], [[1.0, 2.0], [3.0, 4.0]])}}
+    assert ablation_td3.at_common_steps(result) == 200
+    assert ablation_td3.at_common_steps({"variants": {}}) is None
+
+
+def test_report_table_compares_every_variant_to_td3_at_the_common_steps(tmp_path):
+    result = {"device": "cpu:cpu", "command": "cmd", "variants": {
+        "TD3": _variant([100, 300], [[0.0, 10.0], [200.0, 50.0]]),
+        "TD3 - twin critics": _variant([100, 200], [[10.0, 10.0], [30.0, 50.0]])}}
+    out = str(tmp_path / "abl")
+    ablation_td3._write(out, result)
+    js = json.load(open(out + ".json"))
+    assert js["common_env_steps"] == 200
+    assert js["variants"]["TD3"]["at_common_steps"]["mean"] == pytest.approx(65.0)  # (100 + 30) / 2
+    assert js["variants"]["TD3 - twin critics"]["at_common_steps"]["mean"] == pytest.approx(40.0)
+    table = open(out + ".md").read()
+    assert "| TD3 - twin critics | 40 |" in table and "| -25 |" in table
+    assert os.path.getsize(out + ".png") > 1000
+
+
+def test_ddpg_variant_switches_off_all_three_fixes_and_td3_none():
+    from jaxrl_cc import presets
+
+    base = presets.algo_config("td3", "cheap")
+    ddpg = base.replace(**ablation_td3.VARIANTS["DDPG (all three off)"])
+    assert (ddpg.twin_critics, ddpg.policy_delay, ddpg.target_noise) == (False, 1, 0.0)
+    assert base.replace(**ablation_td3.VARIANTS["TD3"]) == base and base.twin_critics and base.policy_delay == 2
+    with pytest.raises(ValueError, match="--variants .*allowed: td3, no_twin"):
+        ablation_td3.main(ablation_td3.Args(variants=["no_such"]))
+
+
+def test_wait_all_stops_what_runs_past_the_deadline_and_keeps_the_rest():
+    def spawn(code):
+        return subprocess.Popen([sys.executable, "-c", code])
+
+    t0 = time.monotonic()
+    procs = [("ok", spawn("pass")), ("bad", spawn("raise SystemExit(3)")),
+             ("slow", spawn("import time; time.sleep(60)"))]
+    failed, stopped = ablation_td3.wait_all(procs, deadline_s=3.0, t0=t0, grace_s=2.0)
+    assert failed == ["bad"] and stopped == ["slow"]
+    assert time.monotonic() - t0 < 30 and procs[2][1].poll() is not None
+    assert ablation_td3.wait_all([("ok", spawn("pass"))], None, time.monotonic()) == ([], [])
+
+
+def test_parallel_cheap_ablation_end_to_end(tmp_path):
+    """Two variants as two processes on PointMass: the children's command line, their JSONs, the merge."""
+    out = str(tmp_path / "abl")
+    args = ablation_td3.Args(num_seeds=2, budget_s=30.0, total_env_steps=1200, preset="cheap", eval_every=400,
+                             out=out, run_root=str(tmp_path / "runs"), variants=["td3", "ddpg"], parallel=True,
+                             deadline_s=400.0)
+    result = ablation_td3.main(args)
+    assert list(result["variants"]) == ["TD3", "DDPG (all three off)"] and "stopped_at_deadline" not in result
+    ddpg = result["variants"]["DDPG (all three off)"]
+    assert ddpg["change"] == {"twin_critics": False, "policy_delay": 1, "target_noise": 0.0}
+    assert len(ddpg["final_return_per_seed"]) == 2 and ddpg["env_steps"] == ddpg["curve_env_steps"][-1] > 0
+    on_disk = json.load(open(out + ".json"))
+    reached = min(v["curve_env_steps"][-1] for v in result["variants"].values())
+    assert on_disk["common_env_steps"] == reached and len(ddpg["curve_env_steps"]) >= 2
+    assert os.path.exists(out + ".md") and os.path.exists(out + ".png")
