@@ -13,7 +13,7 @@
 #   sac_8min      ours alone, 410 s after compiling (8 minutes with it): the 8-minute goal and the
 #                 return at 1M steps                                                (SAC)
 #   td3_8min      TD3, 5 seeds, 410 s                                               (TD3)
-#   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, to 1M steps (TD3)
+#   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, to 1M steps or ~310 s each (TD3)
 #   ppo_vs_brax   ours and Brax's PPO, 200 s each                                   (PPO)
 #   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
 #   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
