@@ -15,6 +15,7 @@ the policy itself. Host CPU only; writes a JSON when `--out` is given.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import sys
@@ -60,9 +61,7 @@ def health(run_dir: str, episodes: int = 10, steps: int = 1000, seed: int = 100)
     summary_path = os.path.join(run_dir, "summary.json")
     last = json.load(open(summary_path))["final_eval_return"] if os.path.exists(summary_path) else None
     det = jax.tree_util.Partial(policy_io.deterministic_act, config)
-
-    def stochastic(params: Any, obs: jax.Array, key: jax.Array) -> jax.Array:
-        return algo.act(params, obs, key, config, False)
+    stochastic = functools.partial(algo.act, config=config, deterministic=False)  # (params, obs, key) -> action
 
     programs = []
     for p, label in enumerate(cfg["labels"]):
@@ -79,6 +78,13 @@ def health(run_dir: str, episodes: int = 10, steps: int = 1000, seed: int = 100)
 def main(args: Args, argv: list[str]) -> dict[str, Any]:
     out = health(args.run_dir, args.episodes, args.steps, args.seed)
     out["command"] = "python experiments/policy_health.py " + " ".join(argv)
+    import gymnasium
+    import mujoco
+
+    from jaxrl_cc import checkpoint
+
+    out["host"] = {"policy_device": "cpu", "packages": {**checkpoint.package_versions(),
+                                                        "gymnasium": gymnasium.__version__, "mujoco_c": mujoco.__version__}}
     print(f"{'program':>12} {'MJX last eval':>14} {'det. return':>16} {'stoch. return':>16} {'det. fell':>9}")
     for p in out["programs"]:
         d, s = p["deterministic"], p["stochastic"]
