@@ -24,6 +24,7 @@ import numpy as np
 from jaxrl_cc.stats import iqm, mean_ci
 
 GOALS = {"sac": 4500.0, "td3": 4500.0, "ppo": 4000.0, "ddpg": 4500.0, "a2c": 4000.0}
+GOAL_WITHIN_S = 480  # the issues' 8 minutes, compilation included
 RUN_FILES = ("summary.json", "metrics.csv", "config.json", "learning_curve.png", "policy.msgpack")
 
 
@@ -69,9 +70,9 @@ def collect(files: Path, algo: str, dest: str, command: str, device_note: str, r
         "gpu_txt": gpu,
         "packages": config.get("packages"),
         "config": config,
-        "goal": {"mean_deterministic_eval_return": goal, "within_s_with_compile": 480,
+        "goal": {"mean_deterministic_eval_return": goal, "within_s_with_compile": GOAL_WITHIN_S,
                  "first_eval_reaching_it": reached[0] if reached else None,
-                 "met": bool(reached) and reached[0]["wall_s_with_compile"] <= 480},
+                 "met": bool(reached) and reached[0]["wall_s_with_compile"] <= GOAL_WITHIN_S},
         "final": by_eval[-1],
         "at_1M_env_steps": at_steps(steps, rets, 1_000_000),
         "best_mean_eval": max(by_eval, key=lambda b: b["mean"]),

@@ -34,7 +34,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from bench_seeds import device_memory  # noqa: E402
+from bench_seeds import device_memory, write_json  # noqa: E402
 
 from jaxrl_cc import checkpoint, runner  # noqa: E402
 
@@ -115,15 +115,6 @@ def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) ->
     limits = [m["bytes_limit"] for m in snapshot if "bytes_limit" in m]
     result["bytes_limit"] = limits[-1] if limits else None
     return result
-
-
-def write_json(path: str, result: dict) -> None:
-    """Atomically: a reader (or a kill) never sees half a file."""
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(result, f, indent=2, default=str)
-    os.replace(tmp, path)
 
 
 def main(args: Args) -> dict:

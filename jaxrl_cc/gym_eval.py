@@ -55,16 +55,8 @@ def _batched_policy(
     """
     cpu = jax.devices("cpu")[0]
     if stochastic:
-        jitted = jax.jit(jax.vmap(lambda p, o, k: policy_fn(p, o, k), in_axes=(None, 0, 0)))
-        args = jax.device_put(params, cpu)
-
-        def act_stochastic(obs: np.ndarray, keys: jax.Array) -> np.ndarray:
-            with jax.default_device(cpu):
-                a = jitted(args, jnp.asarray(obs, jnp.float32), jax.device_put(keys, cpu))
-            return np.asarray(a, np.float64)
-
-        return act_stochastic
-    if params is None:
+        fn, args = jax.vmap(lambda p, o, k: policy_fn(p, o, k), in_axes=(None, 0, 0)), params
+    elif params is None:
         fn, args = jax.vmap(lambda p, o: p(o), in_axes=(None, 0)), policy_fn
         if not isinstance(policy_fn, jax.tree_util.Partial):  # a plain function cannot be a traced argument
             fn, args = jax.vmap(lambda _, o: policy_fn(o), in_axes=(None, 0)), None
@@ -73,9 +65,9 @@ def _batched_policy(
     args = jax.device_put(args, cpu)
     jitted = jax.jit(fn)
 
-    def act(obs: np.ndarray) -> np.ndarray:
+    def act(obs: np.ndarray, *keys: jax.Array) -> np.ndarray:
         with jax.default_device(cpu):
-            a = jitted(args, jnp.asarray(obs, jnp.float32))
+            a = jitted(args, jnp.asarray(obs, jnp.float32), *jax.device_put(keys, cpu))
         return np.asarray(a, np.float64)
 
     return act
@@ -111,6 +103,8 @@ def evaluate_on_gymnasium(
     for name, v in (("episodes", episodes), ("max_steps", max_steps)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise ValueError(f"evaluate_on_gymnasium: {name} must be a positive int, got {v!r}")
+    if key is not None and params is None:
+        raise ValueError("evaluate_on_gymnasium: a stochastic policy (key given) needs params, got params=None")
     envs = [gym.make(env_id) for _ in range(episodes)]
     try:
         obs = np.stack([env.reset(seed=int(seed) + e)[0] for e, env in enumerate(envs)])
@@ -120,8 +114,6 @@ def evaluate_on_gymnasium(
                 raise ValueError(f"evaluate_on_gymnasium: initial_states need {episodes} rows (one per episode), "
                                  f"got qpos {qpos.shape} and qvel {qvel.shape}")
             obs = np.stack([load_state(env, qpos[e], qvel[e]) for e, env in enumerate(envs)])
-        if key is not None and params is None:
-            raise ValueError("evaluate_on_gymnasium: a stochastic policy (key given) needs params, got params=None")
         act = _batched_policy(policy_fn, params, stochastic=key is not None)
         returns = np.zeros(episodes, np.float64)
         lengths = np.zeros(episodes, np.int32)
