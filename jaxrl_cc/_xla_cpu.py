@@ -5,10 +5,12 @@ The bug: jaxlib 0.10.x runs a batched LAPACK factorization (`lapack_spotrf_ffi`,
 by splitting the batch over XLA's intra-op thread pool and waiting for the pieces
 (`ParallelBatchMap`). When XLA's thunk executor runs two such factorizations at once on two
 pool workers, and the pool has no third worker free, both wait for pieces that no worker is
-left to run, and the program hangs with every thread asleep (no CPU use, no error). On a 2-core
-machine it happens from a batch of about 1024 matrices: for instance the study's full
-perturbation grid (5 seeds x 29 cells x 10 episodes = 1450 envs), or `run.py` with the default
-preset (1024 envs) on a CPU. jaxlib 0.11 runs the factorization inline, without the pool.
+left to run, and the program hangs with every thread asleep (no CPU use, no error). Whether it
+happens depends on the program and on timing: on a 2-core machine the study's full perturbation
+grid (5 seeds x 29 cells x 10 episodes = 1450 envs) hung in each of three tries, while a
+default-preset SAC run (1024 envs) completed in its one try; the minimal program of
+`tests/test_xla_cpu.py` hangs from a batch of 1024 and not at 512. jaxlib 0.11 runs the
+factorization inline, without the pool.
 
 The workaround: XLA's concurrency-optimized scheduler is what puts the two factorizations side by
 side; with `--xla_cpu_enable_concurrency_optimized_scheduler=false` they run one after the other
