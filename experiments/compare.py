@@ -354,11 +354,12 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
     if retrain:
         shutil.rmtree(run_dir, ignore_errors=True)
     if os.path.isfile(os.path.join(run_dir, "config.json")) and (finished(run_dir) or resumable(run_dir)):
-        saved = policy_io.read_config(run_dir).get("args", {}).get("sweep")
+        saved_config = policy_io.read_config(run_dir)
+        saved = saved_config.get("args", {}).get("sweep")
         if (saved or None) != (sweep or None):
             raise ValueError(f"{run_dir!r} was trained with sweep={saved!r}, not {sweep!r}: pass --retrain or "
                              "another --run-root")
-        kept = policy_io.read_config(run_dir).get("train_config", {}).get("buffer_size")
+        kept = saved_config.get("train_config", {}).get("buffer_size")
         if buffer_size is not None and kept != buffer_size:
             raise ValueError(f"{run_dir!r} was trained with buffer_size={kept!r}, not {buffer_size!r}: pass "
                              "--retrain or another --run-root")
@@ -1009,10 +1010,11 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
     eval_cap = _parse_per_algo(args.eval_every, "eval-every")
     stop_at = _parse_per_algo(args.stop_at_return, "stop-at-return", float)
     buffer_cap = _parse_per_algo(args.buffer_size, "buffer-size")
-    on_policy = sorted(a for a in buffer_cap if a in ("ppo", "a2c"))
+    on_policy = sorted(a for a in buffer_cap if a in presets.ON_POLICY)
     if on_policy:
+        off_policy = [a for a in presets.ALGOS if a not in presets.ON_POLICY]
         raise ValueError(f"--buffer-size: {', '.join(on_policy)} has no replay buffer (off-policy algorithms: "
-                         "sac, td3, ddpg)")
+                         f"{', '.join(off_policy)})")
     for what, per_algo in (("total-env-steps", steps_cap), ("eval-every", eval_cap), ("stop-at-return", stop_at),
                            ("buffer-size", buffer_cap)):
         unknown = sorted(set(per_algo) - set(args.algos))

@@ -26,6 +26,7 @@ imported, the flag comes too late and a warning says how to set it by hand.
 from __future__ import annotations
 
 import os
+import sys
 import warnings
 from importlib import metadata
 
@@ -66,12 +67,10 @@ def apply(environ=os.environ) -> bool:
     environ["XLA_FLAGS"] = new
     if environ is not os.environ:
         return True
-    try:
-        from jax._src import xla_bridge  # private, so only used to warn
-
-        started = xla_bridge.backends_are_initialized()
-    except Exception:  # noqa: BLE001 - a jax without it: nothing to warn about
-        started = False
+    # jax not imported yet: no backend can have started, and importing it here would put jax into
+    # every `import jaxrl_cc` (numpy-only modules such as `jaxrl_cc.stats` included)
+    xla_bridge = sys.modules.get("jax._src.xla_bridge")  # private, so only used to warn
+    started = bool(getattr(xla_bridge, "backends_are_initialized", lambda: False)())
     if started:
         warnings.warn(
             f"jaxrl_cc: jax's backends were started before jaxrl_cc was imported, so {FLAG}=false "

@@ -55,7 +55,7 @@ def _batched_policy(
     """
     cpu = jax.devices("cpu")[0]
     if stochastic:
-        fn, args = jax.vmap(lambda p, o, k: policy_fn(p, o, k), in_axes=(None, 0, 0)), params
+        fn, args = jax.vmap(policy_fn, in_axes=(None, 0, 0)), params
     elif params is None:
         fn, args = jax.vmap(lambda p, o: p(o), in_axes=(None, 0)), policy_fn
         if not isinstance(policy_fn, jax.tree_util.Partial):  # a plain function cannot be a traced argument

@@ -367,16 +367,22 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
         compare.main(compare.Args(runs=[str(tmp_path)]), argv=[])
 
 
-def test_study_train_only_then_evaluate_with_per_algorithm_targets(tmp_path, monkeypatch):
-    """--train-only trains (with each algorithm's --stop-at-return passed to the runner) and writes no
-    report; the same study without it then reuses the finished runs and only evaluates them."""
+def _record_runs(monkeypatch, option: str) -> list[tuple]:
+    """Replace `runner.run` by `_fake_run`, recording `(algo, value of option)` for every call."""
     calls = []
 
-    def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, stop_at_return=None, **kw):
-        calls.append((algo, stop_at_return))
+    def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, **kw):
+        calls.append((algo, kw.get(option)))
         return _fake_run(run_dir, algo, num_seeds, preset)
 
     monkeypatch.setattr(runner, "run", fake_run)
+    return calls
+
+
+def test_study_train_only_then_evaluate_with_per_algorithm_targets(tmp_path, monkeypatch):
+    """--train-only trains (with each algorithm's --stop-at-return passed to the runner) and writes no
+    report; the same study without it then reuses the finished runs and only evaluates them."""
+    calls = _record_runs(monkeypatch, "stop_at_return")
     root = tmp_path / "runs"
     args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
                         stop_at_return=["td3=-5.5"], train_only=True)
@@ -394,13 +400,7 @@ def test_study_train_only_then_evaluate_with_per_algorithm_targets(tmp_path, mon
 
 
 def test_study_buffer_size_per_algorithm_reaches_the_runner_and_is_never_silently_dropped(tmp_path, monkeypatch):
-    calls = []
-
-    def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, buffer_size=None, **kw):
-        calls.append((algo, buffer_size))
-        return _fake_run(run_dir, algo, num_seeds, preset)
-
-    monkeypatch.setattr(runner, "run", fake_run)
+    calls = _record_runs(monkeypatch, "buffer_size")
     root = tmp_path / "runs"
     kept = presets.train_config("td3", "cheap").buffer_size  # what _fake_run records as trained
     args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
