@@ -52,8 +52,9 @@ class Args:
     """which variants: td3 no_twin no_delay no_smoothing ddpg"""
     parallel: bool = False
     """run each variant in its own process, all at once, on the same device"""
-    memory_fraction: float = 0.18
-    """with --parallel: XLA_PYTHON_CLIENT_MEM_FRACTION of each process"""
+    memory_fraction: float = 0.16
+    """with --parallel: XLA_PYTHON_CLIENT_MEM_FRACTION of each process (5 x 0.16 leaves a fifth of
+    the memory to the five CUDA contexts and what XLA allocates outside its pool)"""
     deadline_s: float | None = None
     """with --parallel: seconds from the start after which variants still running are stopped and
     the finished ones merged (a command's time limit then keeps them instead of losing all)"""
@@ -102,15 +103,19 @@ def _parallel(args: Args) -> dict:
     failed, stopped = wait_all([(v, p) for v, p, _ in procs], args.deadline_s, t0)
     for _, _, log in procs:
         log.close()
-    dev = jax.devices()[0]
-    result = {"command": "python experiments/ablation_td3.py " + " ".join(sys.argv[1:]),
-              "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
+    # this parent never starts a jax backend: on a GPU that would preallocate most of the memory its
+    # children need (the device is read from their JSONs)
+    result = {"command": "python experiments/ablation_td3.py " + " ".join(sys.argv[1:]), "device": None,
+              "packages": checkpoint.package_versions(),
               "mode": "parallel: one process per variant sharing the device", "variants": {}}
     for v in args.variants:
         part = f"{args.out}.part-{v}.json"
         if os.path.exists(part):
             with open(part) as f:
-                result["variants"].update(json.load(f)["variants"])
+                got = json.load(f)
+            result["device"] = result["device"] or got["device"]
+            result["variants"].update(got["variants"])
+    result["device"] = result["device"] or "unknown: no variant finished"
     if failed:
         result["failed"] = failed
     if stopped:

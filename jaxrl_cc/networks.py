@@ -9,6 +9,7 @@ Shapes: `obs` is `[..., obs_dim]`, `action` is `[..., act_dim]` with actions in
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import flax.linen as nn
@@ -17,7 +18,8 @@ import jax.numpy as jnp
 
 LOG_STD_MIN = -5.0
 LOG_STD_MAX = 2.0
-_HALF_LOG_2PI = 0.5 * jnp.log(2.0 * jnp.pi)
+# a Python float: a jnp constant here would start jax's backends (and take the GPU's memory) at import
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
 class MLP(nn.Module):

@@ -82,3 +82,4 @@ def test_parallel_cheap_ablation_end_to_end(tmp_path):
     reached = min(v["curve_env_steps"][-1] for v in result["variants"].values())
     assert on_disk["common_env_steps"] == reached and len(ddpg["curve_env_steps"]) >= 2
     assert os.path.exists(out + ".md") and os.path.exists(out + ".png")
+    assert on_disk["device"] == "cpu:cpu"  # read from the children: the parent starts no backend
