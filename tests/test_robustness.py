@@ -329,7 +329,7 @@ def _fake_run(run_dir, algo, num_seeds, preset="cheap"):
     return {"run_dir": run_dir}
 
 
-def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, monkeypatch):
+def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, monkeypatch, capsys):
     """`--quick` with the training replaced by fake run folders: evaluation, report, resume and cache."""
     calls = []
 
@@ -347,6 +347,8 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
     args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass", "push"))
     paths = compare.main(args, argv=["--quick"])
     assert calls == ["td3", "ppo"]
+    printed = capsys.readouterr().out
+    assert "[td3] evaluating 2 seeds x 9 cells x 4 episodes x 50 steps" in printed and "[ppo] evaluating" in printed
     js = json.load(open(paths["json"]))
     assert js["meta"]["num_seeds"] == 2 and js["meta"]["eval_steps"] == 50 and js["meta"]["preset"] == "cheap"
     returns = np.asarray(js["raw"]["td3"]["returns"])
