@@ -13,7 +13,7 @@
 #   sac_8min      ours alone, 410 s after compiling (8 minutes with it): the 8-minute goal and the
 #                 return at 1M steps                                                (SAC)
 #   td3_8min      TD3, 5 seeds, 410 s                                               (TD3)
-#   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, to 1M steps or ~310 s each (TD3)
+#   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, to 1.02M steps or ~310 s each (TD3)
 #   ppo_vs_brax   ours and Brax's PPO, 200 s each                                   (PPO)
 #   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
 #   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
@@ -95,7 +95,9 @@ for stage in "$@"; do
       # ABLATION_PAD (240 s); variants still running 25 s before the limit are stopped and the rest merged
       lim=$(tlimit 590); budget=$(( lim - ${ABLATION_PAD:-240} ))
       if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps 1000000 \
+      # the cap is 1.1M: a run stops before an evaluation period that would pass its cap, and with
+      # 1,024 envs the evaluations fall at 20,480 (warm-up) + k x 249,856, so a 1M cap ends at 0.77M
+      timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps 1100000 \
         --eval-every 250000 --budget-s "$budget" --deadline-s $(( lim - 25 )) --run-root /tmp/td3_ablation \
         --out /tmp/td3_ablation_out > "$OUT/ablation.log" 2>&1
       echo "ablation rc $?"
