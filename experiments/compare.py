@@ -759,9 +759,15 @@ def render_markdown(study: dict[str, Any], an: dict[str, Any]) -> str:
             cells += [_fmt(ours), _fmt(paper) if paper is not None else "-"]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "## Sample efficiency: eval return at fixed env-step budgets (per seed)", "",
+              "Each cell is the training-time evaluation at or before the budget (the last one not past it); "
+              "'no evaluation yet' where the run had none that early.", "",
               "| env steps | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+
+    def at_budget(d: dict) -> str:
+        return _ci(d) if np.isfinite(d["mean"]) else "no evaluation yet"
+
     for i, b in enumerate(an["step_budgets"]):
-        lines.append(f"| {b:,} | " + " | ".join(_ci(A[n]["return_at_budget"][i]) for n in names) + " |")
+        lines.append(f"| {b:,} | " + " | ".join(at_budget(A[n]["return_at_budget"][i]) for n in names) + " |")
     lines += ["", "## Stability", "", head,
               "| std of average return across seeds | " + " | ".join(_fmt(A[n]["std_across_seeds"]) for n in names) + " |",
               "| largest drop below the running best (training curve) | " + " | ".join(_ci(A[n]["max_drop"]) for n in names) + " |",
