@@ -132,9 +132,9 @@ def _measure_isolated(args: Args, algo: str, num_seeds: int) -> dict:
         proc = subprocess.run(argv, capture_output=True, text=True)
         if os.path.isfile(out):
             with open(out) as f:
-                results = json.load(f)["results"]
-            if results:
-                return results[0]
+                child = json.load(f)
+            if child["results"]:
+                return {**child["results"][0], "device": child["device"]}
         tail = (proc.stderr or proc.stdout)[-1500:]
         status = "oom" if any(s in tail for s in ("RESOURCE_EXHAUSTED", "out of memory", "Out of memory")) else "crashed"
         return {"algo": algo, "num_seeds": num_seeds, "status": status, "returncode": proc.returncode, "error": tail}
@@ -145,10 +145,14 @@ def main(args: Args) -> dict:
 
     from jaxrl_cc import checkpoint
 
-    dev = jax.devices()[0]
+    if args.isolate:  # read from the children: a parent that started a backend would hold the memory they measure
+        device = None
+    else:
+        dev = jax.devices()[0]
+        device = f"{dev.platform}:{dev.device_kind}"
     result = {
         "command": "python experiments/bench_seeds.py " + " ".join(sys.argv[1:]),
-        "device": f"{dev.platform}:{dev.device_kind}", "num_devices_used": 1,
+        "device": device, "num_devices_used": 1,
         "packages": checkpoint.package_versions(),
         "xla_env": {k: os.environ.get(k) for k in ("XLA_PYTHON_CLIENT_PREALLOCATE", "XLA_PYTHON_CLIENT_MEM_FRACTION",
                                                    "XLA_PYTHON_CLIENT_ALLOCATOR", "XLA_FLAGS")},
@@ -158,6 +162,8 @@ def main(args: Args) -> dict:
     for algo in args.algos:
         for n in sorted(args.num_seeds):
             entry = _measure_isolated(args, algo, n) if args.isolate else measure(args, algo, n)
+            child_device = entry.pop("device", None)  # isolated: the child's device
+            result["device"] = result["device"] or child_device
             result["results"].append(entry)
             write_json(args.out, result)
             if entry["status"] == "ok":

@@ -97,7 +97,7 @@ def compare_states(dir_a: str, dir_b: str) -> dict:
 def run_summary(run_dir: str) -> dict:
     with open(os.path.join(run_dir, "summary.json")) as f:
         s = json.load(f)
-    return {k: s[k] for k in ("env_steps_per_s_total", "compile_and_warmup_s", "train_s", "curve_env_steps",
+    return {k: s[k] for k in ("device", "env_steps_per_s_total", "compile_and_warmup_s", "train_s", "curve_env_steps",
                               "curve_eval_return", "final_eval_return_mean")}
 
 
@@ -108,18 +108,15 @@ def main(args: Args, argv: list[str]) -> dict:
     # checked before JAX starts a backend or a work folder is made
     if not args.runs or len(set(args.runs)) != len(args.runs) or not set(args.runs) <= set("ABCD"):
         raise ValueError(f"runs must be distinct names out of A, B, C, D, got {args.runs!r}")
-    import jax
-
     from jaxrl_cc import checkpoint
 
     work = args.work_dir or tempfile.mkdtemp(prefix="determinism_")
-    dev = jax.devices()[0]
     base_flags = os.environ.get("XLA_FLAGS", "")
     det_flags = f"{base_flags} {DETERMINISTIC_FLAG}".strip()
     flag_sets = {"A": base_flags, "B": base_flags, "C": det_flags, "D": det_flags}
     runs = {r: flag_sets[r] for r in args.runs}
     result = {"command": "python experiments/determinism.py " + " ".join(argv),
-              "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
+              "device": None, "packages": checkpoint.package_versions(),  # the device: read from the runs
               "args": {k: v for k, v in vars(args).items() if k != "child"},
               "total_env_steps_per_seed": total_steps(args), "xla_flags": runs, "runs": {}}
     for name, flags in runs.items():
@@ -132,6 +129,7 @@ def main(args: Args, argv: list[str]) -> dict:
             result["runs"][name] = {"status": "error", "stderr_tail": proc.stderr[-3000:]}
         else:
             result["runs"][name] = {"status": "ok", **run_summary(run_dir)}
+            result["device"] = result["device"] or result["runs"][name]["device"]
         # compare as soon as a pair has finished, so a command cut off during C keeps A against B
         done = {k for k, r in result["runs"].items() if r["status"] == "ok"}
         for x, y, key in PAIRS:
@@ -147,4 +145,11 @@ def main(args: Args, argv: list[str]) -> dict:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args), sys.argv[1:])
+    cli = tyro.cli(Args)
+    if cli.child is None:
+        # the parent only launches the runs and compares their saved states: it keeps off the GPU, where
+        # starting a backend would hold most of the memory the runs in its child processes need
+        import jax
+
+        jax.config.update("jax_platforms", "cpu")
+    main(cli, sys.argv[1:])

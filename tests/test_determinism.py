@@ -23,6 +23,7 @@ def test_three_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path
     assert set(result["runs"]) == {"A", "C", "D"} and "A_vs_B_same_flags" not in result
     assert result["A_vs_C_deterministic_ops"]["identical"] and result["C_vs_D_deterministic_ops_same_flags"]["identical"]
     assert result["A_vs_C_deterministic_ops"]["leaves"] > 20  # the whole state, not just the actor
+    assert result["device"] and result["device"] == result["runs"]["C"]["device"]  # read from the runs
     assert result["runs"]["A"]["curve_eval_return"] == result["runs"]["D"]["curve_eval_return"]
     assert json.load(open(tmp_path / "det.json"))["total_env_steps_per_seed"] == result["total_env_steps_per_seed"]
     # a run trained with another seed differs, and the comparison names the leaves

@@ -316,6 +316,34 @@ def test_bench_seeds_records_oom_and_stops_the_sweep(tmp_path, monkeypatch):
     assert {"command", "device", "packages", "args"} <= set(data) and data["packages"]["jax"]
 
 
+def test_bench_seeds_isolated_parent_reads_the_device_from_its_children(tmp_path, monkeypatch):
+    """With --isolate the parent starts no backend (on a GPU it would hold the memory its children measure)."""
+    import jax
+
+    bench = _bench_seeds()
+    seen = []
+
+    def fake_child(argv, **kwargs):
+        out, n = argv[argv.index("--out") + 1], int(argv[argv.index("--num-seeds") + 1])
+        seen.append(n)
+        entry = {"algo": "sac", "num_seeds": n, "status": "ok", "memory": {}, "compile_and_warmup_s": 1.0,
+                 "env_steps_per_s_total": 10.0 * n, "updates_per_s_per_program": 3.0}
+        with open(out, "w") as f:
+            json.dump({"device": "gpu:Fake Card", "results": [entry]}, f)
+        return subprocess.CompletedProcess(argv, 0, "", "")
+
+    def no_devices(*a, **k):
+        raise AssertionError("the parent started a backend")
+
+    monkeypatch.setattr(bench.subprocess, "run", fake_child)
+    monkeypatch.setattr(jax, "devices", no_devices)
+    out = tmp_path / "seeds.json"
+    bench.main(bench.Args(algos=["sac"], num_seeds=[2, 1], preset="cheap", isolate=True, out=str(out)))
+    data = json.loads(out.read_text())
+    assert seen == [1, 2] and data["device"] == "gpu:Fake Card"
+    assert [r["num_seeds"] for r in data["results"]] == [1, 2] and all("device" not in r for r in data["results"])
+
+
 @pytest.mark.slow
 def test_bench_seeds_smoke_on_point_mass(tmp_path):
     bench = _bench_seeds()
