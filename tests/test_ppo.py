@@ -405,6 +405,8 @@ def test_vmapped_seeds_equal_separate_runs():
 def test_configs_name_the_invalid_field():
     with pytest.raises(ValueError, match="Config.lr"):
         ppo.Config(lr=-1.0).validate()
+    with pytest.raises(ValueError, match=r"Config.gamma=1.0.*in \[0, 1\)"):  # gamma = 1 never discounts
+        ppo.Config(gamma=1.0).validate()
     with pytest.raises(ValueError, match="Config.gae_lambda"):
         ppo.Config(gae_lambda=1.5).validate()
     with pytest.raises(ValueError, match="Config.num_minibatches"):

@@ -306,6 +306,7 @@ def test_act_shapes_bounds_and_deterministic_mode():
         ("critic_lr", -1e-3),
         ("alpha_lr", float("nan")),
         ("gamma", 1.5),
+        ("gamma", 1.0),
         ("gamma", np.array([0.9, 1.1])),
         ("tau", 0.0),
         ("init_alpha", -1.0),
@@ -327,6 +328,6 @@ def test_invalid_config_names_the_field(field, value):
 
 def test_valid_and_traced_configs_pass_validation():
     assert CFG.validate() is CFG
-    sac.Config(gamma=np.array([0.0, 1.0]), num_critics=1).validate()
+    sac.Config(gamma=np.array([0.0, 0.999]), num_critics=1).validate()
     # Traced leaves cannot be checked and are skipped.
     jax.jit(lambda lr: sac.Config(actor_lr=lr).validate().actor_lr)(-1.0)

@@ -242,7 +242,7 @@ def test_act():
 
 @pytest.mark.parametrize(
     "field, value",
-    [("actor_lr", -1.0), ("critic_lr", 0.0), ("gamma", 1.5), ("tau", 0.0), ("exploration_noise", -0.1),
+    [("actor_lr", -1.0), ("critic_lr", 0.0), ("gamma", 1.5), ("gamma", 1.0), ("tau", 0.0), ("exploration_noise", -0.1),
      ("target_noise", -0.2), ("target_noise_clip", -0.5), ("reward_scale", 0.0),
      ("hidden_sizes", ()), ("twin_critics", 1), ("policy_delay", 0)],
 )

@@ -96,7 +96,7 @@ class Config:
         """
         rules = {
             "lr": (lambda x: x > 0, "> 0"),
-            "gamma": (lambda x: (0 <= x) & (x <= 1), "in [0, 1]"),
+            "gamma": (lambda x: (0 <= x) & (x < 1), "in [0, 1)"),
             "gae_lambda": (lambda x: (0 <= x) & (x <= 1), "in [0, 1]"),
             "clip_eps": (lambda x: x > 0, "> 0"),
             "vf_coef": (lambda x: x >= 0, ">= 0"),

@@ -51,7 +51,7 @@ class Config:
             "actor_lr": (lambda x: x > 0, "> 0"),
             "critic_lr": (lambda x: x > 0, "> 0"),
             "alpha_lr": (lambda x: x > 0, "> 0"),
-            "gamma": (lambda x: (0 <= x) & (x <= 1), "in [0, 1]"),
+            "gamma": (lambda x: (0 <= x) & (x < 1), "in [0, 1)"),
             "tau": (lambda x: (0 < x) & (x <= 1), "in (0, 1]"),
             "init_alpha": (lambda x: x > 0, "> 0"),
             "target_entropy_scale": (np.isfinite, "a finite number"),

@@ -56,7 +56,7 @@ def ddpg_config(**overrides: Any) -> Config:
 _ALLOWED = {
     "actor_lr": (lambda v: v > 0, "> 0"),
     "critic_lr": (lambda v: v > 0, "> 0"),
-    "gamma": (lambda v: (v >= 0) & (v <= 1), "in [0, 1]"),
+    "gamma": (lambda v: (v >= 0) & (v < 1), "in [0, 1)"),
     "tau": (lambda v: (v > 0) & (v <= 1), "in (0, 1]"),
     "exploration_noise": (lambda v: v >= 0, ">= 0"),
     "target_noise": (lambda v: v >= 0, ">= 0"),
