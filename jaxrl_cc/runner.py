@@ -89,6 +89,30 @@ def _make_env(name: str):
     return Walker2d()
 
 
+
+def schedule(tc: Any, steps_per_iter: int) -> dict[str, Any]:
+    """The env-step schedule a train config resolves to, per seed, and whether it rounds what was asked.
+
+    The loop runs whole iterations of `steps_per_iter` transitions (the envs' step, or an on-policy
+    rollout): the warm-up is rounded up to whole iterations, the evaluation period down (at least
+    one), and the run ends after the last whole period that fits in `total_env_steps`.
+    """
+    warmup = tc.warmup_iters * steps_per_iter
+    period = tc.iters_per_eval * steps_per_iter
+    total = warmup + tc.num_evals * period
+    rounded = (total != tc.total_env_steps or period != tc.eval_every
+               or warmup != getattr(tc, "learning_starts", 0))
+    text = (f"{total:,} env steps per seed = " + (f"warm-up {warmup:,} + " if warmup else "")
+            + f"{tc.num_evals} evaluation period(s) of {period:,} ({tc.iters_per_eval} x {steps_per_iter:,})")
+    if rounded:
+        asked = [f"total_env_steps={tc.total_env_steps:,}", f"eval_every={tc.eval_every:,}"]
+        if warmup:
+            asked.append(f"learning_starts={tc.learning_starts:,}")
+        text += (f"; asked {', '.join(asked)}: the loop runs whole iterations of {steps_per_iter:,} transitions "
+                 "and stops after the last whole evaluation period that fits")
+    return {"warmup_env_steps": warmup, "eval_period_env_steps": period, "num_evals": tc.num_evals,
+            "total_env_steps": total, "rounded": rounded, "text": text}
+
 def run(
     algo: str = "sac",
     preset: str = "default",
@@ -235,6 +259,10 @@ def run(
     console.print(f"{algo} | preset={preset} | env={env_name} | {n} program(s): {', '.join(labels)} | device: {device}"
                   + (f" | {placement.describe()}" if placement.mesh is not None else ""))
 
+    sched = schedule(tc, steps_per_iter)
+    if sched["rounded"]:
+        console.print(f"schedule: {sched['text']}")
+
     tr = (make_train_onpolicy if on_policy else make_train)(module, env)
     ts_axes = state_axes(jax.eval_shape(lambda k, c: tr.init(k, c, tc), keys[0], config))
     ts_sh, batch_sh = placement.state(ts_axes), placement.batch
@@ -248,7 +276,7 @@ def run(
     os.makedirs(run_dir, exist_ok=True)
     resolved = {"args": args, "algo": algo, "preset": preset, "env": env_name, "labels": labels, "sweep_field": sweep_field,
                 "sweep_values": sweep_values, "algo_config": _config_dict(config), "train_config": _config_dict(tc),
-                "device": device, "packages": ckpt.package_versions(),
+                "schedule": sched, "device": device, "packages": ckpt.package_versions(),
                 "placement": {"devices": [str(d) for d in device_list], "sharded_axis": placement.axis}}
     if saved is not None:
         _check_same_run(saved, resolved)
@@ -309,7 +337,7 @@ def run(
                                     "wall_s": wall0 + time.perf_counter() - t_start})
 
     writer = _tensorboard(run_dir)
-    total = (tc.warmup_iters + tc.num_evals * tc.iters_per_eval) * steps_per_iter
+    total = sched["total_env_steps"]
     t_start = time.perf_counter() - wall0
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 

@@ -127,3 +127,23 @@ def test_runner_vmap_keeps_td3_delayed_update_a_real_cond():
     plain = jax.vmap(lambda t: tr.run_chunk(t, cfg, TC, 1))  # batched counter: the cond becomes a select
     batched = jax.vmap(lambda k: tr.init(k, cfg, TC))(keys)
     assert "cond[" not in str(jax.make_jaxpr(plain)(batched))
+
+
+def test_schedule_says_what_a_config_rounds():
+    """The loop runs whole iterations; a schedule that rounds what was asked says so (nothing silently dropped)."""
+    from jaxrl_cc import presets, runner
+
+    tc = presets.train_config("sac", "default")  # 5M steps, 1024 envs, eval every 500k, warm-up 20,480
+    s = runner.schedule(tc, tc.num_envs)
+    assert (s["warmup_env_steps"], s["eval_period_env_steps"], s["num_evals"]) == (20_480, 488 * 1024, 9)
+    assert s["total_env_steps"] == 20_480 + 9 * 488 * 1024 == 4_517_888 and s["rounded"]
+    assert "asked total_env_steps=5,000,000, eval_every=500,000" in s["text"]
+    exact = TrainConfig(total_env_steps=256 + 3 * 64, num_envs=8, eval_every=64, learning_starts=256, batch_size=64,
+                        buffer_size=4096)
+    s = runner.schedule(exact, exact.num_envs)
+    assert not s["rounded"] and s["total_env_steps"] == exact.total_env_steps and s["num_evals"] == 3
+    assert s["text"] == "448 env steps per seed = warm-up 256 + 3 evaluation period(s) of 64 (8 x 8)"
+    on = presets.train_config("ppo", "cheap")
+    s = runner.schedule(on, on.steps_per_iter)
+    assert s["warmup_env_steps"] == 0 and s["total_env_steps"] == s["num_evals"] * s["eval_period_env_steps"]
+    assert s["rounded"] == (s["total_env_steps"] != on.total_env_steps or s["eval_period_env_steps"] != on.eval_every)
