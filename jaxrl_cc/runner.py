@@ -89,7 +89,6 @@ def _make_env(name: str):
     return Walker2d()
 
 
-
 def schedule(tc: Any, steps_per_iter: int) -> dict[str, Any]:
     """The env-step schedule a train config resolves to, per seed, and whether it rounds what was asked.
 
@@ -112,6 +111,7 @@ def schedule(tc: Any, steps_per_iter: int) -> dict[str, Any]:
                  "and stops after the last whole evaluation period that fits")
     return {"warmup_env_steps": warmup, "eval_period_env_steps": period, "num_evals": tc.num_evals,
             "total_env_steps": total, "rounded": rounded, "text": text}
+
 
 def run(
     algo: str = "sac",
