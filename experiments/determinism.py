@@ -34,6 +34,7 @@ if ROOT not in sys.path:
 from bench_seeds import default_total_env_steps, write_json  # noqa: E402
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
+CHILD_ENV: dict[str, str] | None = None  # the environment the runs start from (None: this process's)
 PAIRS = (("A", "B", "A_vs_B_same_flags"), ("C", "D", "C_vs_D_deterministic_ops_same_flags"),
          ("A", "C", "A_vs_C_deterministic_ops"))
 
@@ -122,7 +123,7 @@ def main(args: Args, argv: list[str]) -> dict:
     for name, flags in runs.items():
         run_dir = os.path.join(work, name)
         cache = os.path.join(work, "jax_cache_" + ("det" if DETERMINISTIC_FLAG in flags else "default"))
-        env = dict(os.environ, XLA_FLAGS=flags, JAX_COMPILATION_CACHE_DIR=cache)
+        env = dict(os.environ if CHILD_ENV is None else CHILD_ENV, XLA_FLAGS=flags, JAX_COMPILATION_CACHE_DIR=cache)
         cmd = [sys.executable, os.path.abspath(__file__), *argv, "--child", run_dir]
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if proc.returncode != 0:
@@ -147,9 +148,8 @@ def main(args: Args, argv: list[str]) -> dict:
 if __name__ == "__main__":
     cli = tyro.cli(Args)
     if cli.child is None:
-        # the parent only launches the runs and compares their saved states: it keeps off the GPU, where
-        # starting a backend would hold most of the memory the runs in its child processes need
-        import jax
-
-        jax.config.update("jax_platforms", "cpu")
+        # the parent compares the runs' saved states between runs: with jax's default it would hold 75% of
+        # the GPU's memory while its next child trains, so it allocates on demand; the runs keep the defaults
+        CHILD_ENV = dict(os.environ)
+        os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
     main(cli, sys.argv[1:])
