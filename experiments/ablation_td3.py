@@ -53,8 +53,9 @@ class Args:
     parallel: bool = False
     """run each variant in its own process, all at once, on the same device"""
     memory_fraction: float = 0.16
-    """with --parallel: XLA_PYTHON_CLIENT_MEM_FRACTION of each process (5 x 0.16 leaves a fifth of
-    the memory to the five CUDA contexts and what XLA allocates outside its pool)"""
+    """with --parallel: XLA_PYTHON_CLIENT_MEM_FRACTION of each process, the most it may take (it
+    allocates on demand; 5 x 0.16 leaves a fifth of the memory to the five CUDA contexts and what XLA
+    allocates outside its pool)"""
     deadline_s: float | None = None
     """with --parallel: seconds from the start after which variants still running are stopped and
     the finished ones merged (a command's time limit then keeps them instead of losing all)"""
@@ -97,7 +98,9 @@ def _parallel(args: Args) -> dict:
                "--preset", args.preset, "--out", f"{args.out}.part-{v}", "--run-root", args.run_root]
         if args.eval_every is not None:
             cmd += ["--eval-every", str(args.eval_every)]
-        env = dict(os.environ, XLA_PYTHON_CLIENT_MEM_FRACTION=str(args.memory_fraction))
+        # each variant allocates what it uses (a few GB), up to its fraction, instead of preallocating it
+        env = dict(os.environ, XLA_PYTHON_CLIENT_MEM_FRACTION=str(args.memory_fraction),
+                   XLA_PYTHON_CLIENT_PREALLOCATE="false")
         log = open(f"{args.out}.part-{v}.log", "w")
         procs.append((v, subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log))
     failed, stopped = wait_all([(v, p) for v, p, _ in procs], args.deadline_s, t0)
