@@ -541,7 +541,7 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
     algo, config, env, actor_params = policy_io.load_actor_params(run_dir)
     policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
     s = jax.tree_util.tree_leaves(actor_params)[0].shape[0]
-    name = algo.__name__.rsplit(".", 1)[-1]  # load_actor_params gives the algorithm's module
+    name = policy_io.read_config(run_dir)["algo"]  # not algo.__name__: ddpg runs td3's module, a2c ppo's
     print(f"[{name}] evaluating {s} seeds x {len(cells)} cells x {num_episodes} episodes x {num_steps} steps "
           f"({s * len(cells) * num_episodes * num_steps:,} env steps) in one compiled call on "
           f"{jax.devices()[0].platform} (no progress is shown until it returns)", flush=True)

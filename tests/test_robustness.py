@@ -365,6 +365,12 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
                                     eval_steps=50, perturbations=("mass", "push")), argv=[])
     js = json.load(open(out["json"]))
     assert list(js["results"]["algos"]) == ["ppo"] and np.asarray(js["raw"]["ppo"]["returns"]).shape == (2, 9, 4)
+    # a DDPG run is named as such, though it runs td3's module
+    _fake_run(str(tmp_path / "d"), "ddpg", 2)
+    capsys.readouterr()
+    compare.main(compare.Args(runs=[str(tmp_path / "d")], out=str(tmp_path / "r3"), eval_episodes=2, eval_steps=20,
+                              perturbations=("mass",)), argv=[])
+    assert "[ddpg] evaluating 2 seeds" in capsys.readouterr().out
     with pytest.raises(FileNotFoundError, match="is not a finished run"):
         compare.main(compare.Args(runs=[str(tmp_path)]), argv=[])
 
