@@ -34,7 +34,6 @@ if ROOT not in sys.path:
 from bench_seeds import default_total_env_steps, write_json  # noqa: E402
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
-CHILD_ENV: dict[str, str] | None = None  # the environment the runs start from (None: this process's)
 PAIRS = (("A", "B", "A_vs_B_same_flags"), ("C", "D", "C_vs_D_deterministic_ops_same_flags"),
          ("A", "C", "A_vs_C_deterministic_ops"))
 
@@ -102,7 +101,9 @@ def run_summary(run_dir: str) -> dict:
                               "curve_eval_return", "final_eval_return_mean")}
 
 
-def main(args: Args, argv: list[str]) -> dict:
+def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -> dict:
+    """Train the runs (each in a fresh process started from `child_env`, default this process's
+    environment) and compare them; the result is also written to `args.out`."""
     if args.child:
         train_child(args)
         return {}
@@ -112,7 +113,8 @@ def main(args: Args, argv: list[str]) -> dict:
     from jaxrl_cc import checkpoint
 
     work = args.work_dir or tempfile.mkdtemp(prefix="determinism_")
-    base_flags = os.environ.get("XLA_FLAGS", "")
+    base_env = os.environ if child_env is None else child_env
+    base_flags = base_env.get("XLA_FLAGS", "")
     det_flags = f"{base_flags} {DETERMINISTIC_FLAG}".strip()
     flag_sets = {"A": base_flags, "B": base_flags, "C": det_flags, "D": det_flags}
     runs = {r: flag_sets[r] for r in args.runs}
@@ -123,7 +125,7 @@ def main(args: Args, argv: list[str]) -> dict:
     for name, flags in runs.items():
         run_dir = os.path.join(work, name)
         cache = os.path.join(work, "jax_cache_" + ("det" if DETERMINISTIC_FLAG in flags else "default"))
-        env = dict(os.environ if CHILD_ENV is None else CHILD_ENV, XLA_FLAGS=flags, JAX_COMPILATION_CACHE_DIR=cache)
+        env = dict(base_env, XLA_FLAGS=flags, JAX_COMPILATION_CACHE_DIR=cache)
         cmd = [sys.executable, os.path.abspath(__file__), *argv, "--child", run_dir]
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if proc.returncode != 0:
@@ -150,6 +152,8 @@ if __name__ == "__main__":
     if cli.child is None:
         # the parent compares the runs' saved states between runs: with jax's default it would hold 75% of
         # the GPU's memory while its next child trains, so it allocates on demand; the runs keep the defaults
-        CHILD_ENV = dict(os.environ)
+        child_env = dict(os.environ)
         os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
-    main(cli, sys.argv[1:])
+        main(cli, sys.argv[1:], child_env)
+    else:
+        main(cli, sys.argv[1:])
