@@ -347,7 +347,7 @@ def run(
     last_saved = start
     stopped_by = "total_env_steps"
     with Progress(*columns, console=console, disable=quiet) as progress:
-        done0 = int(curve[-1][0]) if curve else tc.warmup_iters * steps_per_iter
+        done0 = int(curve[-1][0]) if curve else sched["warmup_env_steps"]
         task = progress.add_task(algo, total=total, completed=done0, sps="-", ret="-")
         loop_compiles = []  # XLA compilations during each pass of the loop (the first may compile host ops)
         for i in range(start, tc.num_evals):
@@ -364,7 +364,7 @@ def run(
             metrics["eval_return_std"] = result.returns.std(axis=-1)
             metrics["eval_length"] = result.lengths.mean(axis=-1)
             check_finite(metrics, env_steps, labels)
-            sps = tc.iters_per_eval * steps_per_iter * n / dt
+            sps = sched["eval_period_env_steps"] * n / dt
             for j, label in enumerate(labels):
                 row = {"program": label, "seed": seed + j % num_seeds,
                        "sweep_value": sweep_values[j // num_seeds], "env_steps": env_steps,
