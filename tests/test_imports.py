@@ -25,7 +25,7 @@ def test_importing_every_module_and_script_starts_no_backend():
         import jax._src.xla_bridge as xb
         for name in names:
             importlib.import_module(name)
-            assert not xb._backends, f"importing {name} started the backends {list(xb._backends)}"
+            assert not xb.backends_are_initialized(), f"importing {name} started the backends"
         print("imported", len(names))
     """)
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
