@@ -5,9 +5,14 @@
 
 Each variant trains `num_seeds` vmapped seeds for the same wall-clock budget (after
 compilation) and the same env-step cap. The variants differ in structure (one or two critics,
-a static policy delay), so each is its own compiled program. With `--parallel` the variants run
-as concurrent processes sharing the device (compilation, which is host-bound, overlaps); they
-are then compared at equal env steps, not equal wall-clock, so sharing the device is fair.
+a static policy delay), so each is its own compiled program. With `--parallel` each variant is
+its own process, all started at once: they compile one after another (host-bound, ~70 s each
+for Walker2d) and train one after another, in the order of `--variants`, so that variant k+1
+compiles while variant k trains. Training one at a time is the point: five TD3 processes
+training at once on one H100 reached 270k env steps per seed in ~210 s each, ~32k env steps/s
+together, while one alone makes 57k (benchmarks/td3_ablation_h100_270k.json,
+td3_walker2d_8min_h100.json). `--concurrent` lets them compile and train all at once instead.
+The variants are compared at equal env steps, not equal wall-clock.
 Writes OUT.json (curves, final returns, bootstrap 95% CIs over seeds, and the return of each
 variant at the env-step count all variants reached), OUT.md (the table) and OUT.png (mean curves
 with CI bands).
@@ -17,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -56,6 +62,13 @@ class Args:
     """with --parallel: XLA_PYTHON_CLIENT_MEM_FRACTION of each process, the most it may take (it
     allocates on demand; 5 x 0.16 leaves a fifth of the memory to the five CUDA contexts and what XLA
     allocates outside its pool)"""
+    concurrent: bool = False
+    """with --parallel: compile and train all variants at once instead of one after another"""
+    turn_dir: str | None = None
+    """set by --parallel for its children: the folder of the `Turns` files that order their
+    compiling and training"""
+    turn: int = 0
+    """set by --parallel for its children: this process's place in that order"""
     deadline_s: float | None = None
     """with --parallel: seconds from the start after which variants still running are stopped and
     the finished ones merged (a command's time limit then keeps them instead of losing all)"""
@@ -71,19 +84,37 @@ def main(args: Args) -> dict:
     result = {"command": "python experiments/ablation_td3.py " + " ".join(sys.argv[1:]),
               "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(), "variants": {}}
     base = presets.algo_config("td3", args.preset)
+    turns = Turns(args.turn_dir) if args.turn_dir is not None else None
     for name, change in ((SHORT[v], VARIANTS[SHORT[v]]) for v in args.variants):
         cfg = base.replace(**change)
         td3.validate_config(cfg)
-        s = runner.run(algo="td3", preset=args.preset, num_seeds=args.num_seeds, total_env_steps=args.total_env_steps,
-                       eval_every=args.eval_every, run_dir=os.path.join(args.run_root, name.split()[0] + str(len(change))),
-                       checkpoint=False, time_budget_s=args.budget_s, algo_config=cfg)
+        waited = {}
+
+        def on_compiled():  # compiled: let the next one compile, then wait for the device
+            if turns is not None:
+                turns.done("compile", args.turn)
+                waited["train_wait_s"] = turns.wait("train", args.turn)
+            waited["train_start_unix"] = time.time()
+
+        try:
+            if turns is not None:
+                waited["compile_wait_s"] = turns.wait("compile", args.turn)
+            s = runner.run(algo="td3", preset=args.preset, num_seeds=args.num_seeds,
+                           total_env_steps=args.total_env_steps, eval_every=args.eval_every,
+                           run_dir=os.path.join(args.run_root, name.split()[0] + str(len(change))),
+                           checkpoint=False, time_budget_s=args.budget_s, algo_config=cfg, on_compiled=on_compiled)
+            waited["train_end_unix"] = time.time()
+        finally:  # failed or not, the next variant's turn comes
+            if turns is not None:
+                turns.done("compile", args.turn)
+                turns.done("train", args.turn)
         final = np.asarray(s["final_eval_return"])
         m, lo, hi = stats.mean_ci(final)
         result["variants"][name] = {"change": change, "final_return_per_seed": final.tolist(), "mean": m,
                                     "ci95": [lo, hi], "iqm": stats.iqm(final), "env_steps": s["env_steps_per_program"],
                                     "wall_s": s["wall_s_after_compile"], "curve_env_steps": s["curve_env_steps"],
                                     "curve_eval_return": s["curve_eval_return"],
-                                    "compile_s": s["compile_and_warmup_s"]}
+                                    "compile_s": s["compile_and_warmup_s"], **waited}
         _write(args.out, result)
     return result
 
@@ -92,10 +123,17 @@ def _parallel(args: Args) -> dict:
     """One process per variant, concurrently; merge their JSONs into OUT.json/.md/.png."""
     t0 = time.monotonic()
     procs = []
-    for v in args.variants:
+    turns = None
+    if not args.concurrent:
+        turn_dir = f"{args.out}.turns"
+        shutil.rmtree(turn_dir, ignore_errors=True)
+        turns = Turns(turn_dir)
+    for k, v in enumerate(args.variants):
         cmd = [sys.executable, os.path.abspath(__file__), "--variants", v, "--no-parallel", "--num-seeds",
                str(args.num_seeds), "--budget-s", str(args.budget_s), "--total-env-steps", str(args.total_env_steps),
                "--preset", args.preset, "--out", f"{args.out}.part-{v}", "--run-root", args.run_root]
+        if turns is not None:
+            cmd += ["--turn-dir", turns.path, "--turn", str(k)]
         if args.eval_every is not None:
             cmd += ["--eval-every", str(args.eval_every)]
         # each variant allocates what it uses (a few GB), up to its fraction, instead of preallocating it
@@ -103,14 +141,19 @@ def _parallel(args: Args) -> dict:
                    XLA_PYTHON_CLIENT_PREALLOCATE="false")
         log = open(f"{args.out}.part-{v}.log", "w")
         procs.append((v, subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log))
-    failed, stopped = wait_all([(v, p) for v, p, _ in procs], args.deadline_s, t0)
+    # a child that dies without passing its turns on (killed, crashed in C) must not hold up the rest
+    on_exit = None if turns is None else (lambda name: turns.done_all(args.variants.index(name)))
+    failed, stopped = wait_all([(v, p) for v, p, _ in procs], args.deadline_s, t0, on_exit=on_exit)
     for _, _, log in procs:
         log.close()
     # this parent never starts a jax backend: on a GPU that would preallocate most of the memory its
     # children need (the device is read from their JSONs)
     result = {"command": "python experiments/ablation_td3.py " + " ".join(sys.argv[1:]), "device": None,
               "packages": checkpoint.package_versions(),
-              "mode": "parallel: one process per variant sharing the device", "variants": {}}
+              "mode": "parallel: one process per variant sharing the device, "
+                      + ("compiling and training all at once" if args.concurrent else
+                         "compiling one after another and training one after another, in this order"),
+              "variants": {}}
     for v in args.variants:
         part = f"{args.out}.part-{v}.json"
         if os.path.exists(part):
@@ -130,10 +173,41 @@ def _parallel(args: Args) -> dict:
     return result
 
 
+class Turns:
+    """Orders processes by turns, through marker files in `path` (on one host).
+
+    Process k's turn at `kind` ("compile", "train") comes once processes 0..k-1 have each called
+    `done(kind, j)`. Marker files rather than a lock, so the order is the variants' order, and a
+    process that never got its turn can still pass it on (`done` does not wait).
+    """
+
+    def __init__(self, path: str, poll_s: float = 0.2):
+        self.path, self.poll_s = path, poll_s
+        os.makedirs(path, exist_ok=True)
+
+    def _marker(self, kind: str, k: int) -> str:
+        return os.path.join(self.path, f"{kind}-{k}.done")
+
+    def wait(self, kind: str, k: int) -> float:
+        """Block until turns 0..k-1 of `kind` are done; returns the seconds waited."""
+        t = time.monotonic()
+        while not all(os.path.exists(self._marker(kind, j)) for j in range(k)):
+            time.sleep(self.poll_s)
+        return round(time.monotonic() - t, 2)
+
+    def done(self, kind: str, k: int) -> None:
+        open(self._marker(kind, k), "a").close()
+
+    def done_all(self, k: int) -> None:
+        for kind in ("compile", "train"):
+            self.done(kind, k)
+
+
 def wait_all(procs: list[tuple[str, subprocess.Popen]], deadline_s: float | None, t0: float,
-             grace_s: float = 10.0) -> tuple[list[str], list[str]]:
+             grace_s: float = 10.0, on_exit=None) -> tuple[list[str], list[str]]:
     """Wait for every process; past `deadline_s` seconds from `t0` terminate the rest (kill after `grace_s`).
 
+    `on_exit(name)` is called as each process is found to have exited, in the order of `procs`.
     Returns `(failed, stopped)`: the names that exited non-zero on their own, and those stopped.
     """
     failed, stopped = [], []
@@ -149,8 +223,10 @@ def wait_all(procs: list[tuple[str, subprocess.Popen]], deadline_s: float | None
                 p.kill()
                 p.wait()
             stopped.append(name)
-            continue
-        if rc != 0:
+            rc = None
+        if on_exit is not None:
+            on_exit(name)
+        if rc is not None and rc != 0:
             failed.append(name)
     return failed, stopped
 
@@ -199,19 +275,29 @@ def _write(out: str, result: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for name, v in result["variants"].items():
+    # left: mean curves with CI bands (markers, so a variant evaluated once still shows); right: the
+    # return at the common env-step count, mean with its CI and every seed as a dot
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [3, 2]})
+    names = list(result["variants"])
+    for i, (name, v) in enumerate(result["variants"].items()):
         steps = np.asarray(v["curve_env_steps"])
         r = np.asarray(v["curve_eval_return"])  # [evals, seeds]
         mean = r.mean(axis=1)
         ci = np.array([stats.mean_ci(row)[1:] for row in r])
-        ax.plot(steps, mean, label=name)
+        line, = ax.plot(steps, mean, "o-", label=name)
         if r.shape[1] > 1:
             ax.fill_between(steps, ci[:, 0], ci[:, 1], alpha=0.15)
+        a = v["at_common_steps"]
+        bx.errorbar([a["mean"]], [i], xerr=[[a["mean"] - a["ci95"][0]], [a["ci95"][1] - a["mean"]]], fmt="o",
+                    color=line.get_color(), capsize=4)
+        bx.scatter(a["per_seed"], [i] * len(a["per_seed"]), color=line.get_color(), alpha=0.4, s=14)
     ax.set_xlabel("environment steps per seed")
     ax.set_ylabel("deterministic eval return")
     ax.set_title("TD3 ablation on MJX Walker2d-v5 (mean, 95% bootstrap CI)")
     ax.legend(fontsize=8)
+    bx.set_yticks(range(len(names)), names, fontsize=8)
+    bx.invert_yaxis()
+    bx.set_xlabel(f"return at {common} env steps per seed (dots: seeds)")
     fig.tight_layout()
     fig.savefig(out + ".png", dpi=120)
     plt.close(fig)

@@ -13,7 +13,7 @@
 #   sac_8min      ours alone, 410 s after compiling (8 minutes with it): the 8-minute goal and the
 #                 return at 1M steps                                                (SAC)
 #   td3_8min      TD3, 5 seeds, 410 s                                               (TD3)
-#   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, to 1.02M steps or ~310 s each (TD3)
+#   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, compiled and trained in turn, 0.77M steps each (TD3)
 #   ppo_vs_brax   ours and Brax's PPO, 200 s each                                   (PPO)
 #   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
 #   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
@@ -91,17 +91,19 @@ for stage in "$@"; do
     ppo_vs_brax) vs_brax ppo 200 200 ppo_vs_brax ;;
     ppo_8min)    vs_brax ppo 400 0 ppo_8min ;;
     ablation)
-      # each variant's training budget (after compiling; five compile at once, ~200 s) = the limit less
-      # ABLATION_PAD (240 s); variants still running 25 s before the limit are stopped and the rest merged
-      lim=$(tlimit 590); budget=$(( lim - ${ABLATION_PAD:-240} ))
-      if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      # the cap is 1.1M: a run stops before an evaluation period that would pass its cap, and with
-      # 1,024 envs the evaluations fall at 20,480 (warm-up) + k x 249,856, so a 1M cap ends at 0.77M
-      timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps 1100000 \
-        --eval-every 250000 --budget-s "$budget" --deadline-s $(( lim - 25 )) --run-root /tmp/td3_ablation \
-        --out /tmp/td3_ablation_out > "$OUT/ablation.log" 2>&1
+      # five variant processes: they compile one after another (~70 s each) and train one after another
+      # (five training at once on one GPU made 32k env steps/s together against one's 57k), variant k+1
+      # compiling while k trains. Each trains to 771,072 env steps per seed (warm-up 20,480 + one period
+      # of 750,592) with one evaluation at the end (an evaluation costs ~15 s whatever the batch): ~85-105 s
+      # each, ~530 s in all. Variants still running 25 s before the limit are stopped and the rest merged.
+      lim=$(tlimit 590)
+      if [ "$lim" -lt 300 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
+      timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps 771072 \
+        --eval-every 750592 --budget-s 300 --deadline-s $(( lim - 25 )) --run-root /tmp/td3_ablation \
+        --variants td3 ddpg no_twin no_smoothing no_delay --out /tmp/td3_ablation_out > "$OUT/ablation.log" 2>&1
       echo "ablation rc $?"
-      cp /tmp/td3_ablation_out.json /tmp/td3_ablation_out.md /tmp/td3_ablation_out.png "$OUT/" 2>/dev/null ;;
+      cp /tmp/td3_ablation_out.json /tmp/td3_ablation_out.md /tmp/td3_ablation_out.png "$OUT/" 2>/dev/null
+      cp /tmp/td3_ablation_out.part-*.log "$OUT/" 2>/dev/null ;;
     soak)
       # training budget = the limit less SOAK_PAD (170 s: compiling ~100 s, then the final checkpoint
       # of the whole state, 27.5 GB of replay buffer included); soak.py rewrites its JSON every 30 s,

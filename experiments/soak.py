@@ -48,10 +48,12 @@ class Args:
     batch_size: int | None = 4096
     buffer_size: int | None = 20_000_000
     updates_per_step: int | None = None
-    eval_every: int | None = 409_600
-    """transitions per program between evaluations: one chunk each (400 steps of 1024 envs, each
-    with 256 updates of batch 4096 x 8 seeds: roughly a minute on an H100, by estimate), so the
-    throughput over time has several points in a 10-minute soak"""
+    eval_every: int | None = 102_400
+    """transitions per program between evaluations: one chunk each (100 steps of 1024 envs, each
+    with 256 updates of batch 4096 x 8 seeds: ~46 s on an H100, plus ~15 s of evaluation), so the
+    throughput over time has several points in a 10-minute soak. (409,600, the first choice, made
+    one chunk of 203 s: a budget of 382 s then ran a single chunk and no throughput trend came out;
+    benchmarks/soak_h100_one_chunk.json)"""
     total_env_steps: int = 1_000_000_000
     """env-step cap per program (the time budget stops the run first)"""
     budget_s: float = 540.0

@@ -13,7 +13,7 @@ import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -137,6 +137,7 @@ def run(
     checkpoint_every: int = 5,
     devices: int | str = 1,
     shard_envs: bool = False,
+    on_compiled: Callable[[], None] | None = None,
 ) -> dict:
     """Train `num_seeds` (x sweep values) agents; returns the summary dict also written to summary.json.
 
@@ -156,6 +157,10 @@ def run(
     the run stops before an evaluation period (chunk + evaluation) that would end past the budget,
     judged by how long the last one took, so it ends within the budget unless a period slows down.
     At least one period runs.
+
+    `on_compiled()`, if given, is called once after compiling and warming up, before the training
+    clock (and `time_budget_s`) starts: e.g. to wait for a lock, so that processes sharing one
+    device compile concurrently but train one at a time (`experiments/ablation_td3.py`).
 
     `stop_at_return` ends the run after the first evaluation whose return, averaged over all
     programs (seeds x sweep values), is at least this value: "reached R within T seconds" then
@@ -330,6 +335,8 @@ def run(
     jax.block_until_ready(ts)
     compile_s = time.perf_counter() - t0
     console.print(f"compiled and warmed up in {compile_s:.1f} s")
+    if on_compiled is not None:
+        on_compiled()
 
     def save_checkpoint(chunks_done: int) -> None:  # metrics.csv is already current (written after each pass)
         ckpt.save_train_state(ckpt_dir, ts, eval_key,

@@ -67,6 +67,19 @@ def test_wait_all_stops_what_runs_past_the_deadline_and_keeps_the_rest():
     assert ablation_td3.wait_all([("ok", spawn("pass"))], None, time.monotonic()) == ([], [])
 
 
+def test_turns_order_processes_by_index_whatever_order_they_start_in(tmp_path):
+    turns, log = ablation_td3.Turns(str(tmp_path / "turns"), poll_s=0.05), tmp_path / "order.txt"
+    code = ("import sys; sys.path.insert(0, {exp!r}); import ablation_td3 as a; k = int(sys.argv[1]); "
+            "t = a.Turns({path!r}, poll_s=0.05); t.wait('train', k); open({log!r}, 'a').write(str(k)); "
+            "t.done('train', k)").format(exp=os.path.dirname(ablation_td3.__file__), path=turns.path, log=str(log))
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(k)]) for k in (2, 1, 0)]
+    assert [p.wait(timeout=60) for p in procs] == [0, 0, 0]
+    assert log.read_text() == "012"
+    # a turn passed on by someone else (the parent, for a child that died) lets the next one go
+    turns.done_all(0)
+    assert turns.wait("compile", 1) < 1.0 and turns.wait("train", 1) < 1.0
+
+
 def test_parallel_cheap_ablation_end_to_end(tmp_path):
     """Two variants as two processes on PointMass: the children's command line, their JSONs, the merge."""
     out = str(tmp_path / "abl")
@@ -78,6 +91,9 @@ def test_parallel_cheap_ablation_end_to_end(tmp_path):
     ddpg = result["variants"]["DDPG (all three off)"]
     assert ddpg["change"] == {"twin_critics": False, "policy_delay": 1, "target_noise": 0.0}
     assert len(ddpg["final_return_per_seed"]) == 2 and ddpg["env_steps"] == ddpg["curve_env_steps"][-1] > 0
+    # one at a time, in the order asked: DDPG trained only once TD3 had finished
+    assert ddpg["train_start_unix"] >= result["variants"]["TD3"]["train_end_unix"]
+    assert "one after another" in result["mode"]
     on_disk = json.load(open(out + ".json"))
     reached = min(v["curve_env_steps"][-1] for v in result["variants"].values())
     assert on_disk["common_env_steps"] == reached and len(ddpg["curve_env_steps"]) >= 2
