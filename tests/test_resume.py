@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -47,9 +48,17 @@ def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp
     low = runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=str(tmp_path / "low"),
                      quiet=True, stop_at_return=-1e9, checkpoint=False)
     assert low["stopped_by"] == "return" and len(low["curve_env_steps"]) == 1 and low["stop_at_return"] == -1e9
+    hook_ends = []
+
+    def on_compiled():  # called once, compiled: the training clock starts after it returns
+        time.sleep(0.5)
+        hook_ends.append(time.perf_counter())
+
     high = runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=str(tmp_path / "high"),
-                      quiet=True, stop_at_return=1e9, checkpoint=False)
+                      quiet=True, stop_at_return=1e9, checkpoint=False, on_compiled=on_compiled)
+    returned = time.perf_counter()
     assert high["stopped_by"] == "total_env_steps" and len(high["curve_env_steps"]) == 2
+    assert len(hook_ends) == 1 and high["wall_s_after_compile"] <= returned - hook_ends[0]
     assert high["curve_eval_return"][0] == low["curve_eval_return"][0]  # the stop changes nothing before it
     for bad in (float("nan"), float("inf"), True, "4500"):
         with pytest.raises(ValueError, match="stop_at_return must be a finite number"):
