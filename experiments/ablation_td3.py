@@ -120,7 +120,7 @@ def main(args: Args) -> dict:
 
 
 def _parallel(args: Args) -> dict:
-    """One process per variant, concurrently; merge their JSONs into OUT.json/.md/.png."""
+    """One process per variant, all started at once (in turn unless --concurrent); merge their JSONs into OUT.json/.md/.png."""
     t0 = time.monotonic()
     procs = []
     turns = None

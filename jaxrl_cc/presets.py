@@ -82,8 +82,8 @@ def train_config(name: str, preset: str):
     # next to nothing there. An evaluation (10 x 1000 steps, ~14 s whatever the batch) every
     # 500k transitions per seed keeps it a small share of wall-clock.
     # SAC keeps 5M transitions per seed: with a 1M ring the buffer is overwritten every ~100 s at
-    # this rate, and SAC's 8-minute H100 run peaked at 4155 then fell to 3645 (one seed collapsed;
-    # benchmarks/sac_walker2d_8min_h200.json); with 5M it reached 4586 in 474 s
+    # this rate, and SAC's 8-minute run with 1M (H200) peaked at 4155 then fell to 3645 (one seed
+    # collapsed; benchmarks/sac_walker2d_8min_h200.json); with 5M (H100) it reached 4586 in 474 s
     # (benchmarks/sac_walker2d_8min_h100.json). TD3 met its goal with 1M (td3_walker2d_8min_h100).
     buffer_size = 5_000_000 if name == "sac" else 1_000_000
     return TrainConfig(total_env_steps=5_000_000, num_envs=1024, updates_per_step=256, batch_size=512,

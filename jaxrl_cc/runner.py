@@ -12,8 +12,9 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -159,8 +160,8 @@ def run(
     At least one period runs.
 
     `on_compiled()`, if given, is called once after compiling and warming up, before the training
-    clock (and `time_budget_s`) starts: e.g. to wait for a lock, so that processes sharing one
-    device compile concurrently but train one at a time (`experiments/ablation_td3.py`).
+    clock (and `time_budget_s`) starts: e.g. to wait for its turn, so that processes sharing one
+    device train one at a time (`experiments/ablation_td3.py`).
 
     `stop_at_return` ends the run after the first evaluation whose return, averaged over all
     programs (seeds x sweep values), is at least this value: "reached R within T seconds" then
