@@ -524,17 +524,64 @@ def _parse_per_algo(items: list[str], what: str, cast=lambda v: int(float(v))) -
     return out
 
 
+def _eval_settings(run_dir: str, cells: list, num_episodes: int, num_steps: int, seed: int) -> tuple[dict, str]:
+    """What a cached grid evaluation of `run_dir` must have been made with, and the cache's path."""
+    settings = {"cells": [list(c) for c in cells], "num_episodes": num_episodes, "num_steps": num_steps, "seed": seed,
+                "run": _run_fingerprint(run_dir)}
+    return settings, os.path.join(run_dir, "robustness.npz")
+
+
+def precompile_evaluations(run_dirs: list[str], cells_names: tuple[str, ...], num_episodes: int, num_steps: int,
+                           seed: int, reevaluate: bool = False) -> dict[str, Any]:
+    """On an accelerator, compile the grid of every finished run still to evaluate, all at once.
+
+    Each run's grid is its own program (its own network shapes), and an MJX grid compiles for
+    about a minute on the host while the device waits; traced here one after another, they
+    compile in threads (XLA compiles outside the GIL), so three algorithms cost about one compile.
+    Returns `{run_dir: compiled}` for `evaluate_run(compiled=...)`; `{}` on the CPU, where the
+    host's cores also run the programs and overlapping compiles only slows them (as in the runner).
+    """
+    import jax
+
+    if jax.default_backend() == "cpu":
+        return {}
+    from concurrent.futures import ThreadPoolExecutor
+
+    from jaxrl_cc import evaluate, policy_io, robustness
+
+    perts, cells = robustness.grid(cells_names)
+    lowered = {}
+    for run_dir in run_dirs:
+        settings, cache = _eval_settings(run_dir, cells, num_episodes, num_steps, seed)
+        if not finished(run_dir) or (not reevaluate and _read_cache(cache, settings, "eval_s") is not None):
+            continue
+        _, config, env, actor_params = policy_io.load_actor_params(run_dir)
+        policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
+        lowered[run_dir] = evaluate.lower_grid(env, policy, actor_params, jax.random.PRNGKey(20_000 + seed), perts,
+                                               num_episodes, num_steps)
+    if not lowered:
+        return {}
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=len(lowered)) as pool:
+        futures = {d: pool.submit(low.compile) for d, low in lowered.items()}
+        compiled = {d: f.result() for d, f in futures.items()}
+    print(f"compiled the evaluation grids of {len(compiled)} runs at once in {time.perf_counter() - t0:.1f} s",
+          flush=True)
+    return compiled
+
+
 def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, num_steps: int, seed: int,
-                 reevaluate: bool = False) -> dict[str, Any]:
-    """Every program of the run, nominal and under the grid, in one compiled call; cached in RUN_DIR/robustness.npz."""
+                 reevaluate: bool = False, compiled: Any = None) -> dict[str, Any]:
+    """Every program of the run, nominal and under the grid, in one compiled call; cached in RUN_DIR/robustness.npz.
+
+    `compiled` (from `precompile_evaluations`) is the grid's program, compiled ahead of time.
+    """
     import jax
 
     from jaxrl_cc import evaluate, policy_io, robustness
 
     perts, cells = robustness.grid(cells_names)
-    settings = {"cells": [list(c) for c in cells], "num_episodes": num_episodes, "num_steps": num_steps, "seed": seed,
-                "run": _run_fingerprint(run_dir)}
-    cache = os.path.join(run_dir, "robustness.npz")
+    settings, cache = _eval_settings(run_dir, cells, num_episodes, num_steps, seed)
     hit = None if reevaluate else _read_cache(cache, settings, "eval_s")
     if hit is not None:
         return {**hit, "cells": cells}
@@ -547,7 +594,7 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
           f"{jax.devices()[0].platform} (no progress is shown until it returns)", flush=True)
     t0 = time.perf_counter()
     result = evaluate.run_grid(env, policy, actor_params, jax.random.PRNGKey(20_000 + seed), perts,
-                               num_episodes, num_steps)
+                               num_episodes, num_steps, compiled=compiled)
     eval_s = time.perf_counter() - t0
     np.savez(cache, returns=result.returns, lengths=result.lengths, terminated=result.terminated,
              settings=json.dumps(settings), eval_s=eval_s)
@@ -1043,6 +1090,11 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         run_dirs = [os.path.join(args.run_root, a) for a in args.algos]
     study: dict[str, Any] = {"meta": meta, "algos": {}}
     paths: dict[str, str] = {}
+    precompiled = {}
+    if not args.train_only and (args.runs or (not args.retrain and all(finished(d) for d in run_dirs))):
+        # nothing to train: compile every grid still to evaluate at once (accelerators only)
+        precompiled = precompile_evaluations(run_dirs, tuple(args.perturbations), eval_episodes, eval_steps,
+                                             args.seed, args.reevaluate)
     for i, run_dir in enumerate(run_dirs):
         if args.runs:
             if not finished(run_dir):
@@ -1061,7 +1113,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
             if args.train_only:
                 continue
         evaluation = evaluate_run(run_dir, tuple(args.perturbations), eval_episodes, eval_steps, args.seed,
-                                  args.reevaluate)
+                                  args.reevaluate, compiled=precompiled.get(run_dir))
         data = collect(run_dir, evaluation)
         if data["env"] == "walker2d" and gym_episodes > 0:
             data["gym"] = _plain(gym_evaluate_run(run_dir, gym_episodes, eval_steps, args.seed, eval_episodes,

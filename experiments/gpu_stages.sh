@@ -29,8 +29,8 @@
 #                 as .study.tgz into the next train_* or study_eval call, which unpacks it.
 #                 TRAIN_ARGS passes more options to compare.py, e.g. "--buffer-size sac=5000000 --retrain"
 #                 (--retrain replaces that algorithm's run in .study.tgz; without it a finished run is reused)
-#   study_eval    the study (perturbation grid, Gymnasium check, filmstrips, report) of the finished
-#                 runs in .study.tgz, nothing trained; carry .gl and .study.tgz; STUDY_ALGOS="td3 sac ppo"
+#   study_eval    the study (perturbation grid, Gymnasium check, report; filmstrips with STUDY_ARGS=--filmstrips)
+#                 of the finished runs in .study.tgz, nothing trained; carry .gl and .study.tgz; STUDY_ALGOS="td3 sac ppo"
 #   study_td3, study_sac, study_ppo
 #                 the comparative study, one algorithm per command (300 s of training each, then
 #                 its perturbation grid, Gymnasium check and report), each adding to the last:
@@ -156,8 +156,12 @@ for stage in "$@"; do
       gl_setup
       lim=$(tlimit 560)
       if [ "$lim" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
+      # the evaluation grids of all runs compile at once (compare.py precompile_evaluations); filmstrips
+      # are off by default (STUDY_ARGS, default --no-filmstrips, passes other options): each rendering rollout
+      # is another MJX program of ~a minute's compile, device time better spent elsewhere; render.py
+      # makes them from the committed policies on any CPU
       MUJOCO_GL=egl timeout "$lim" python3 experiments/compare.py --algos ${STUDY_ALGOS:-td3 sac ppo} --slim \
-        --run-root runs/compare > "$OUT/$stage.log" 2>&1
+        --run-root runs/compare ${STUDY_ARGS:---no-filmstrips} > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
       study_pack ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak" \

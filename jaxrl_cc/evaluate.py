@@ -125,6 +125,29 @@ def evaluate_grid(
 _grid_jit = jax.jit(evaluate_grid, static_argnames=("env", "num_episodes", "num_steps", "stochastic"))
 
 
+def lower_grid(
+    env: Any,
+    policy: Callable[..., jax.Array],
+    params: Any,
+    key: jax.Array,
+    perturbations: Perturbation,
+    num_episodes: int,
+    num_steps: int,
+    stochastic: bool = False,
+) -> Any:
+    """Trace `evaluate_grid` for these arguments: `.compile()` it, then pass it to `run_grid(compiled=...)`.
+
+    XLA compiles outside the GIL, so several runs' grids lowered here (in one thread) and compiled
+    in threads overlap (`experiments/compare.py` does, on an accelerator: an MJX grid compiles
+    for about a minute).
+    """
+    _check_sizes(num_episodes, num_steps)
+    perturbations.validate()
+    if not isinstance(policy, jax.tree_util.Partial):
+        policy = jax.tree_util.Partial(policy)
+    return _grid_jit.lower(env, policy, params, key, perturbations, num_episodes, num_steps, stochastic)
+
+
 def run_grid(
     env: Any,
     policy: Callable[..., jax.Array],
@@ -134,18 +157,23 @@ def run_grid(
     num_episodes: int,
     num_steps: int,
     stochastic: bool = False,
+    compiled: Any = None,
 ) -> EvalResult:
     """Jitted `evaluate_grid` (compiled once per env object, policy function and shapes) -> numpy [S, P, E].
 
     Perturbations are validated first (a clear error instead of NaNs). `policy` may be a
     `jax.tree_util.Partial` (as `policy_io` builds): its bound arguments are then traced
-    leaves, so one compilation serves every run with the same network shapes.
+    leaves, so one compilation serves every run with the same network shapes. `compiled`
+    (`lower_grid(...).compile()` with arguments of the same shapes) is run instead of compiling here.
     """
     _check_sizes(num_episodes, num_steps)
     perturbations.validate()
     if not isinstance(policy, jax.tree_util.Partial):
         policy = jax.tree_util.Partial(policy)
-    out = _grid_jit(env, policy, params, key, perturbations, num_episodes, num_steps, stochastic)
+    if compiled is None:
+        out = _grid_jit(env, policy, params, key, perturbations, num_episodes, num_steps, stochastic)
+    else:
+        out = compiled(policy, params, key, perturbations)
     return EvalResult(*(np.asarray(x) for x in jax.device_get(out)))
 
 

@@ -126,6 +126,13 @@ def test_grid_equals_python_loop_over_seeds_perturbations_and_episodes():
     summary = evaluate.summarize(grid)
     np.testing.assert_allclose(summary["mean_return"], grid.returns.mean(-1), rtol=1e-6)
     assert summary["fall_rate"].shape == (2, len(cells))
+    # compiled ahead of time (as compare.py does in threads), the same program gives the same arrays
+    compiled = evaluate.lower_grid(env, outward, params, key, perts, E, T).compile()
+    ahead = evaluate.run_grid(env, outward, params, key, perts, E, T, compiled=compiled)
+    for a, b in zip(ahead, grid):
+        np.testing.assert_array_equal(a, b)
+    swapped = evaluate.run_grid(env, outward, params[::-1], key, perts, E, T, compiled=compiled)  # other leaves
+    np.testing.assert_allclose(swapped.returns[::-1], grid.returns, rtol=1e-5)
 
 
 # ------------------------------------------------------------------ Walker2d: the whole suite in one program
@@ -360,6 +367,16 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
     compare.main(compare.Args(**{**args.__dict__, "budget_s": 10.0}), argv=["--quick"])
     assert calls == ["td3", "ppo", ("resume", "td3", 4.0)]  # 10 s budget - 6 s already spent
     np.testing.assert_array_equal(np.asarray(json.load(open(paths["json"]))["raw"]["td3"]["returns"]), returns)
+    # as on an accelerator: both grids compiled ahead of time in threads give the cached numbers
+    dirs, cells = [str(root / a) for a in ("td3", "ppo")], ("mass", "push")
+    assert compare.precompile_evaluations(dirs, cells, 4, 50, 0, reevaluate=True) == {}  # CPU: compiled as used
+    with monkeypatch.context() as m:
+        m.setattr(jax, "default_backend", lambda: "gpu")
+        assert compare.precompile_evaluations(dirs, cells, 4, 50, 0) == {}  # everything is cached already
+        compiled = compare.precompile_evaluations(dirs, cells, 4, 50, 0, reevaluate=True)
+    assert sorted(compiled) == sorted(dirs) and "evaluation grids of 2 runs at once" in capsys.readouterr().out
+    again = compare.evaluate_run(dirs[0], cells, 4, 50, 0, reevaluate=True, compiled=compiled[dirs[0]])
+    np.testing.assert_array_equal(again["returns"], returns)
     # finished runs given explicitly
     out = compare.main(compare.Args(runs=[str(root / "ppo")], out=str(tmp_path / "r2"), eval_episodes=4,
                                     eval_steps=50, perturbations=("mass", "push")), argv=[])
