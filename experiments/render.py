@@ -26,7 +26,7 @@ from jaxrl_cc import render
 @dataclass
 class Args:
     run_dir: tyro.conf.Positional[Annotated[str, tyro.conf.arg(metavar="RUN_DIR")]]
-    """folder written by experiments/run.py (config.json + checkpoint/)"""
+    """folder written by experiments/run.py (config.json + checkpoint/, or policy.msgpack in a slimmed run)"""
     program: int = 0
     """which program of the vmapped run (seed index; with a sweep, the order of config.json's labels)"""
     perturbation: str = "none"

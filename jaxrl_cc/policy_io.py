@@ -116,7 +116,9 @@ def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainStat
     cfg, algo, config, tc, env = _setup(run_dir)
     directory = os.path.join(run_dir, "checkpoint")
     if not _has_checkpoint(run_dir):
-        raise FileNotFoundError(f"run folder {run_dir!r} has no checkpoint/ (trained with --no-checkpoint?)")
+        raise FileNotFoundError(f"run folder {run_dir!r} has no checkpoint/ (trained with --no-checkpoint?)"
+                                + ("" if os.path.exists(os.path.join(run_dir, POLICY_FILE)) else
+                                   f" and no {POLICY_FILE} (a slimmed run's policy)"))
     target = state_template(algo, config, tc, env, len(cfg["labels"]))
     return algo, config, tc, env, ckpt.restore_train_state(directory, target)[0]
 

@@ -386,7 +386,10 @@ def render_run(
     seed: int = 0,
     progress: bool = True,
 ) -> RenderResult:
-    """Load program `program` of the run in `run_dir` from its checkpoint and `render_policy` it.
+    """Load program `program` of the run in `run_dir` and `render_policy` it.
+
+    The actor comes from RUN_DIR/checkpoint, or from RUN_DIR/policy.msgpack in a slimmed run
+    (`policy_io.load_actor_params`), so the policies committed under `benchmarks/` render too.
 
     Files go to `out_dir` (default `RUN_DIR/videos`), named after the algorithm and the program's label.
     """
@@ -394,8 +397,8 @@ def render_run(
 
     make_perturbation(perturbation, severity)  # a bad name fails before the checkpoint is read
     cfg = policy_io.read_config(run_dir)
-    algo, config, _, env, ts = policy_io.load_run(run_dir)
-    policy, _ = policy_io.policy_from_state(algo, config, ts, program)
+    algo, config, env, actor_params = policy_io.load_actor_params(run_dir)
+    policy, _ = policy_io.policy_from_params(algo, config, actor_params, program)
     name = f"{cfg['algo']}_{cfg['labels'][program]}"
     return render_policy(policy, env, out_dir or os.path.join(run_dir, "videos"), name, perturbation, severity,
                          num_steps, width, height, frame_every, filmstrip_frames, seed, progress)

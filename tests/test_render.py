@@ -10,6 +10,7 @@ most of it compiling one MJX rollout.
 import dataclasses
 import json
 import os
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -123,6 +124,17 @@ def test_render_run_writes_readable_video_and_filmstrip(run_dir, gl, tmp_path):
     with Image.open(res.filmstrip) as im:
         strip = np.asarray(im.convert("RGB"))
     assert strip.shape[1] > strip.shape[0] and strip.std() > 5
+    # a slimmed run (config.json + policy.msgpack, no checkpoint), as committed under benchmarks/
+    slim = tmp_path / "slim"
+    slim.mkdir()
+    shutil.copy(os.path.join(path, "config.json"), slim / "config.json")
+    shutil.move(policy_io.export_policy(path), slim / policy_io.POLICY_FILE)
+    again = render.render_run(str(slim), program=1, num_steps=NUM_STEPS, width=64, height=48, frame_every=1,
+                              filmstrip_frames=4, out_dir=str(tmp_path / "slim_videos"), progress=False)
+    np.testing.assert_array_equal(again.frames, res.frames)
+    os.remove(slim / policy_io.POLICY_FILE)
+    with pytest.raises(FileNotFoundError, match="no checkpoint/ .* and no policy.msgpack"):
+        render.render_run(str(slim), program=1, num_steps=NUM_STEPS, progress=False)
 
 
 def test_perturbed_rollout_differs_and_severity_zero_is_nominal(run_dir):
