@@ -47,6 +47,10 @@ class Args:
     num_envs: int | None = 1024
     batch_size: int | None = 4096
     buffer_size: int | None = 20_000_000
+    """transitions per seed: 8 x 20M is 27.6 GB of replay on the device (measured peak 28.0 GB of
+    the 63.8 GB jax may use on an H100). What bounds it is the final checkpoint of the whole state,
+    which must fit the device machine's 64 GiB disk and be written inside the 10-minute command
+    (~40 s for 27.6 GB): twice the buffer would fit the GPU but not the disk"""
     updates_per_step: int | None = None
     eval_every: int | None = 102_400
     """transitions per program between evaluations: one chunk each (100 steps of 1024 envs, each
