@@ -53,6 +53,9 @@ class Args:
     """override (off-policy): gradient updates per vectorized environment step"""
     eval_every: int | None = None
     """override: transitions between evaluations (one compiled chunk each)"""
+    buffer_size: int | None = None
+    """override (off-policy): replay capacity per seed. The preset's is 5M for SAC (1M for TD3/DDPG),
+    so 64 SAC seeds need ~58 GB of replay; benchmarks/seeds_per_gpu_h100.json ran with 1M"""
     isolate: bool = True
     """run every size in a fresh subprocess (exact per-size peak memory, OOM-safe)"""
     out: str = "benchmarks/seeds_per_gpu.json"
@@ -89,7 +92,7 @@ def default_total_env_steps(algo: str, preset: str, eval_every: int | None = Non
 
 def measure(args: Args, algo: str, num_seeds: int) -> dict:
     """One size in this process: a short run of `num_seeds` vmapped seeds; status ok / oom / error."""
-    from jaxrl_cc import runner
+    from jaxrl_cc import presets, runner
 
     total = args.total_env_steps or default_total_env_steps(algo, args.preset)
     entry = {"algo": algo, "num_seeds": num_seeds, "total_env_steps_per_seed": total}
@@ -98,6 +101,7 @@ def measure(args: Args, algo: str, num_seeds: int) -> dict:
     try:
         s = runner.run(algo=algo, preset=args.preset, num_seeds=num_seeds, total_env_steps=total,
                        num_envs=args.num_envs, updates_per_step=args.updates_per_step, eval_every=args.eval_every,
+                       buffer_size=args.buffer_size if algo not in presets.ON_POLICY else None,
                        run_dir=run_dir, checkpoint=False, quiet=True)
     except Exception as err:  # noqa: BLE001 - an OOM (or any failure) is a result, not a crash
         entry.update(status="oom" if _is_oom(err) else "error", wall_s=round(time.perf_counter() - t0, 2),
@@ -126,7 +130,7 @@ def _measure_isolated(args: Args, algo: str, num_seeds: int) -> dict:
         out = os.path.join(tmp, "one.json")
         argv = [sys.executable, os.path.abspath(__file__), "--algos", algo, "--num-seeds", str(num_seeds),
                 "--preset", args.preset, "--no-isolate", "--out", out]
-        for name in ("total_env_steps", "num_envs", "updates_per_step", "eval_every"):
+        for name in ("total_env_steps", "num_envs", "updates_per_step", "eval_every", "buffer_size"):
             if getattr(args, name) is not None:
                 argv += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
         proc = subprocess.run(argv, capture_output=True, text=True)

@@ -299,6 +299,7 @@ def test_bench_seeds_records_oom_and_stops_the_sweep(tmp_path, monkeypatch):
 
     def fake_run(num_seeds, **kwargs):
         calls.append(num_seeds)
+        assert kwargs["buffer_size"] == 4096  # the override reaches the runner
         if num_seeds >= 4:
             raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 123 bytes")
         return {"compile_and_warmup_s": 1.0, "train_s": 2.0, "env_steps_per_program": 100,
@@ -307,7 +308,8 @@ def test_bench_seeds_records_oom_and_stops_the_sweep(tmp_path, monkeypatch):
 
     monkeypatch.setattr(runner, "run", fake_run)
     out = tmp_path / "seeds.json"
-    bench.main(bench.Args(algos=["sac"], num_seeds=[8, 1, 4, 2], preset="cheap", isolate=False, out=str(out)))
+    bench.main(bench.Args(algos=["sac"], num_seeds=[8, 1, 4, 2], preset="cheap", isolate=False, out=str(out),
+                          buffer_size=4096))
     assert calls == [1, 2, 4]  # ascending, and nothing after the first OOM
     data = json.loads(out.read_text())
     assert [r["status"] for r in data["results"]] == ["ok", "ok", "oom"]
