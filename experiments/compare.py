@@ -44,7 +44,7 @@ import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -524,22 +524,44 @@ def _parse_per_algo(items: list[str], what: str, cast=lambda v: int(float(v))) -
     return out
 
 
-def _eval_settings(run_dir: str, cells: list, num_episodes: int, num_steps: int, seed: int) -> tuple[dict, str]:
-    """What a cached grid evaluation of `run_dir` must have been made with, and the cache's path."""
+def _cached_evaluation(run_dir: str, cells: list, num_episodes: int, num_steps: int, seed: int,
+                       reevaluate: bool) -> tuple[dict, str, dict[str, Any] | None]:
+    """`(settings, cache path, cached result or None)` of a grid evaluation of `run_dir` in RUN_DIR/robustness.npz."""
     settings = {"cells": [list(c) for c in cells], "num_episodes": num_episodes, "num_steps": num_steps, "seed": seed,
                 "run": _run_fingerprint(run_dir)}
-    return settings, os.path.join(run_dir, "robustness.npz")
+    cache = os.path.join(run_dir, "robustness.npz")
+    return settings, cache, None if reevaluate else _read_cache(cache, settings, "eval_s")
+
+
+class GridInputs(NamedTuple):
+    """What a run's grid evaluation runs on: loaded once (a run's checkpoint can hold gigabytes)."""
+    env: Any
+    policy: Any  # jax.tree_util.Partial of policy_io.deterministic_act
+    actor_params: Any  # leaves [S, ...]
+    key: Any
+    compiled: Any = None  # the grid's program compiled ahead of time (precompile_evaluations), or None
+
+
+def _grid_inputs(run_dir: str, seed: int) -> GridInputs:
+    import jax
+
+    from jaxrl_cc import policy_io
+
+    _, config, env, actor_params = policy_io.load_actor_params(run_dir)
+    policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
+    return GridInputs(env, policy, actor_params, jax.random.PRNGKey(20_000 + seed))
 
 
 def precompile_evaluations(run_dirs: list[str], cells_names: tuple[str, ...], num_episodes: int, num_steps: int,
-                           seed: int, reevaluate: bool = False) -> dict[str, Any]:
+                           seed: int, reevaluate: bool = False) -> dict[str, GridInputs]:
     """On an accelerator, compile the grid of every finished run still to evaluate, all at once.
 
     Each run's grid is its own program (its own network shapes), and an MJX grid compiles for
     about a minute on the host while the device waits; traced here one after another, they
-    compile in threads (XLA compiles outside the GIL), so three algorithms cost about one compile.
-    Returns `{run_dir: compiled}` for `evaluate_run(compiled=...)`; `{}` on the CPU, where the
-    host's cores also run the programs and overlapping compiles only slows them (as in the runner).
+    compile in threads (XLA compiles outside the GIL), so their compiles overlap. Returns
+    `{run_dir: GridInputs}` with the compiled program, for `evaluate_run(compiled=...)`; `{}` on
+    the CPU, where the host's cores also run the programs and overlapping compiles only slows
+    them (as in the runner).
     """
     import jax
 
@@ -547,54 +569,52 @@ def precompile_evaluations(run_dirs: list[str], cells_names: tuple[str, ...], nu
         return {}
     from concurrent.futures import ThreadPoolExecutor
 
-    from jaxrl_cc import evaluate, policy_io, robustness
+    from jaxrl_cc import evaluate, robustness
 
     perts, cells = robustness.grid(cells_names)
-    lowered = {}
+    inputs, lowered = {}, {}
     for run_dir in run_dirs:
-        settings, cache = _eval_settings(run_dir, cells, num_episodes, num_steps, seed)
-        if not finished(run_dir) or (not reevaluate and _read_cache(cache, settings, "eval_s") is not None):
+        if not finished(run_dir):
             continue
-        _, config, env, actor_params = policy_io.load_actor_params(run_dir)
-        policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
-        lowered[run_dir] = evaluate.lower_grid(env, policy, actor_params, jax.random.PRNGKey(20_000 + seed), perts,
-                                               num_episodes, num_steps)
+        if _cached_evaluation(run_dir, cells, num_episodes, num_steps, seed, reevaluate)[2] is not None:
+            continue
+        inputs[run_dir] = g = _grid_inputs(run_dir, seed)
+        lowered[run_dir] = evaluate.lower_grid(g.env, g.policy, g.actor_params, g.key, perts, num_episodes, num_steps)
     if not lowered:
         return {}
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=len(lowered)) as pool:
         futures = {d: pool.submit(low.compile) for d, low in lowered.items()}
-        compiled = {d: f.result() for d, f in futures.items()}
+        compiled = {d: inputs[d]._replace(compiled=f.result()) for d, f in futures.items()}
     print(f"compiled the evaluation grids of {len(compiled)} runs at once in {time.perf_counter() - t0:.1f} s",
           flush=True)
     return compiled
 
 
 def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, num_steps: int, seed: int,
-                 reevaluate: bool = False, compiled: Any = None) -> dict[str, Any]:
+                 reevaluate: bool = False, compiled: GridInputs | None = None) -> dict[str, Any]:
     """Every program of the run, nominal and under the grid, in one compiled call; cached in RUN_DIR/robustness.npz.
 
-    `compiled` (from `precompile_evaluations`) is the grid's program, compiled ahead of time.
+    `compiled` (from `precompile_evaluations`) holds the run's loaded policy and its grid's program,
+    compiled ahead of time.
     """
     import jax
 
     from jaxrl_cc import evaluate, policy_io, robustness
 
     perts, cells = robustness.grid(cells_names)
-    settings, cache = _eval_settings(run_dir, cells, num_episodes, num_steps, seed)
-    hit = None if reevaluate else _read_cache(cache, settings, "eval_s")
+    settings, cache, hit = _cached_evaluation(run_dir, cells, num_episodes, num_steps, seed, reevaluate)
     if hit is not None:
         return {**hit, "cells": cells}
-    algo, config, env, actor_params = policy_io.load_actor_params(run_dir)
-    policy = jax.tree_util.Partial(policy_io.deterministic_act, config)
-    s = jax.tree_util.tree_leaves(actor_params)[0].shape[0]
+    g = compiled or _grid_inputs(run_dir, seed)
+    s = jax.tree_util.tree_leaves(g.actor_params)[0].shape[0]
     name = policy_io.read_config(run_dir)["algo"]  # not algo.__name__: ddpg runs td3's module, a2c ppo's
     print(f"[{name}] evaluating {s} seeds x {len(cells)} cells x {num_episodes} episodes x {num_steps} steps "
           f"({s * len(cells) * num_episodes * num_steps:,} env steps) in one compiled call on "
           f"{jax.devices()[0].platform} (no progress is shown until it returns)", flush=True)
     t0 = time.perf_counter()
-    result = evaluate.run_grid(env, policy, actor_params, jax.random.PRNGKey(20_000 + seed), perts,
-                               num_episodes, num_steps, compiled=compiled)
+    result = evaluate.run_grid(g.env, g.policy, g.actor_params, g.key, perts, num_episodes, num_steps,
+                               compiled=g.compiled)
     eval_s = time.perf_counter() - t0
     np.savez(cache, returns=result.returns, lengths=result.lengths, terminated=result.terminated,
              settings=json.dumps(settings), eval_s=eval_s)

@@ -125,6 +125,14 @@ def evaluate_grid(
 _grid_jit = jax.jit(evaluate_grid, static_argnames=("env", "num_episodes", "num_steps", "stochastic"))
 
 
+def _checked(policy: Callable[..., jax.Array], perturbations: Perturbation, num_episodes: int,
+             num_steps: int) -> jax.tree_util.Partial:
+    """Validate a grid's sizes and perturbations (a clear error instead of NaNs); the policy as a `Partial`."""
+    _check_sizes(num_episodes, num_steps)
+    perturbations.validate()
+    return policy if isinstance(policy, jax.tree_util.Partial) else jax.tree_util.Partial(policy)
+
+
 def lower_grid(
     env: Any,
     policy: Callable[..., jax.Array],
@@ -141,10 +149,7 @@ def lower_grid(
     in threads overlap (`experiments/compare.py` does, on an accelerator: an MJX grid compiles
     for about a minute).
     """
-    _check_sizes(num_episodes, num_steps)
-    perturbations.validate()
-    if not isinstance(policy, jax.tree_util.Partial):
-        policy = jax.tree_util.Partial(policy)
+    policy = _checked(policy, perturbations, num_episodes, num_steps)
     return _grid_jit.lower(env, policy, params, key, perturbations, num_episodes, num_steps, stochastic)
 
 
@@ -166,10 +171,7 @@ def run_grid(
     leaves, so one compilation serves every run with the same network shapes. `compiled`
     (`lower_grid(...).compile()` with arguments of the same shapes) is run instead of compiling here.
     """
-    _check_sizes(num_episodes, num_steps)
-    perturbations.validate()
-    if not isinstance(policy, jax.tree_util.Partial):
-        policy = jax.tree_util.Partial(policy)
+    policy = _checked(policy, perturbations, num_episodes, num_steps)
     if compiled is None:
         out = _grid_jit(env, policy, params, key, perturbations, num_episodes, num_steps, stochastic)
     else:
