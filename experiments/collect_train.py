@@ -29,10 +29,16 @@ RUN_FILES = ("summary.json", "metrics.csv", "config.json", "learning_curve.png",
 
 
 def at_steps(steps: np.ndarray, returns: np.ndarray, target: int) -> dict:
-    """The evaluation nearest to `target` env steps: `returns` is [E, S] (evaluations x seeds)."""
+    """The evaluation nearest to `target` env steps: `returns` is [E, S] (evaluations x seeds).
+
+    The result says when no evaluation was within 10% of the target (PPO's first one, at 2.05M, is
+    the nearest to 1M), so the record never passes a far evaluation off as the target's."""
     i = int(np.argmin(np.abs(steps - target)))
     m, lo, hi = mean_ci(returns[i])
-    return {"env_steps": int(steps[i]), "per_seed": returns[i].tolist(), "mean": m, "ci95": [lo, hi]}
+    out = {"env_steps": int(steps[i]), "per_seed": returns[i].tolist(), "mean": m, "ci95": [lo, hi]}
+    if abs(int(steps[i]) - target) > 0.1 * target:
+        out["note"] = f"no evaluation within 10% of {target:,} env steps; this is the nearest, at {int(steps[i]):,}"
+    return out
 
 
 def collect(files: Path, algo: str, dest: str, command: str, device_note: str, root: Path) -> dict:
@@ -101,7 +107,8 @@ def main() -> None:
     r = collect(a.files, a.algo, a.dest, a.command, a.device_note, a.root)
     f = r["final"]
     print(f"final {f['mean']:.0f} [{f['ci95'][0]:.0f}, {f['ci95'][1]:.0f}] at {f['env_steps']} steps; "
-          f"goal met: {r['goal']['met']}; at 1M: {r['at_1M_env_steps']['mean']:.0f}")
+          f"goal met: {r['goal']['met']}; at 1M: {r['at_1M_env_steps']['mean']:.0f}"
+          f" (evaluation at {r['at_1M_env_steps']['env_steps']:,} env steps)")
 
 
 if __name__ == "__main__":

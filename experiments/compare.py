@@ -462,8 +462,10 @@ def _read_cache(path: str, settings: dict[str, Any], time_key: str) -> dict[str,
     with np.load(path, allow_pickle=False) as z:
         if json.loads(str(z["settings"])) != settings:
             return None
+        # the device that computed it (caches written before it was recorded say None)
+        device = str(z["device"]) if "device" in z.files else None
         return {"returns": z["returns"], "lengths": z["lengths"], "terminated": z["terminated"],
-                time_key: float(z[time_key]), "cached": True}
+                time_key: float(z[time_key]), "cached": True, "device": device}
 
 
 # ------------------------------------------------------------------ cross-simulator check
@@ -616,10 +618,12 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
     result = evaluate.run_grid(g.env, g.policy, g.actor_params, g.key, perts, num_episodes, num_steps,
                                compiled=g.compiled)
     eval_s = time.perf_counter() - t0
+    dev = jax.devices()[0]
+    device = f"{dev.platform}:{dev.device_kind}"
     np.savez(cache, returns=result.returns, lengths=result.lengths, terminated=result.terminated,
-             settings=json.dumps(settings), eval_s=eval_s)
+             settings=json.dumps(settings), eval_s=eval_s, device=device)
     return {"returns": result.returns, "lengths": result.lengths, "terminated": result.terminated, "cells": cells,
-            "eval_s": eval_s, "cached": False}
+            "eval_s": eval_s, "cached": False, "device": device}
 
 
 def collect(run_dir: str, evaluation: dict[str, Any]) -> dict[str, Any]:
@@ -638,7 +642,8 @@ def collect(run_dir: str, evaluation: dict[str, Any]) -> dict[str, Any]:
             "returns": np.asarray(evaluation["returns"]).tolist(),
             "lengths": np.asarray(evaluation["lengths"]).tolist(),
             "terminated": np.asarray(evaluation["terminated"]).tolist(),
-            "cells": [list(c) for c in evaluation["cells"]], "eval_s": evaluation["eval_s"]}
+            "cells": [list(c) for c in evaluation["cells"]], "eval_s": evaluation["eval_s"],
+            "eval_device": evaluation.get("device")}
 
 
 def median_program(returns) -> int:
@@ -724,6 +729,7 @@ def analyse(study: dict[str, Any], early_fraction: float = 0.1, late_fraction: f
         res["time_per_episode_s"] = a["train_s"] / max(a["env_steps_per_seed"] / 1000.0, 1e-9)
         res["time_per_episode_per_seed_s"] = res["time_per_episode_s"] / n
         res["eval_s"] = a["eval_s"]
+        res["train_device"], res["eval_device"] = a.get("device"), a.get("eval_device")
         res["num_seeds"] = n
         res["env_steps_per_seed"] = a["env_steps_per_seed"]
         at = return_at_budgets(a["curves"]["env_steps"], curve, budgets)
@@ -800,7 +806,8 @@ def render_markdown(study: dict[str, Any], an: dict[str, Any]) -> str:
     A = an["algos"]
     head = "| metric | " + " | ".join(names) + " |\n|---|" + "---|" * len(names)
     lines = [f"# Comparative study: {', '.join(n.upper() for n in names)} on {meta.get('env', '?')}", "",
-             f"Command: `{meta.get('command', '')}`  ", f"Device: {meta.get('device', '?')}; "
+             f"Command: `{meta.get('command', '')}`  ", f"Report written on: {meta.get('device', '?')} (each run's training and evaluation device: "
+             "Wall-clock table); "
              f"written {meta.get('time', '')}; packages: {meta.get('packages', {})}", "",
              f"Evaluation: {meta.get('eval_episodes')} episodes of at most {meta.get('eval_steps')} steps per seed and "
              f"cell; {meta.get('num_cells', '?')} cells (nominal + perturbations x severities), deterministic policy, "
@@ -841,6 +848,9 @@ def render_markdown(study: dict[str, Any], an: dict[str, Any]) -> str:
               "| variance of late performance | " + " | ".join(_ci(A[n]["late_variance"]) for n in names) + " |",
               "| fraction of nominal episodes that fell | " + " | ".join(_fmt(A[n]["fall_rate_nominal"]) for n in names) + " |",
               "", "## Wall-clock", "", head,
+              "| trained on | " + " | ".join(str(A[n]["train_device"]) for n in names) + " |",
+              "| evaluated on (robustness grid) | " + " | ".join(str(A[n]["eval_device"] or "not recorded")
+                                                        for n in names) + " |",
               "| compile + warm-up (s) | " + " | ".join(_fmt(A[n]["compile_s"]) for n in names) + " |",
               "| training, all seeds together (s) | " + " | ".join(_fmt(A[n]["total_training_time_s"]) for n in names) + " |",
               "| per 1000 env steps of every seed (s) | " + " | ".join(_fmt(A[n]["time_per_episode_s"]) for n in names) + " |",

@@ -41,6 +41,9 @@ def test_goal_first_crossing_and_1m_point(tmp_path):
     assert first["env_steps"] == 1_100_000 and first["mean"] == pytest.approx(4520.0)
     assert first["wall_s_with_compile"] == pytest.approx(180.0) and r["goal"]["met"]
     assert r["at_1M_env_steps"]["env_steps"] == 1_100_000  # the evaluation nearest to 1M
+    assert "note" not in r["at_1M_env_steps"]  # 1.1M is within 10% of 1M
+    far = collect_train.at_steps(np.array([2_048_000, 4_096_000]), np.ones((2, 3)), 1_000_000)
+    assert far["env_steps"] == 2_048_000 and "2,048,000" in far["note"]
     assert r["final"]["mean"] == pytest.approx(4000.0) and r["best_mean_eval"]["env_steps"] == 1_100_000
     lo, hi = r["by_eval"][1]["ci95"]
     assert 4400 <= lo < 4520 < hi <= 4700

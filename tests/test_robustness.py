@@ -362,6 +362,8 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
     assert returns.shape == (2, 1 + 4 + 4, 4)  # seeds x (nominal + mass + push severities) x episodes
     assert np.isfinite(returns).all() and (returns < 0).all()  # PointMass rewards are minus distances
     assert all(os.path.exists(root / a / "robustness.npz") for a in ("td3", "ppo"))
+    assert js["results"]["algos"]["td3"]["eval_device"] == "cpu:cpu"  # the cache records where it was computed
+    assert "| evaluated on (robustness grid) | cpu:cpu | cpu:cpu |" in open(paths["md"]).read()
     # the same command again: nothing trained, the evaluation cached, the same numbers
     os.replace(root / "td3" / "summary.json", root / "td3" / "summary.json.bak")  # td3 was cut off
     compare.main(compare.Args(**{**args.__dict__, "budget_s": 10.0}), argv=["--quick"])
