@@ -13,6 +13,8 @@ training at once on one H100 reached 270k env steps per seed in ~210 s each, ~32
 together, while one alone makes 57k (benchmarks/td3_ablation_h100_270k.json,
 td3_walker2d_8min_h100.json). `--concurrent` lets them compile and train all at once instead.
 The variants are compared at equal env steps, not equal wall-clock.
+`--merge A.json B.json` puts the variants of separate runs (a split over device commands, each of
+which gets 10 minutes) into one table and plot.
 Writes OUT.json (curves, final returns, bootstrap 95% CIs over seeds, and the return of each
 variant at the env-step count all variants reached), OUT.md (the table) and OUT.png (mean curves
 with CI bands).
@@ -72,9 +74,14 @@ class Args:
     deadline_s: float | None = None
     """with --parallel: seconds from the start after which variants still running are stopped and
     the finished ones merged (a command's time limit then keeps them instead of losing all)"""
+    merge: list[str] | None = None
+    """merge these OUT.json files of earlier runs (e.g. the variants split over two device commands,
+    each of which gets 10 minutes) into OUT.json/.md/.png; nothing is trained"""
 
 
 def main(args: Args) -> dict:
+    if args.merge:
+        return merge(args.merge, args.out)
     bad = [v for v in args.variants if v not in SHORT]
     if bad or not args.variants:
         raise ValueError(f"--variants {bad or args.variants}: allowed: {', '.join(SHORT)}")
@@ -170,6 +177,41 @@ def _parallel(args: Args) -> dict:
     if failed or stopped:
         raise RuntimeError(f"variants {failed} failed and {stopped} were stopped at the {args.deadline_s} s deadline; "
                            f"see {args.out}.part-VARIANT.log (the others are merged in {args.out}.json)")
+    return result
+
+
+def merge(paths: list[str], out: str) -> dict:
+    """The variants of several ablation JSONs in one table and plot (OUT.json/.md/.png).
+
+    For an ablation split over device commands. Every variant must have the same number of seeds
+    and appear in one file only; they are listed in the order of `VARIANTS`, and compared at the
+    env-step count all of them reached, as in one run. Each file's command and device are kept.
+    """
+    parts, variants, seeds = [], {}, {}
+    for p in paths:
+        if not os.path.exists(p):
+            raise FileNotFoundError(f"--merge: {p!r} does not exist")
+        with open(p) as f:
+            got = json.load(f)
+        parts.append({"file": p, "command": got.get("command"), "device": got.get("device"),
+                      "variants": list(got.get("variants", {})), "stopped_at_deadline": got.get("stopped_at_deadline", []),
+                      "failed": got.get("failed", [])})
+        for name, v in got.get("variants", {}).items():
+            if name in variants:
+                raise ValueError(f"--merge: variant {name!r} is in both {variants[name][0]!r} and {p!r}")
+            variants[name] = (p, v)
+            seeds[name] = len(v["final_return_per_seed"])
+    if not variants:
+        raise ValueError(f"--merge: no variants in {paths}")
+    if len(set(seeds.values())) > 1:
+        raise ValueError(f"--merge: the variants have different numbers of seeds ({seeds}); compare like with like")
+    devices = sorted({str(p["device"]) for p in parts})
+    order = [n for n in VARIANTS if n in variants] + [n for n in variants if n not in VARIANTS]
+    result = {"command": "python experiments/ablation_td3.py --merge " + " ".join(paths) + f" --out {out}",
+              "device": devices[0] if len(devices) == 1 else "several: " + ", ".join(devices),
+              "packages": checkpoint.package_versions(), "mode": "merged from separate runs", "merged_from": parts,
+              "variants": {n: variants[n][1] for n in order}}
+    _write(out, result)
     return result
 
 

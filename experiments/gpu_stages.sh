@@ -13,7 +13,8 @@
 #   sac_8min      ours alone, 410 s after compiling (8 minutes with it): the 8-minute goal and the
 #                 return at 1M steps                                                (SAC)
 #   td3_8min      TD3, 5 seeds, 410 s                                               (TD3)
-#   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, compiled and trained in turn, 0.77M steps each (TD3)
+#   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, compiled and trained in turn, 0.77M steps each (TD3);
+#                 ABL_VARIANTS="td3 ddpg no_twin" ABL_STEPS=1271808 splits it over commands (then ablation_td3.py --merge)
 #   ppo_vs_brax   ours and Brax's PPO, 200 s each                                   (PPO)
 #   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
 #   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
@@ -91,19 +92,27 @@ for stage in "$@"; do
     ppo_vs_brax) vs_brax ppo 200 200 ppo_vs_brax ;;
     ppo_8min)    vs_brax ppo 400 0 ppo_8min ;;
     ablation)
-      # five variant processes: they compile one after another (~70 s each) and train one after another
+      # variant processes that compile one after another (~70 s each) and train one after another
       # (five training at once on one GPU made 32k env steps/s together against one's 57k), variant k+1
-      # compiling while k trains. Each trains to 771,072 env steps per seed (warm-up 20,480 + one period
-      # of 750,592) with one evaluation at the end (an evaluation costs ~15 s whatever the batch): ~85-105 s
-      # each, ~530 s in all. Variants still running 25 s before the limit are stopped and the rest merged.
+      # compiling while k trains; one evaluation at the end of each (~15 s whatever the batch).
+      # ABL_VARIANTS (default all five) and ABL_STEPS (env steps per seed, default 771,072 = warm-up
+      # 20,480 + 750,592) choose the work: a variant's turn takes ~23 s + ABL_STEPS x 5 seeds / 60k env
+      # steps/s, and the first starts training ~110 s into the command. All five at 771,072 took
+      # ~87 s each and missed the 521 s deadline by ~15 s (benchmarks/td3_ablation_h100_771k.json);
+      # at 1,271,808 (~127 s each) three fit one command and two the next, merged afterwards with
+      # `ablation_td3.py --merge`. Variants still running 25 s before the limit are stopped, the rest merged.
       lim=$(tlimit 590)
       if [ "$lim" -lt 300 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps 771072 \
-        --eval-every 750592 --budget-s 300 --deadline-s $(( lim - 25 )) --run-root /tmp/td3_ablation \
-        --variants td3 ddpg no_twin no_smoothing no_delay --out /tmp/td3_ablation_out > "$OUT/ablation.log" 2>&1
+      steps=${ABL_STEPS:-771072}
+      timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps "$steps" \
+        --eval-every $(( steps - 20480 )) --budget-s 400 --deadline-s $(( lim - 25 )) --run-root /tmp/td3_ablation \
+        --variants ${ABL_VARIANTS:-td3 ddpg no_twin no_smoothing no_delay} --out /tmp/td3_ablation_out \
+        > "$OUT/ablation.log" 2>&1
       echo "ablation rc $?"
       cp /tmp/td3_ablation_out.json /tmp/td3_ablation_out.md /tmp/td3_ablation_out.png "$OUT/" 2>/dev/null
-      cp /tmp/td3_ablation_out.part-*.log "$OUT/" 2>/dev/null ;;
+      # one file for the variants' logs (a command hands back at most 8 files)
+      for f in /tmp/td3_ablation_out.part-*.log; do echo "===== $f"; grep -v "cuda_timer" "$f"; done \
+        > "$OUT/ablation_parts.log" 2>/dev/null ;;
     soak)
       # training budget = the limit less SOAK_PAD (170 s: compiling ~100 s, then the final checkpoint
       # of the whole state, 27.5 GB of replay buffer included); soak.py rewrites its JSON every 30 s,

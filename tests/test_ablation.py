@@ -99,3 +99,34 @@ def test_parallel_cheap_ablation_end_to_end(tmp_path):
     assert on_disk["common_env_steps"] == reached and len(ddpg["curve_env_steps"]) >= 2
     assert os.path.exists(out + ".md") and os.path.exists(out + ".png")
     assert on_disk["device"] == "cpu:cpu"  # read from the children: the parent starts no backend
+
+
+def test_merge_puts_runs_of_separate_commands_in_one_table_in_variant_order(tmp_path):
+    def part(name, variants, device="gpu:H100"):
+        path = str(tmp_path / name)
+        ablation_td3._write(path, {"device": device, "command": f"cmd {name}", "variants": variants})
+        return path + ".json"
+
+    seeds3 = lambda base: _variant([100, 300], [[base, base + 1, base + 2], [base + 10, base + 20, base + 30]])
+    a = part("a", {"DDPG (all three off)": _fin(seeds3(5.0)), "TD3": _fin(seeds3(0.0))})
+    b = part("b", {"TD3 - policy delay": _fin(seeds3(2.0))})
+    out = str(tmp_path / "merged")
+    result = ablation_td3.main(ablation_td3.Args(merge=[a, b], out=out))
+    assert list(result["variants"]) == ["TD3", "TD3 - policy delay", "DDPG (all three off)"]  # VARIANTS' order
+    assert [p["command"] for p in result["merged_from"]] == ["cmd a", "cmd b"] and result["device"] == "gpu:H100"
+    js = json.load(open(out + ".json"))
+    assert js["common_env_steps"] == 300
+    assert js["variants"]["TD3 - policy delay"]["at_common_steps"]["mean"] == pytest.approx(22.0)  # 12, 22, 32
+    assert "| TD3 - policy delay | 22 |" in open(out + ".md").read() and os.path.getsize(out + ".png") > 1000
+    with pytest.raises(ValueError, match="variant 'DDPG \\(all three off\\)' is in both"):
+        ablation_td3.merge([a, a], out)
+    c = part("c", {"TD3 - twin critics": _fin(_variant([100], [[1.0, 2.0]]))})
+    with pytest.raises(ValueError, match="different numbers of seeds"):
+        ablation_td3.merge([a, c], out)
+    with pytest.raises(FileNotFoundError, match="nothere.json"):
+        ablation_td3.merge([a, str(tmp_path / "nothere.json")], out)
+
+
+def _fin(v):
+    v["final_return_per_seed"] = np.asarray(v["curve_eval_return"])[-1].tolist()
+    return v
