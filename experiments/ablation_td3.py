@@ -318,25 +318,36 @@ def _write(out: str, result: dict) -> None:
     import matplotlib.pyplot as plt
 
     # left: mean curves with CI bands (markers, so a variant evaluated once still shows); right: the
-    # return at the common env-step count, mean with its CI and every seed as a dot
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [3, 2]})
+    # return at the common env-step count, mean with its CI and every seed as a dot. With at most one
+    # evaluation per variant the curves say nothing the right panel does not, so only it is drawn.
     names = list(result["variants"])
+    curves = any(len(v["curve_env_steps"]) > 1 for v in result["variants"].values())
+    if curves:
+        fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [3, 2]})
+    else:
+        fig, bx = plt.subplots(figsize=(7, 4.5))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (name, v) in enumerate(result["variants"].items()):
-        steps = np.asarray(v["curve_env_steps"])
-        r = np.asarray(v["curve_eval_return"])  # [evals, seeds]
-        mean = r.mean(axis=1)
-        ci = np.array([stats.mean_ci(row)[1:] for row in r])
-        line, = ax.plot(steps, mean, "o-", label=name)
-        if r.shape[1] > 1:
-            ax.fill_between(steps, ci[:, 0], ci[:, 1], alpha=0.15)
+        color = colors[i % len(colors)]
+        if curves:
+            steps = np.asarray(v["curve_env_steps"])
+            r = np.asarray(v["curve_eval_return"])  # [evals, seeds]
+            ci = np.array([stats.mean_ci(row)[1:] for row in r])
+            ax.plot(steps, r.mean(axis=1), "o-", label=name, color=color)
+            if r.shape[1] > 1:
+                ax.fill_between(steps, ci[:, 0], ci[:, 1], alpha=0.15, color=color)
         a = v["at_common_steps"]
         bx.errorbar([a["mean"]], [i], xerr=[[a["mean"] - a["ci95"][0]], [a["ci95"][1] - a["mean"]]], fmt="o",
-                    color=line.get_color(), capsize=4)
-        bx.scatter(a["per_seed"], [i] * len(a["per_seed"]), color=line.get_color(), alpha=0.4, s=14)
-    ax.set_xlabel("environment steps per seed")
-    ax.set_ylabel("deterministic eval return")
-    ax.set_title("TD3 ablation on MJX Walker2d-v5 (mean, 95% bootstrap CI)")
-    ax.legend(fontsize=8)
+                    color=color, capsize=4)
+        bx.scatter(a["per_seed"], [i] * len(a["per_seed"]), color=color, alpha=0.4, s=14)
+    title = "TD3 ablation on MJX Walker2d-v5 (mean, 95% bootstrap CI)"
+    if curves:
+        ax.set_xlabel("environment steps per seed")
+        ax.set_ylabel("deterministic eval return")
+        ax.set_title(title)
+        ax.legend(fontsize=8)
+    else:
+        bx.set_title(title, fontsize=10)
     bx.set_yticks(range(len(names)), names, fontsize=8)
     bx.invert_yaxis()
     bx.set_xlabel(f"return at {common} env steps per seed (dots: seeds)")
