@@ -12,7 +12,10 @@ compiles while variant k trains. Training one at a time is the point: five TD3 p
 training at once on one H100 reached 270k env steps per seed in ~210 s each, ~32k env steps/s
 together, while one alone makes 57k (benchmarks/td3_ablation_h100_270k.json,
 td3_walker2d_8min_h100.json). `--concurrent` lets them compile and train all at once instead.
-The variants are compared at equal env steps, not equal wall-clock.
+The variants are compared at equal env steps, not equal wall-clock. TD3 and TD3 without target
+smoothing differ only in a numeric leaf (the noise scale), so by default (`--fuse`) they train as
+one vmapped program, a sweep over `target_noise` with the same seeds: one compile fewer, a
+better-filled GPU, and each seed's pair starts from the same parameters.
 `--merge A.json B.json` puts the variants of separate runs (a split over device commands, each of
 which gets 10 minutes) into one table and plot.
 Writes OUT.json (curves, final returns, bootstrap 95% CIs over seeds, and the return of each
@@ -74,6 +77,10 @@ class Args:
     deadline_s: float | None = None
     """with --parallel: seconds from the start after which variants still running are stopped and
     the finished ones merged (a command's time limit then keeps them instead of losing all)"""
+    fuse: bool = True
+    """train variants that differ only in numeric leaves (TD3 and TD3 without target smoothing: the
+    noise scale) as one vmapped program, a sweep over target_noise with the same seeds; the others
+    differ in structure (one or two critics, a static delay) and stay programs of their own"""
     merge: list[str] | None = None
     """merge these OUT.json files of earlier runs (e.g. the variants split over two device commands,
     each of which gets 10 minutes) into OUT.json/.md/.png; nothing is trained"""
@@ -92,9 +99,13 @@ def main(args: Args) -> dict:
               "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(), "variants": {}}
     base = presets.algo_config("td3", args.preset)
     turns = Turns(args.turn_dir) if args.turn_dir is not None else None
-    for name, change in ((SHORT[v], VARIANTS[SHORT[v]]) for v in args.variants):
-        cfg = base.replace(**change)
-        td3.validate_config(cfg)
+    for job in jobs(args.variants, args.fuse):
+        names = [SHORT[v] for v in job]
+        cfgs = [base.replace(**VARIANTS[n]) for n in names]
+        for cfg in cfgs:
+            td3.validate_config(cfg)
+        # one program for the job: a sweep over target_noise when it holds several variants
+        sweep = None if len(job) == 1 else "target_noise=" + ",".join(repr(float(c.target_noise)) for c in cfgs)
         waited = {}
 
         def on_compiled():  # compiled: let the next one compile, then wait for the device
@@ -108,22 +119,49 @@ def main(args: Args) -> dict:
                 waited["compile_wait_s"] = turns.wait("compile", args.turn)
             s = runner.run(algo="td3", preset=args.preset, num_seeds=args.num_seeds,
                            total_env_steps=args.total_env_steps, eval_every=args.eval_every,
-                           run_dir=os.path.join(args.run_root, name.split()[0] + str(len(change))),
-                           checkpoint=False, time_budget_s=args.budget_s, algo_config=cfg, on_compiled=on_compiled)
+                           run_dir=os.path.join(args.run_root, "+".join(job)), checkpoint=False,
+                           time_budget_s=args.budget_s, algo_config=cfgs[0], sweep=sweep, on_compiled=on_compiled)
             waited["train_end_unix"] = time.time()
         finally:  # failed or not, the next variant's turn comes
             if turns is not None:
                 turns.done("compile", args.turn)
                 turns.done("train", args.turn)
-        final = np.asarray(s["final_eval_return"])
-        m, lo, hi = stats.mean_ci(final)
-        result["variants"][name] = {"change": change, "final_return_per_seed": final.tolist(), "mean": m,
-                                    "ci95": [lo, hi], "iqm": stats.iqm(final), "env_steps": s["env_steps_per_program"],
-                                    "wall_s": s["wall_s_after_compile"], "curve_env_steps": s["curve_env_steps"],
-                                    "curve_eval_return": s["curve_eval_return"],
-                                    "compile_s": s["compile_and_warmup_s"], **waited}
+        for j, name in enumerate(names):
+            result["variants"][name] = _variant_result(s, j, args.num_seeds, VARIANTS[name], waited,
+                                                       [n for n in names if n != name])
         _write(args.out, result)
     return result
+
+
+def jobs(variants: list[str], fuse: bool) -> list[list[str]]:
+    """The variants (short names) grouped into programs, in the order given.
+
+    With `fuse`, variants of the same structure (`twin_critics`, `policy_delay`) share one vmapped
+    program: they then differ only in `target_noise`, a numeric leaf (TD3 and TD3 without target
+    smoothing), and train as a sweep over it with the same seeds, so each seed's pair starts from
+    the same parameters and draws. Without it, one program per variant.
+    """
+    if not fuse:
+        return [[v] for v in variants]
+    groups: dict[tuple, list[str]] = {}
+    for v in variants:
+        change = VARIANTS[SHORT[v]]
+        key = (change.get("twin_critics", True), change.get("policy_delay", 2))
+        groups.setdefault(key, []).append(v)
+    return list(groups.values())
+
+
+def _variant_result(s: dict, j: int, num_seeds: int, change: dict, waited: dict, fused_with: list[str]) -> dict:
+    """Variant j's share of a run summary whose programs are [variants x seeds] (the runner's order)."""
+    cut = slice(j * num_seeds, (j + 1) * num_seeds)
+    final = np.asarray(s["final_eval_return"])[cut]
+    m, lo, hi = stats.mean_ci(final)
+    return {"change": change, "final_return_per_seed": final.tolist(), "mean": m, "ci95": [lo, hi],
+            "iqm": stats.iqm(final), "env_steps": s["env_steps_per_program"], "wall_s": s["wall_s_after_compile"],
+            "curve_env_steps": s["curve_env_steps"],
+            "curve_eval_return": [list(row[cut]) for row in s["curve_eval_return"]],
+            "compile_s": s["compile_and_warmup_s"], "programs": s["programs"][cut],
+            "fused_with": fused_with, **waited}
 
 
 def _parallel(args: Args) -> dict:
@@ -135,8 +173,10 @@ def _parallel(args: Args) -> dict:
         turn_dir = f"{args.out}.turns"
         shutil.rmtree(turn_dir, ignore_errors=True)
         turns = Turns(turn_dir)
-    for k, v in enumerate(args.variants):
-        cmd = [sys.executable, os.path.abspath(__file__), "--variants", v, "--no-parallel", "--num-seeds",
+    groups = jobs(args.variants, args.fuse)
+    job_names = ["+".join(job) for job in groups]
+    for k, (job, v) in enumerate(zip(groups, job_names)):
+        cmd = [sys.executable, os.path.abspath(__file__), "--variants", *job, "--no-parallel", "--num-seeds",
                str(args.num_seeds), "--budget-s", str(args.budget_s), "--total-env-steps", str(args.total_env_steps),
                "--preset", args.preset, "--out", f"{args.out}.part-{v}", "--run-root", args.run_root]
         if turns is not None:
@@ -149,7 +189,7 @@ def _parallel(args: Args) -> dict:
         log = open(f"{args.out}.part-{v}.log", "w")
         procs.append((v, subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log))
     # a child that dies without passing its turns on (killed, crashed in C) must not hold up the rest
-    on_exit = None if turns is None else (lambda name: turns.done_all(args.variants.index(name)))
+    on_exit = None if turns is None else (lambda name: turns.done_all(job_names.index(name)))
     failed, stopped = wait_all([(v, p) for v, p, _ in procs], args.deadline_s, t0, on_exit=on_exit)
     for _, _, log in procs:
         log.close()
@@ -161,7 +201,7 @@ def _parallel(args: Args) -> dict:
                       + ("compiling and training all at once" if args.concurrent else
                          "compiling one after another and training one after another, in this order"),
               "variants": {}}
-    for v in args.variants:
+    for v in job_names:
         part = f"{args.out}.part-{v}.json"
         if os.path.exists(part):
             with open(part) as f:
@@ -310,6 +350,14 @@ def _write(out: str, result: dict) -> None:
         delta = f"{a['mean'] - ref:+.0f}" if ref is not None else ""
         lines.append(f"| {name} | {a['mean']:.0f} | [{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}] | {a['iqm']:.0f} | {delta} "
                      f"| {v['mean']:.0f} | {v['env_steps']} | {v['wall_s']:.0f} |")
+    groups = []  # the variants that shared a program, each group once, in table order
+    for name, v in result["variants"].items():
+        group = [name] + list(v.get("fused_with", []))
+        if len(group) > 1 and not any(name in g for g in groups):
+            groups.append(group)
+    if groups:
+        lines += ["", "Trained as one vmapped program each (a sweep over target_noise with the same seeds; their "
+                  "train wall s is that program's): " + "; ".join(" and ".join(g) for g in groups) + "."]
     with open(out + ".md", "w") as f:
         f.write("\n".join(lines) + "\n")
     import matplotlib

@@ -14,7 +14,8 @@
 #                 return at 1M steps                                                (SAC)
 #   td3_8min      TD3, 5 seeds, 410 s                                               (TD3)
 #   ablation      TD3, TD3 minus each fix, DDPG: 5 processes x 5 seeds, compiled and trained in turn, 0.77M steps each (TD3);
-#                 ABL_VARIANTS="td3 ddpg no_twin" ABL_STEPS=1271808 splits it over commands (then ablation_td3.py --merge)
+#                 ABL_VARIANTS="td3 no_smoothing ddpg" ABL_STEPS=1271808, then "no_twin no_delay": split over two commands
+#                 (then ablation_td3.py --merge); TD3 and no_smoothing share one vmapped program
 #   ppo_vs_brax   ours and Brax's PPO, 200 s each                                   (PPO)
 #   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
 #   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
@@ -98,9 +99,11 @@ for stage in "$@"; do
       # ABL_VARIANTS (default all five) and ABL_STEPS (env steps per seed, default 771,072 = warm-up
       # 20,480 + 750,592) choose the work: a variant's turn takes ~23 s + ABL_STEPS x 5 seeds / 60k env
       # steps/s, and the first starts training ~110 s into the command. All five at 771,072 took
-      # ~87 s each and missed the 521 s deadline by ~15 s (benchmarks/td3_ablation_h100_771k.json);
-      # at 1,271,808 (~127 s each) three fit one command and two the next, merged afterwards with
-      # `ablation_td3.py --merge`. Variants still running 25 s before the limit are stopped, the rest merged.
+      # ~87 s each and missed the 521 s deadline by ~15 s (benchmarks/td3_ablation_h100_771k.json).
+      # TD3 and no_smoothing train as one vmapped program (--fuse: 10 programs, at most twice one's time).
+      # At 1,271,808 (~129 s a variant): ABL_VARIANTS="td3 no_smoothing ddpg" (~370-470 s), then
+      # ABL_VARIANTS="no_twin no_delay" (~360 s), merged afterwards with `ablation_td3.py --merge`.
+      # Variants still running 25 s before the limit are stopped, the rest merged.
       lim=$(tlimit 590)
       if [ "$lim" -lt 300 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
       steps=${ABL_STEPS:-771072}

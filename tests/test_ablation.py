@@ -80,14 +80,33 @@ def test_turns_order_processes_by_index_whatever_order_they_start_in(tmp_path):
     assert turns.wait("compile", 1) < 1.0 and turns.wait("train", 1) < 1.0
 
 
+def test_jobs_fuse_only_variants_of_the_same_structure():
+    every = ["td3", "ddpg", "no_twin", "no_smoothing", "no_delay"]
+    assert ablation_td3.jobs(every, fuse=True) == [["td3", "no_smoothing"], ["ddpg"], ["no_twin"], ["no_delay"]]
+    assert ablation_td3.jobs(every, fuse=False) == [[v] for v in every]
+    assert ablation_td3.jobs(["no_smoothing", "ddpg", "td3"], fuse=True) == [["no_smoothing", "td3"], ["ddpg"]]
+
+
 def test_parallel_cheap_ablation_end_to_end(tmp_path):
-    """Two variants as two processes on PointMass: the children's command line, their JSONs, the merge."""
+    """Three variants as two processes on PointMass (TD3 and no-smoothing fused into one program):
+    the children's command lines, their JSONs, the merge."""
     out = str(tmp_path / "abl")
     args = ablation_td3.Args(num_seeds=2, budget_s=30.0, total_env_steps=1200, preset="cheap", eval_every=400,
-                             out=out, run_root=str(tmp_path / "runs"), variants=["td3", "ddpg"], parallel=True,
-                             deadline_s=400.0)
+                             out=out, run_root=str(tmp_path / "runs"), variants=["td3", "no_smoothing", "ddpg"],
+                             parallel=True, deadline_s=400.0)
     result = ablation_td3.main(args)
-    assert list(result["variants"]) == ["TD3", "DDPG (all three off)"] and "stopped_at_deadline" not in result
+    assert list(result["variants"]) == ["TD3", "TD3 - target smoothing", "DDPG (all three off)"]
+    assert "stopped_at_deadline" not in result
+    td3_, smooth = result["variants"]["TD3"], result["variants"]["TD3 - target smoothing"]
+    # one program of 2 values x 2 seeds, split back per variant, the same seeds in both halves
+    assert td3_["fused_with"] == ["TD3 - target smoothing"] and smooth["fused_with"] == ["TD3"]
+    assert td3_["programs"] == ["seed=0,target_noise=0.2", "seed=1,target_noise=0.2"]
+    assert smooth["programs"] == ["seed=0,target_noise=0", "seed=1,target_noise=0"]
+    assert td3_["train_start_unix"] == smooth["train_start_unix"] and td3_["env_steps"] == smooth["env_steps"]
+    assert np.asarray(td3_["curve_eval_return"]).shape == np.asarray(smooth["curve_eval_return"]).shape == (
+        len(td3_["curve_env_steps"]), 2)
+    assert td3_["final_return_per_seed"] != smooth["final_return_per_seed"]  # the noise scale matters
+    assert "TD3 and TD3 - target smoothing" in open(out + ".md").read()
     ddpg = result["variants"]["DDPG (all three off)"]
     assert ddpg["change"] == {"twin_critics": False, "policy_delay": 1, "target_noise": 0.0}
     assert len(ddpg["final_return_per_seed"]) == 2 and ddpg["env_steps"] == ddpg["curve_env_steps"][-1] > 0
