@@ -14,8 +14,9 @@ together, while one alone makes 57k (benchmarks/td3_ablation_h100_270k.json,
 td3_walker2d_8min_h100.json). `--concurrent` lets them compile and train all at once instead.
 The variants are compared at equal env steps, not equal wall-clock. TD3 and TD3 without target
 smoothing differ only in a numeric leaf (the noise scale), so by default (`--fuse`) they train as
-one vmapped program, a sweep over `target_noise` with the same seeds: one compile fewer, a
-better-filled GPU, and each seed's pair starts from the same parameters.
+one vmapped program, a sweep over `target_noise` with the same seeds: one compile fewer and a
+better-filled GPU. (Every variant uses the same seed numbers, fused or not: variants of the same
+network shapes start from the same parameters.)
 `--merge A.json B.json` puts the variants of separate runs (a split over device commands, each of
 which gets 10 minutes) into one table and plot.
 Writes OUT.json (curves, final returns, bootstrap 95% CIs over seeds, and the return of each
@@ -138,8 +139,8 @@ def jobs(variants: list[str], fuse: bool) -> list[list[str]]:
 
     With `fuse`, variants of the same structure (`twin_critics`, `policy_delay`) share one vmapped
     program: they then differ only in `target_noise`, a numeric leaf (TD3 and TD3 without target
-    smoothing), and train as a sweep over it with the same seeds, so each seed's pair starts from
-    the same parameters and draws. Without it, one program per variant.
+    smoothing), and train as a sweep over it with the same seeds (PRNGKey(seed + s), as in a
+    separate run). Without it, one program per variant.
     """
     if not fuse:
         return [[v] for v in variants]
@@ -335,21 +336,35 @@ def _write(out: str, result: dict) -> None:
         m, lo, hi = stats.mean_ci(at)
         v["at_common_steps"] = {"env_steps": common, "per_seed": at.tolist(), "mean": m, "ci95": [lo, hi],
                                 "iqm": stats.iqm(at)}
+    # each variant against TD3 at the common steps: the difference of means and P(variant > TD3),
+    # each with a bootstrap CI resampling the two groups of seeds independently (nan if TD3 is absent)
+    td3_at = result["variants"].get("TD3", {}).get("at_common_steps", {}).get("per_seed")
+    for name, v in result["variants"].items() if common is not None and td3_at is not None else ():
+        if name == "TD3":
+            continue
+        d, dlo, dhi = stats.difference_ci(v["at_common_steps"]["per_seed"], td3_at)
+        p, plo, phi = stats.probability_of_improvement_ci(v["at_common_steps"]["per_seed"], td3_at)
+        v["at_common_steps"]["vs_td3"] = {"difference": d, "ci95": [dlo, dhi], "p_better": p, "p_ci95": [plo, phi]}
     with open(out + ".json", "w") as f:
         json.dump(result, f, indent=2)
     if common is None:
         return
-    ref = result["variants"].get("TD3", {}).get("at_common_steps", {}).get("mean")
     lines = [f"Device: {result['device']}. Command: `{result['command']}`", "",
              f"Deterministic eval return at {common} env steps per seed (the count every variant reached), "
-             "mean over seeds with a 95% bootstrap CI; the last columns are each variant's own final evaluation.", "",
-             f"| variant | return at {common} steps | 95% CI | IQM | vs TD3 | final return | final env steps/seed | train wall s |",
-             "|---|---|---|---|---|---|---|---|"]
+             "mean over seeds with a 95% bootstrap CI. 'vs TD3' is the difference of means with its 95% bootstrap CI, "
+             "and P(> TD3) the probability that a seed of the variant beats a seed of TD3 (rliable), with its CI; both "
+             "resample the two groups of seeds independently. The last columns are each variant's own final "
+             "evaluation.", "",
+             f"| variant | return at {common} steps | 95% CI | IQM | vs TD3 [95% CI] | P(> TD3) [95% CI] | final return "
+             "| final env steps/seed | train wall s |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, v in result["variants"].items():
         a = v["at_common_steps"]
-        delta = f"{a['mean'] - ref:+.0f}" if ref is not None else ""
+        vs = a.get("vs_td3")
+        delta = f"{vs['difference']:+.0f} [{vs['ci95'][0]:+.0f}, {vs['ci95'][1]:+.0f}]" if vs else ""
+        better = f"{vs['p_better']:.2f} [{vs['p_ci95'][0]:.2f}, {vs['p_ci95'][1]:.2f}]" if vs else ""
         lines.append(f"| {name} | {a['mean']:.0f} | [{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}] | {a['iqm']:.0f} | {delta} "
-                     f"| {v['mean']:.0f} | {v['env_steps']} | {v['wall_s']:.0f} |")
+                     f"| {better} | {v['mean']:.0f} | {v['env_steps']} | {v['wall_s']:.0f} |")
     groups = []  # the variants that shared a program, each group once, in table order
     for name, v in result["variants"].items():
         group = [name] + list(v.get("fused_with", []))

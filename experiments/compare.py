@@ -251,22 +251,17 @@ def bootstrap_ci(x, stat=np.mean, confidence: float = 0.95, num_boot: int = 10_0
 
 
 def probability_of_improvement(x, y) -> float:
-    """P(X > Y) over all pairs of seeds, ties counting one half (rliable's per-task statistic)."""
-    x, y = np.asarray(x, np.float64).reshape(-1, 1), np.asarray(y, np.float64).reshape(1, -1)
-    return float(np.mean((x > y) + 0.5 * (x == y)))
+    """P(X > Y) over all pairs of seeds (`jaxrl_cc.stats.probability_of_improvement`)."""
+    from jaxrl_cc import stats
+
+    return stats.probability_of_improvement(x, y)
 
 
 def probability_of_improvement_ci(x, y, num_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """`probability_of_improvement(x, y)` and a 95% CI resampling the seeds of x and of y independently."""
-    x, y = np.asarray(x, np.float64).reshape(-1), np.asarray(y, np.float64).reshape(-1)
-    p = probability_of_improvement(x, y)
-    if x.size < 2 or y.size < 2:
-        return p, float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    boots = [probability_of_improvement(x[rng.integers(0, x.size, x.size)], y[rng.integers(0, y.size, y.size)])
-             for _ in range(num_boot)]
-    lo, hi = np.quantile(boots, [0.025, 0.975])
-    return p, float(lo), float(hi)
+    """P(X > Y) and its 95% bootstrap CI (`jaxrl_cc.stats.probability_of_improvement_ci`)."""
+    from jaxrl_cc import stats
+
+    return stats.probability_of_improvement_ci(x, y, num_boot, seed)
 
 
 def iqm(x) -> float:

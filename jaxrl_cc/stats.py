@@ -29,3 +29,42 @@ def iqm(x) -> float:
     n = x.size
     lo, hi = int(np.floor(0.25 * n)), int(np.ceil(0.75 * n))
     return float(x[lo:hi].mean()) if hi > lo else float(x.mean())
+
+
+def difference_ci(x, y, confidence: float = 0.95, num_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
+    """mean(x) - mean(y) for two independent groups of seeds `x [n]`, `y [m]`, with a percentile-bootstrap CI.
+
+    Each resample draws the seeds of x and of y independently, with replacement (the runs of two
+    algorithms or variants share nothing, so no pairing is assumed). For n < 2 or m < 2 the
+    interval is (nan, nan). Returns `(difference, low, high)`.
+    """
+    x, y = np.asarray(x, np.float64).reshape(-1), np.asarray(y, np.float64).reshape(-1)
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    d = float(x.mean() - y.mean()) if x.size and y.size else float("nan")
+    if x.size < 2 or y.size < 2:
+        return d, float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    boots = (x[rng.integers(0, x.size, (num_boot, x.size))].mean(axis=1)
+             - y[rng.integers(0, y.size, (num_boot, y.size))].mean(axis=1))
+    lo, hi = np.quantile(boots, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return d, float(lo), float(hi)
+
+
+def probability_of_improvement(x, y) -> float:
+    """P(X > Y) over all pairs of seeds, ties counting one half (rliable's per-task statistic)."""
+    x, y = np.asarray(x, np.float64).reshape(-1, 1), np.asarray(y, np.float64).reshape(1, -1)
+    return float(np.mean((x > y) + 0.5 * (x == y)))
+
+
+def probability_of_improvement_ci(x, y, num_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """`probability_of_improvement(x, y)` and a 95% CI resampling the seeds of x and of y independently."""
+    x, y = np.asarray(x, np.float64).reshape(-1), np.asarray(y, np.float64).reshape(-1)
+    p = probability_of_improvement(x, y)
+    if x.size < 2 or y.size < 2:
+        return p, float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    boots = [probability_of_improvement(x[rng.integers(0, x.size, x.size)], y[rng.integers(0, y.size, y.size)])
+             for _ in range(num_boot)]
+    lo, hi = np.quantile(boots, [0.025, 0.975])
+    return p, float(lo), float(hi)

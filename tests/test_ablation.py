@@ -39,7 +39,11 @@ def test_report_table_compares_every_variant_to_td3_at_the_common_steps(tmp_path
     assert js["variants"]["TD3"]["at_common_steps"]["mean"] == pytest.approx(65.0)  # (100 + 30) / 2
     assert js["variants"]["TD3 - twin critics"]["at_common_steps"]["mean"] == pytest.approx(40.0)
     table = open(out + ".md").read()
-    assert "| TD3 - twin critics | 40 |" in table and "| -25 |" in table
+    assert "| TD3 - twin critics | 40 |" in table and "| -25 [" in table
+    vs = js["variants"]["TD3 - twin critics"]["at_common_steps"]["vs_td3"]
+    # seeds [30, 50] against TD3's [100, 30]: pairs 30<100, 30=30 (a half), 50<100, 50>30
+    assert vs["difference"] == pytest.approx(-25.0) and vs["p_better"] == pytest.approx(1.5 / 4)
+    assert vs["ci95"][0] <= -25.0 <= vs["ci95"][1] and "vs_td3" not in js["variants"]["TD3"]["at_common_steps"]
     assert os.path.getsize(out + ".png") > 1000
 
 

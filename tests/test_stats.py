@@ -18,3 +18,19 @@ def test_mean_ci_covers_mean_and_shrinks_with_n():
 
 def test_iqm_ignores_outliers():
     assert stats.iqm([1, 2, 3, 4, 1000, -1000, 2.5, 3.5]) == pytest.approx(np.mean([2, 2.5, 3, 3.5]))
+
+
+def test_difference_ci_resamples_each_group_and_brackets_the_difference():
+    d, lo, hi = stats.difference_ci([1.0, 3.0], [0.0, 0.0])
+    assert d == 2.0 and 1.0 <= lo <= 2.0 <= hi <= 3.0  # resampled means of x lie in [1, 3], y's are 0
+    d, lo, hi = stats.difference_ci([5.0, 5.0, 5.0], [1.0, 2.0, 3.0])
+    assert d == 3.0 and 2.0 <= lo < 3.0 < hi <= 4.0
+    assert np.isnan(stats.difference_ci([1.0], [0.0, 1.0])[1])
+    with pytest.raises(ValueError, match="confidence"):
+        stats.difference_ci([1.0, 2.0], [1.0, 2.0], confidence=1.0)
+
+
+def test_probability_of_improvement_by_hand():
+    assert stats.probability_of_improvement([1, 2], [0, 2]) == 0.625  # (1 + 0 + 1 + 0.5) / 4
+    p, lo, hi = stats.probability_of_improvement_ci([3.0, 4.0], [1.0, 2.0])
+    assert p == 1.0 and lo == hi == 1.0  # every resample keeps x above y
