@@ -34,7 +34,6 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-import jax
 import numpy as np
 import tyro
 
@@ -95,9 +94,8 @@ def main(args: Args) -> dict:
         raise ValueError(f"--variants {bad or args.variants}: allowed: {', '.join(SHORT)}")
     if args.parallel:
         return _parallel(args)
-    dev = jax.devices()[0]
     result = {"command": "python experiments/ablation_td3.py " + " ".join(sys.argv[1:]),
-              "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(), "variants": {}}
+              "device": checkpoint.device_label(), "packages": checkpoint.package_versions(), "variants": {}}
     base = presets.algo_config("td3", args.preset)
     turns = Turns(args.turn_dir) if args.turn_dir is not None else None
     for job in jobs(args.variants, args.fuse):

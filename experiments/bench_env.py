@@ -219,7 +219,7 @@ def main(args: Args) -> None:
     device = jax.devices()[0]
     result = {
         "command": "python experiments/bench_env.py " + " ".join(os.sys.argv[1:]),
-        "device": f"{device.platform}:{device.device_kind}",
+        "device": checkpoint.device_label(device),
         "python": platform.python_version(),
         "packages": checkpoint.package_versions(),
         "matmul_precision": str(jax.config.jax_default_matmul_precision),  # None: the backend default (may use TF32 on GPU)

@@ -87,7 +87,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict:
     total = args.total_env_steps or default_total_env_steps(args.algo, args.preset, args.eval_every)
     root = args.run_root or tempfile.mkdtemp(prefix="bench_multi_gpu_")
     result = {"command": "python experiments/bench_multi_gpu.py " + " ".join(sys.argv[1:] if argv is None else argv),
-              "device": f"{devs[0].platform}:{devs[0].device_kind}", "devices_on_host": len(devs),
+              "device": checkpoint.device_label(devs[0]), "devices_on_host": len(devs),
               "packages": checkpoint.package_versions(), "xla_flags": os.environ.get("XLA_FLAGS"),
               "args": vars(args), "total_env_steps_per_seed": total, "entries": []}
     for d in counts:

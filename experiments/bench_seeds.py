@@ -145,15 +145,12 @@ def _measure_isolated(args: Args, algo: str, num_seeds: int) -> dict:
 
 
 def main(args: Args) -> dict:
-    import jax
-
     from jaxrl_cc import checkpoint
 
     if args.isolate:  # read from the children: a parent that started a backend would hold the memory they measure
         device = None
     else:
-        dev = jax.devices()[0]
-        device = f"{dev.platform}:{dev.device_kind}"
+        device = checkpoint.device_label()
     result = {
         "command": "python experiments/bench_seeds.py " + " ".join(sys.argv[1:]),
         "device": device, "num_devices_used": 1,

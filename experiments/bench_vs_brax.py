@@ -190,13 +190,12 @@ def compare(summary: dict, mean_curve: np.ndarray, brax: list[dict]) -> dict:
 
 
 def main(args: Args) -> None:
-    dev = jax.devices()[0]
     if args.brax_budget_s > 0 and args.algo not in ("sac", "ppo"):
         raise ValueError(f"--brax-budget-s: Brax has no {args.algo} trainer; allowed with --algo sac or ppo, "
                          "or pass --brax-budget-s 0")
     brax_overrides = parse_brax_set(args.brax_set, args.algo) if args.brax_budget_s > 0 else {}
     result = {"command": "python experiments/bench_vs_brax.py " + " ".join(sys.argv[1:]),
-              "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
+              "device": checkpoint.device_label(), "packages": checkpoint.package_versions(),
               "jax_compilation_cache_dir": os.environ.get("JAX_COMPILATION_CACHE_DIR"),
               "jax_cache_entries_before": _cache_entries(os.environ.get("JAX_COMPILATION_CACHE_DIR"))}
     total = args.total_env_steps or (200_000_000 if args.algo in ("ppo", "a2c") else 5_000_000)

@@ -597,7 +597,7 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
     """
     import jax
 
-    from jaxrl_cc import evaluate, policy_io, robustness
+    from jaxrl_cc import checkpoint, evaluate, policy_io, robustness
 
     perts, cells = robustness.grid(cells_names)
     settings, cache, hit = _cached_evaluation(run_dir, cells, num_episodes, num_steps, seed, reevaluate)
@@ -606,15 +606,14 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
     g = compiled or _grid_inputs(run_dir, seed)
     s = jax.tree_util.tree_leaves(g.actor_params)[0].shape[0]
     name = policy_io.read_config(run_dir)["algo"]  # not algo.__name__: ddpg runs td3's module, a2c ppo's
+    device = checkpoint.device_label()
     print(f"[{name}] evaluating {s} seeds x {len(cells)} cells x {num_episodes} episodes x {num_steps} steps "
           f"({s * len(cells) * num_episodes * num_steps:,} env steps) in one compiled call on "
-          f"{jax.devices()[0].platform} (no progress is shown until it returns)", flush=True)
+          f"{device.split(':')[0]} (no progress is shown until it returns)", flush=True)
     t0 = time.perf_counter()
     result = evaluate.run_grid(g.env, g.policy, g.actor_params, g.key, perts, num_episodes, num_steps,
                                compiled=g.compiled)
     eval_s = time.perf_counter() - t0
-    dev = jax.devices()[0]
-    device = f"{dev.platform}:{dev.device_kind}"
     np.savez(cache, returns=result.returns, lengths=result.lengths, terminated=result.terminated,
              settings=json.dumps(settings), eval_s=eval_s, device=device)
     return {"returns": result.returns, "lengths": result.lengths, "terminated": result.terminated, "cells": cells,
@@ -1103,9 +1102,8 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
         raise ValueError("--train-only trains RUN_ROOT/ALGO: it cannot be combined with --runs (already trained) "
                          "or --sweep")
     out = args.out or os.path.join(args.run_root, "report")
-    dev = jax.devices()[0]
     meta = {"command": "python experiments/compare.py " + " ".join(sys.argv[1:] if argv is None else argv),
-            "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
+            "device": checkpoint.device_label(), "packages": checkpoint.package_versions(),
             "args": asdict(args), "preset": preset, "num_seeds": num_seeds, "eval_episodes": eval_episodes,
             "eval_steps": eval_steps, "early_fraction": args.early_fraction, "late_fraction": args.late_fraction,
             "time": time.strftime("%Y-%m-%d %H:%M:%S"), "notes": [], "gym_episodes": gym_episodes}

@@ -26,7 +26,6 @@ import time
 import traceback
 from dataclasses import dataclass, field
 
-import jax
 import numpy as np
 import tyro
 
@@ -124,9 +123,8 @@ def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) ->
 
 
 def main(args: Args) -> dict:
-    dev = jax.devices()[0]
     result = {"command": "python experiments/soak.py " + " ".join(sys.argv[1:]),
-              "device": f"{dev.platform}:{dev.device_kind}", "packages": checkpoint.package_versions(),
+              "device": checkpoint.device_label(), "packages": checkpoint.package_versions(),
               "args": vars(args), "status": "running", "memory_samples": [], "failure": None}
     samples, stop = [], threading.Event()
     t0 = time.perf_counter()

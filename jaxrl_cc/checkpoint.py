@@ -31,6 +31,12 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def device_label(device: Any = None) -> str:
+    """`platform:device_kind` of `device` (default: jax's first device), as every record here names it."""
+    device = jax.devices()[0] if device is None else device
+    return f"{device.platform}:{device.device_kind}"
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint is missing, incomplete, corrupt, or does not match the state it is restored into."""
 
