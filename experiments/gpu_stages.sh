@@ -104,8 +104,9 @@ for stage in "$@"; do
       # At 1,271,808 (~129 s a variant): ABL_VARIANTS="td3 no_smoothing ddpg" (~370-470 s), then
       # ABL_VARIANTS="no_twin no_delay" (~360 s), merged afterwards with `ablation_td3.py --merge`.
       # Variants still running 25 s before the limit are stopped, the rest merged.
+      # ABL_MIN_S (default 300): the least time worth starting with (one variant at 771,072: ~200 s)
       lim=$(tlimit 590)
-      if [ "$lim" -lt 300 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
+      if [ "$lim" -lt "${ABL_MIN_S:-300}" ]; then echo "$stage skipped: ${lim} s left"; continue; fi
       steps=${ABL_STEPS:-771072}
       timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps "$steps" \
         --eval-every $(( steps - 20480 )) --budget-s 400 --deadline-s $(( lim - 25 )) --run-root /tmp/td3_ablation \
