@@ -335,7 +335,8 @@ def _write(out: str, result: dict) -> None:
         v["at_common_steps"] = {"env_steps": common, "per_seed": at.tolist(), "mean": m, "ci95": [lo, hi],
                                 "iqm": stats.iqm(at)}
     # each variant against TD3 at the common steps: the difference of means and P(variant > TD3),
-    # each with a bootstrap CI resampling the two groups of seeds independently (nan if TD3 is absent)
+    # each with a bootstrap CI resampling the two groups of seeds independently (left out, and the
+    # table's cells blank, when TD3 is not among the variants)
     td3_at = result["variants"].get("TD3", {}).get("at_common_steps", {}).get("per_seed")
     for name, v in result["variants"].items() if common is not None and td3_at is not None else ():
         if name == "TD3":
