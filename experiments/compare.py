@@ -556,7 +556,7 @@ def precompile_evaluations(run_dirs: list[str], cells_names: tuple[str, ...], nu
     Each run's grid is its own program (its own network shapes), and an MJX grid compiles for
     about a minute on the host while the device waits; traced here one after another, they
     compile in threads (XLA compiles outside the GIL), so their compiles overlap. Returns
-    `{run_dir: GridInputs}` with the compiled program, for `evaluate_run(compiled=...)`; `{}` on
+    `{run_dir: GridInputs}` with the compiled program, for `evaluate_run(inputs=...)`; `{}` on
     the CPU, where the host's cores also run the programs and overlapping compiles only slows
     them (as in the runner).
     """
@@ -589,11 +589,11 @@ def precompile_evaluations(run_dirs: list[str], cells_names: tuple[str, ...], nu
 
 
 def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, num_steps: int, seed: int,
-                 reevaluate: bool = False, compiled: GridInputs | None = None) -> dict[str, Any]:
+                 reevaluate: bool = False, inputs: GridInputs | None = None) -> dict[str, Any]:
     """Every program of the run, nominal and under the grid, in one compiled call; cached in RUN_DIR/robustness.npz.
 
-    `compiled` (from `precompile_evaluations`) holds the run's loaded policy and its grid's program,
-    compiled ahead of time.
+    `inputs` (from `precompile_evaluations`) holds the run's loaded policy and its grid's program,
+    compiled ahead of time; None loads the policy here and compiles the grid in `run_grid`.
     """
     import jax
 
@@ -603,7 +603,7 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
     settings, cache, hit = _cached_evaluation(run_dir, cells, num_episodes, num_steps, seed, reevaluate)
     if hit is not None:
         return {**hit, "cells": cells}
-    g = compiled or _grid_inputs(run_dir, seed)
+    g = inputs or _grid_inputs(run_dir, seed)
     s = jax.tree_util.tree_leaves(g.actor_params)[0].shape[0]
     name = policy_io.read_config(run_dir)["algo"]  # not algo.__name__: ddpg runs td3's module, a2c ppo's
     device = checkpoint.device_label()
@@ -1136,7 +1136,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
             if args.train_only:
                 continue
         evaluation = evaluate_run(run_dir, tuple(args.perturbations), eval_episodes, eval_steps, args.seed,
-                                  args.reevaluate, compiled=precompiled.get(run_dir))
+                                  args.reevaluate, inputs=precompiled.get(run_dir))
         data = collect(run_dir, evaluation)
         if data["env"] == "walker2d" and gym_episodes > 0:
             data["gym"] = _plain(gym_evaluate_run(run_dir, gym_episodes, eval_steps, args.seed, eval_episodes,

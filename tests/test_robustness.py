@@ -377,7 +377,7 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
         assert compare.precompile_evaluations(dirs, cells, 4, 50, 0) == {}  # everything is cached already
         compiled = compare.precompile_evaluations(dirs, cells, 4, 50, 0, reevaluate=True)
     assert sorted(compiled) == sorted(dirs) and "evaluation grids of 2 runs at once" in capsys.readouterr().out
-    again = compare.evaluate_run(dirs[0], cells, 4, 50, 0, reevaluate=True, compiled=compiled[dirs[0]])
+    again = compare.evaluate_run(dirs[0], cells, 4, 50, 0, reevaluate=True, inputs=compiled[dirs[0]])
     np.testing.assert_array_equal(again["returns"], returns)
     # finished runs given explicitly
     out = compare.main(compare.Args(runs=[str(root / "ppo")], out=str(tmp_path / "r2"), eval_episodes=4,
