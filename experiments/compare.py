@@ -228,13 +228,14 @@ def per_seed_metrics(returns, cells, curve, early_fraction: float = 0.1, late_fr
 
 def bootstrap_ci(x, stat=np.mean, confidence: float = 0.95, num_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
     """`(stat(x), low, high)`: percentile bootstrap over the entries of `x [n]`; (nan, nan) CI for n < 2."""
+    from jaxrl_cc import stats
+
+    stats.check_confidence(confidence)
     x = np.asarray(x, np.float64).reshape(-1)
     x = x[np.isfinite(x)]
     if x.size == 0:
         return float("nan"), float("nan"), float("nan")
     if stat is np.mean:
-        from jaxrl_cc import stats
-
         return stats.mean_ci(x, confidence, num_boot, seed)
     value = float(stat(x))
     if x.size < 2:
@@ -246,8 +247,7 @@ def bootstrap_ci(x, stat=np.mean, confidence: float = 0.95, num_boot: int = 10_0
         boots = np.sort(x[idx], axis=1)[:, lo_i:hi_i].mean(axis=1)
     else:
         boots = np.array([stat(x[i]) for i in idx])
-    lo, hi = np.quantile(boots, [(1 - confidence) / 2, (1 + confidence) / 2])
-    return value, float(lo), float(hi)
+    return (value, *stats.percentile_interval(boots, confidence))
 
 
 def probability_of_improvement(x, y) -> float:

@@ -5,6 +5,23 @@ from __future__ import annotations
 import numpy as np
 
 
+def check_confidence(confidence: float) -> None:
+    """Raise ValueError unless `confidence` lies in (0, 1)."""
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+
+
+def _resampled_means(rng: np.random.Generator, x: np.ndarray, num_boot: int) -> np.ndarray:
+    """Means of `num_boot` resamples of the seeds `x [n]` with replacement: [num_boot]."""
+    return x[rng.integers(0, x.size, (num_boot, x.size))].mean(axis=1)
+
+
+def percentile_interval(boots, confidence: float) -> tuple[float, float]:
+    """The central `confidence` interval of the bootstrap values `boots [num_boot]`."""
+    lo, hi = np.quantile(boots, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return float(lo), float(hi)
+
+
 def mean_ci(x, confidence: float = 0.95, num_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
     """Mean of `x` [n] and a percentile-bootstrap confidence interval of the mean.
 
@@ -12,15 +29,11 @@ def mean_ci(x, confidence: float = 0.95, num_boot: int = 10_000, seed: int = 0) 
     (nan, nan). Returns `(mean, low, high)`.
     """
     x = np.asarray(x, np.float64).reshape(-1)
-    if not 0 < confidence < 1:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    check_confidence(confidence)
     m = float(x.mean()) if x.size else float("nan")
     if x.size < 2:
         return m, float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    boots = x[rng.integers(0, x.size, (num_boot, x.size))].mean(axis=1)
-    lo, hi = np.quantile(boots, [(1 - confidence) / 2, (1 + confidence) / 2])
-    return m, float(lo), float(hi)
+    return (m, *percentile_interval(_resampled_means(np.random.default_rng(seed), x, num_boot), confidence))
 
 
 def iqm(x) -> float:
@@ -39,16 +52,14 @@ def difference_ci(x, y, confidence: float = 0.95, num_boot: int = 10_000, seed: 
     interval is (nan, nan). Returns `(difference, low, high)`.
     """
     x, y = np.asarray(x, np.float64).reshape(-1), np.asarray(y, np.float64).reshape(-1)
-    if not 0 < confidence < 1:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    check_confidence(confidence)
     d = float(x.mean() - y.mean()) if x.size and y.size else float("nan")
     if x.size < 2 or y.size < 2:
         return d, float("nan"), float("nan")
     rng = np.random.default_rng(seed)
-    boots = (x[rng.integers(0, x.size, (num_boot, x.size))].mean(axis=1)
-             - y[rng.integers(0, y.size, (num_boot, y.size))].mean(axis=1))
-    lo, hi = np.quantile(boots, [(1 - confidence) / 2, (1 + confidence) / 2])
-    return d, float(lo), float(hi)
+    boots_x = _resampled_means(rng, x, num_boot)  # x's draws first, then y's, from one generator
+    boots = boots_x - _resampled_means(rng, y, num_boot)
+    return (d, *percentile_interval(boots, confidence))
 
 
 def probability_of_improvement(x, y) -> float:
@@ -66,5 +77,4 @@ def probability_of_improvement_ci(x, y, num_boot: int = 2000, seed: int = 0) -> 
     rng = np.random.default_rng(seed)
     boots = [probability_of_improvement(x[rng.integers(0, x.size, x.size)], y[rng.integers(0, y.size, y.size)])
              for _ in range(num_boot)]
-    lo, hi = np.quantile(boots, [0.025, 0.975])
-    return p, float(lo), float(hi)
+    return (p, *percentile_interval(boots, 0.95))
