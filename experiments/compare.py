@@ -242,9 +242,8 @@ def bootstrap_ci(x, stat=np.mean, confidence: float = 0.95, num_boot: int = 10_0
         return value, float("nan"), float("nan")
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, x.size, (num_boot, x.size))
-    if stat is iqm:  # vectorized, the same values as stats.iqm on each resample
-        lo_i, hi_i = int(np.floor(0.25 * x.size)), int(np.ceil(0.75 * x.size))
-        boots = np.sort(x[idx], axis=1)[:, lo_i:hi_i].mean(axis=1)
+    if stat is iqm or stat is stats.iqm:  # vectorized: the same values as stats.iqm on each resample
+        boots = stats.iqm_rows(x[idx])
     else:
         boots = np.array([stat(x[i]) for i in idx])
     return (value, *stats.percentile_interval(boots, confidence))

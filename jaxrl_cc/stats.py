@@ -37,11 +37,24 @@ def mean_ci(x, confidence: float = 0.95, num_boot: int = 10_000, seed: int = 0) 
 
 
 def iqm(x) -> float:
-    """Interquartile mean (Agarwal et al. 2021): mean of the middle 50% of the values."""
-    x = np.sort(np.asarray(x, np.float64).reshape(-1))
-    n = x.size
+    """Interquartile mean (Agarwal et al. 2021): mean of the middle 50% of the values; nan if empty."""
+    return float(iqm_rows(np.asarray(x, np.float64).reshape(1, -1))[0])
+
+
+def iqm_rows(x) -> np.ndarray:
+    """Interquartile mean of each row of `x [k, n]`, returned as `[k]` (vectorized `iqm`, e.g. over resamples).
+
+    Each row is sorted and its entries `floor(n/4) .. ceil(3n/4) - 1` are averaged (for n >= 1 that
+    slice is never empty); a row of length 0 gives nan.
+    """
+    x = np.asarray(x, np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"x must have shape [k, n], got shape {x.shape}")
+    n = x.shape[1]
+    if n == 0:
+        return np.full(x.shape[0], np.nan)
     lo, hi = int(np.floor(0.25 * n)), int(np.ceil(0.75 * n))
-    return float(x[lo:hi].mean()) if hi > lo else float(x.mean())
+    return np.sort(x, axis=1)[:, lo:hi].mean(axis=1)
 
 
 def difference_ci(x, y, confidence: float = 0.95, num_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:

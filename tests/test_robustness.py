@@ -257,6 +257,9 @@ def test_metric_functions_against_hand_computed_values():
     assert m["early_performance"][0] == 1.0 and m["late_variance"][0] == pytest.approx(1.0)  # var(2, 4)
     v, lo, hi = compare.bootstrap_ci([1.0, 2.0, 3.0, 10.0], compare.iqm)
     assert v == 2.5 and lo <= v <= hi
+    # the vectorized IQM path gives the interval of a per-resample loop over stats.iqm
+    assert compare.bootstrap_ci([1.0, 2.0, 3.0, 10.0, 4.0], compare.iqm, num_boot=300) == \
+        compare.bootstrap_ci([1.0, 2.0, 3.0, 10.0, 4.0], lambda r: compare.iqm(r), num_boot=300)
     with pytest.raises(ValueError, match="confidence must be in"):  # checked for every statistic, not just the mean
         compare.bootstrap_ci([1.0, 2.0, 3.0], compare.iqm, confidence=95)
 

@@ -18,6 +18,16 @@ def test_mean_ci_covers_mean_and_shrinks_with_n():
 
 def test_iqm_ignores_outliers():
     assert stats.iqm([1, 2, 3, 4, 1000, -1000, 2.5, 3.5]) == pytest.approx(np.mean([2, 2.5, 3, 3.5]))
+    assert stats.iqm([7.0]) == 7.0 and stats.iqm([1.0, 5.0, 2.0, 100.0]) == 3.5  # n=4: sorted entries 1..2 (floor(1), ceil(3) - 1)
+    assert np.isnan(stats.iqm([]))
+
+
+def test_iqm_rows_is_iqm_of_each_row():
+    x = np.random.default_rng(1).normal(size=(6, 7))
+    np.testing.assert_array_equal(stats.iqm_rows(x), [stats.iqm(row) for row in x])
+    assert np.isnan(stats.iqm_rows(np.zeros((2, 0)))).all()
+    with pytest.raises(ValueError, match=r"x must have shape \[k, n\], got shape \(3,\)"):
+        stats.iqm_rows(np.zeros(3))
 
 
 def test_difference_ci_resamples_each_group_and_brackets_the_difference():
