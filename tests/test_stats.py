@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import scipy.stats  # installed with jax, which requires it
 
 from jaxrl_cc import stats
 
@@ -25,6 +26,9 @@ def test_iqm_ignores_outliers():
 def test_iqm_rows_is_iqm_of_each_row():
     x = np.random.default_rng(1).normal(size=(6, 7))
     np.testing.assert_array_equal(stats.iqm_rows(x), [stats.iqm(row) for row in x])
+    for n in range(1, 10):  # an independent reference: scipy's mean with floor(n/4) cut from each end
+        r = np.random.default_rng(n).normal(size=(3, n))
+        np.testing.assert_allclose(stats.iqm_rows(r), scipy.stats.trim_mean(r, 0.25, axis=1), rtol=1e-12)
     assert np.isnan(stats.iqm_rows(np.zeros((2, 0)))).all()
     with pytest.raises(ValueError, match=r"x must have shape \[k, n\], got shape \(3,\)"):
         stats.iqm_rows(np.zeros(3))
