@@ -132,8 +132,9 @@ for stage in "$@"; do
       echo "determinism rc $?" ;;
     multi_gpu)  # the sharded seed sweep on every device count of the host (1 only, on a one-GPU kind: ~200 s)
       lim=$(tlimit 590)
-      if [ "$lim" -lt 150 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      NCCL_NVLS_ENABLE=0 timeout "$lim" python3 experiments/bench_multi_gpu.py --num-seeds 16 \
+      # MG_ARGS passes more options, e.g. "--eval-every 51200" (half the env steps, for a short command)
+      if [ "$lim" -lt "${MG_MIN_S:-150}" ]; then echo "$stage skipped: ${lim} s left"; continue; fi
+      NCCL_NVLS_ENABLE=0 timeout "$lim" python3 experiments/bench_multi_gpu.py --num-seeds 16 ${MG_ARGS:-} \
         --out "$OUT/multi_gpu.json" > "$OUT/multi_gpu.log" 2>&1
       echo "multi_gpu rc $?" ;;
     precision)  # is the GPU's one-step error vs Gymnasium float32/TF32 rounding? default vs highest matmul precision
