@@ -132,7 +132,8 @@ for stage in "$@"; do
       echo "determinism rc $?" ;;
     multi_gpu)  # the sharded seed sweep on every device count of the host (1 only, on a one-GPU kind: ~200 s)
       lim=$(tlimit 590)
-      # MG_ARGS passes more options, e.g. "--eval-every 51200" (half the env steps, for a short command);
+      # MG_ARGS passes more options, e.g. "--eval-every 51200" (122,880 env steps a seed, warm-up included,
+      # instead of 225,280: for a short command);
       # MG_MIN_S (default 150): the least time worth starting with
       if [ "$lim" -lt "${MG_MIN_S:-150}" ]; then echo "$stage skipped: ${lim} s left"; continue; fi
       NCCL_NVLS_ENABLE=0 timeout "$lim" python3 experiments/bench_multi_gpu.py --num-seeds 16 ${MG_ARGS:-} \
