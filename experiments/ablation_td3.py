@@ -224,7 +224,9 @@ def merge(paths: list[str], out: str) -> dict:
 
     For an ablation split over device commands. Every variant must have the same number of seeds
     and appear in one file only; they are listed in the order of `VARIANTS`, and compared at the
-    env-step count all of them reached, as in one run. Each file's command and device are kept.
+    env-step count all of them reached, as in one run. Each file's command, device and package
+    versions are kept; the record's `packages` are the runs' own when every file has the same ones
+    (else None: see `merged_from`), and `merge_packages` those of the process that merged them.
     """
     parts, variants, seeds = [], {}, {}
     for p in paths:
@@ -233,7 +235,7 @@ def merge(paths: list[str], out: str) -> dict:
         with open(p) as f:
             got = json.load(f)
         parts.append({"file": p, "command": got.get("command"), "device": got.get("device"),
-                      "variants": list(got.get("variants", {})), "stopped_at_deadline": got.get("stopped_at_deadline", []),
+                      "packages": got.get("packages"), "variants": list(got.get("variants", {})), "stopped_at_deadline": got.get("stopped_at_deadline", []),
                       "failed": got.get("failed", [])})
         for name, v in got.get("variants", {}).items():
             if name in variants:
@@ -245,10 +247,12 @@ def merge(paths: list[str], out: str) -> dict:
     if len(set(seeds.values())) > 1:
         raise ValueError(f"--merge: the variants have different numbers of seeds ({seeds}); compare like with like")
     devices = sorted({str(p["device"]) for p in parts})
+    packages = [p["packages"] for p in parts]
     order = [n for n in VARIANTS if n in variants] + [n for n in variants if n not in VARIANTS]
     result = {"command": "python experiments/ablation_td3.py --merge " + " ".join(paths) + f" --out {out}",
               "device": devices[0] if len(devices) == 1 else "several: " + ", ".join(devices),
-              "packages": checkpoint.package_versions(), "mode": "merged from separate runs", "merged_from": parts,
+              "packages": packages[0] if all(x == packages[0] for x in packages) else None,
+              "merge_packages": checkpoint.package_versions(), "mode": "merged from separate runs", "merged_from": parts,
               "variants": {n: variants[n][1] for n in order}}
     _write(out, result)
     return result

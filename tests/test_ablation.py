@@ -125,9 +125,10 @@ def test_parallel_cheap_ablation_end_to_end(tmp_path):
 
 
 def test_merge_puts_runs_of_separate_commands_in_one_table_in_variant_order(tmp_path):
-    def part(name, variants, device="gpu:H100"):
+    def part(name, variants, device="gpu:H100", packages=None):
         path = str(tmp_path / name)
-        ablation_td3._write(path, {"device": device, "command": f"cmd {name}", "variants": variants})
+        ablation_td3._write(path, {"device": device, "command": f"cmd {name}", "variants": variants,
+                                   "packages": packages or {"jax": "9.9.9"}})
         return path + ".json"
 
     seeds3 = lambda base: _variant([100, 300], [[base, base + 1, base + 2], [base + 10, base + 20, base + 30]])
@@ -138,11 +139,16 @@ def test_merge_puts_runs_of_separate_commands_in_one_table_in_variant_order(tmp_
     assert list(result["variants"]) == ["TD3", "TD3 - policy delay", "DDPG (all three off)"]  # VARIANTS' order
     assert [p["command"] for p in result["merged_from"]] == ["cmd a", "cmd b"] and result["device"] == "gpu:H100"
     js = json.load(open(out + ".json"))
+    # the runs' versions, not the merging process's; both kept
+    assert js["packages"] == {"jax": "9.9.9"} and js["merge_packages"]["jax"] != "9.9.9"
+    assert [p["packages"] for p in js["merged_from"]] == [{"jax": "9.9.9"}] * 2
     assert js["common_env_steps"] == 300
     assert js["variants"]["TD3 - policy delay"]["at_common_steps"]["mean"] == pytest.approx(22.0)  # 12, 22, 32
     assert "| TD3 - policy delay | 22 |" in open(out + ".md").read() and os.path.getsize(out + ".png") > 1000
     with pytest.raises(ValueError, match="variant 'DDPG \\(all three off\\)' is in both"):
         ablation_td3.merge([a, a], out)
+    d = part("d", {"TD3 - twin critics": _fin(seeds3(1.0))}, packages={"jax": "0.0.1"})
+    assert ablation_td3.merge([a, d], out)["packages"] is None  # runs with different versions: see merged_from
     c = part("c", {"TD3 - twin critics": _fin(_variant([100], [[1.0, 2.0]]))})
     with pytest.raises(ValueError, match="different numbers of seeds"):
         ablation_td3.merge([a, c], out)
