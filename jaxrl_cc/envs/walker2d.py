@@ -193,6 +193,7 @@ class Walker2d:
         # the body that `Perturbation.push_impulse` shoves (the first body after the world if unnamed)
         self.push_body = max(1, mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, "torso"))
         self.observation_size = int(mj_model.nq + mj_model.nv - self.exclude_current_positions_from_observation)
+        self._step_jit = jax.jit(self._step)  # see `step`
 
     def __repr__(self) -> str:
         return (
@@ -283,8 +284,16 @@ class Walker2d:
         return jnp.asarray(action, jnp.float32)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
-        """Advance `frame_skip` physics steps with `action` ([act_dim]); Gymnasium's `step`."""
-        action = self.check_action(action)
+        """Advance `frame_skip` physics steps with `action` ([act_dim]); Gymnasium's `step`.
+
+        The body is one `jax.jit` per instance, so it is traced once per input signature however
+        many programs call it (tracing MJX's RK4 step takes about 5 s on a CPU, and warm-up,
+        training and evaluation each call it). Inside an enclosing trace, that is a call which
+        XLA inlines: the enclosing program computes the same thing.
+        """
+        return self._step_jit(state, self.check_action(action))
+
+    def _step(self, state: EnvState, action: jax.Array) -> EnvState:
         pert = state.perturbation
         model = self.model
         ctrl = action
