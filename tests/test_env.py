@@ -151,6 +151,24 @@ def test_step_traced_once_per_shape(batched_step, walker):
     assert TRACES and max(TRACES.values()) == 1, TRACES
 
 
+def test_every_program_that_steps_the_walker_reuses_one_trace_of_the_physics(monkeypatch):
+    """`Walker2d.step` traces its body once per input signature, not once per calling program
+    (warm-up, training and evaluation each call it; one trace of MJX's step takes seconds)."""
+    bodies = []
+    body = Walker2d._step
+    monkeypatch.setattr(Walker2d, "_step", lambda self, s, a: bodies.append(1) or body(self, s, a))
+    env = Walker2d()  # wraps the patched body
+    s, a = jax.eval_shape(env.reset, jax.random.PRNGKey(0)), jnp.zeros(6)
+    one_step = jax.eval_shape(lambda s, a: env.step(s, a).obs, s, a)
+    in_a_scan = jax.eval_shape(lambda s, a: jax.lax.scan(lambda c, _: (env.step(c, a), c.obs), s, None, length=3)[1], s, a)
+    batched = jax.eval_shape(jax.vmap(lambda s, a: env.step(s, a).reward), jax.tree.map(lambda x: jax.ShapeDtypeStruct((2, *x.shape), x.dtype), s),
+                             jnp.zeros((2, 6)))
+    assert one_step.shape == (17,) and in_a_scan.shape == (3, 17) and batched.shape == (2,)
+    assert len(bodies) == 1, f"{len(bodies)} traces of the step's body for one signature"
+    with pytest.raises(ValueError, match="action must have shape"):  # the clear error still comes first
+        jax.eval_shape(env.step, s, jnp.zeros(5))
+
+
 def test_perturbations(walker, batched_step, states):
     sl = slice(0, B)
     base = _reset_batch(walker, states["qpos"][sl], states["qvel"][sl])
