@@ -161,8 +161,8 @@ def test_every_program_that_steps_the_walker_reuses_one_trace_of_the_physics(mon
     s, a = jax.eval_shape(env.reset, jax.random.PRNGKey(0)), jnp.zeros(6)
     one_step = jax.eval_shape(lambda s, a: env.step(s, a).obs, s, a)
     in_a_scan = jax.eval_shape(lambda s, a: jax.lax.scan(lambda c, _: (env.step(c, a), c.obs), s, None, length=3)[1], s, a)
-    batched = jax.eval_shape(jax.vmap(lambda s, a: env.step(s, a).reward), jax.tree.map(lambda x: jax.ShapeDtypeStruct((2, *x.shape), x.dtype), s),
-                             jnp.zeros((2, 6)))
+    two = jax.tree.map(lambda x: jax.ShapeDtypeStruct((2, *x.shape), x.dtype), s)
+    batched = jax.eval_shape(jax.vmap(lambda s, a: env.step(s, a).reward), two, jnp.zeros((2, 6)))
     assert one_step.shape == (17,) and in_a_scan.shape == (3, 17) and batched.shape == (2,)
     assert len(bodies) == 1, f"{len(bodies)} traces of the step's body for one signature"
     with pytest.raises(ValueError, match="action must have shape"):  # the clear error still comes first
