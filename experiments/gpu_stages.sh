@@ -20,6 +20,8 @@
 #   ppo_8min      ours alone, 400 s after compiling                                 (PPO)
 #   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
 #                 command of ~590 s with its compile and final checkpoint      (reliability)
+#   soak_resume   the soak's second part: the next command on the same warm machine (within its
+#                 idle release) resumes /tmp/soak_run and trains ~370 s more   (reliability)
 #   determinism   4 short SAC runs (A, B default; C, D deterministic ops): same bits? its cost (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
 #   precision     the env at 4096 with default and with highest matmul precision: error and speed (env)
@@ -125,6 +127,15 @@ for stage in "$@"; do
       if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
       timeout "$lim" python3 experiments/soak.py --budget-s "$budget" --out "$OUT/soak.json" > "$OUT/soak.log" 2>&1
       echo "soak rc $?" ;;
+    soak_resume)
+      # the soak's second part, in the next command on the same (still warm) machine: resumes
+      # /tmp/soak_run from the checkpoint the first part wrote and trains on; its pad (200 s) also
+      # covers restoring the 27.5 GB state, before the training clock starts
+      lim=$(tlimit 590); budget=$(( lim - ${SOAK_PAD:-200} ))
+      if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
+      timeout "$lim" python3 experiments/soak.py --resume --budget-s "$budget" --out "$OUT/soak_part2.json" \
+        > "$OUT/soak_part2.log" 2>&1
+      echo "soak_resume rc $?" ;;
     determinism)
       # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 71680 --eval-every 51200" (deterministic ops twice, short)
       timeout "$(tlimit 590)" python3 experiments/determinism.py --out "$OUT/determinism.json" ${DET_ARGS:-} \
@@ -182,7 +193,7 @@ for stage in "$@"; do
         --run-root runs/compare ${STUDY_ARGS:---no-filmstrips} > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
       study_pack ;;
-    *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak" \
+    *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume" \
          "determinism multi_gpu precision study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac

@@ -1,7 +1,8 @@
 """Soak run: one long training run at a large batch and buffer, watching memory and throughput.
 
     python experiments/soak.py --budget-s 540 --num-seeds 8 --num-envs 1024 --batch-size 4096 \
-        --buffer-size 20000000 --out benchmarks/soak_h100.json          # one GPU, ~10 minutes
+        --buffer-size 20000000 --out benchmarks/soak_h100.json          # one GPU, 540 s of training
+    python experiments/soak.py --resume --budget-s 400 --out benchmarks/soak_h100_part2.json  # then more
     python experiments/soak.py --preset tiny --budget-s 5 --out /tmp/soak.json   # CPU smoke run
 
 Trains with `jaxrl_cc.runner.run` (checkpointing at the end, the numerical guards on) for
@@ -67,6 +68,11 @@ class Args:
     """rewrite the JSON (status "running") every this many memory samples"""
     set: list[str] = field(default_factory=list)
     run_dir: str = "/tmp/soak_run"
+    resume: bool = False
+    """continue the soak in `run_dir` from its last checkpoint (its saved config; the size options
+    are then ignored), e.g. in a second device command on the same machine: one command may run
+    10 minutes, compile and checkpoint included, so a longer soak is two commands. The JSON's
+    chunks then cover both parts, and `resumed_after_chunks` says where the second one starts"""
     out: str = "benchmarks/soak.json"
 
 
@@ -96,17 +102,25 @@ def slowdown(chunks: list[dict]) -> float | None:
     return float(last / first)
 
 
+def read_run(run_dir: str, num_seeds: int) -> tuple[dict | None, list[dict], int]:
+    """The run folder's config.json (None before it is written), its metrics.csv rows (one per
+    program per chunk) and the number of programs (from the config, else `num_seeds`)."""
+    config, rows = None, []
+    if os.path.exists(os.path.join(run_dir, "config.json")):
+        with open(os.path.join(run_dir, "config.json")) as f:
+            config = json.load(f)
+    if os.path.exists(os.path.join(run_dir, "metrics.csv")):
+        with open(os.path.join(run_dir, "metrics.csv")) as f:
+            rows = list(csv.DictReader(f))
+    return config, rows, len((config or {}).get("labels", [])) or num_seeds
+
+
 def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) -> dict:
     """`result` completed from what is on disk and in memory now: config, chunks, summary, peaks."""
-    metrics_path = os.path.join(args.run_dir, "metrics.csv")
-    config_path = os.path.join(args.run_dir, "config.json")
-    if os.path.exists(config_path):
-        with open(config_path) as f:
-            result["config"] = json.load(f)
-    if os.path.exists(metrics_path):
-        with open(metrics_path) as f:
-            rows = list(csv.DictReader(f))
-        n = len(result.get("config", {}).get("labels", [])) or args.num_seeds
+    config, rows, n = read_run(args.run_dir, args.num_seeds)
+    if config is not None:
+        result["config"] = config
+    if rows:
         result["chunks"] = chunk_throughput(rows, n)
         result["throughput_last_over_first_third"] = slowdown(result["chunks"])
     if summary is not None:
@@ -146,12 +160,17 @@ def main(args: Args) -> dict:
     thread = threading.Thread(target=sampler, daemon=True)
     thread.start()
     summary = None
+    if args.resume:
+        _, rows, n = read_run(args.run_dir, args.num_seeds)
+        result["resumed_after_chunks"] = len(rows) // n  # the resumed part's first chunk is chunks[this]
+        size = {"resume": args.run_dir}
+    else:
+        size = dict(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, num_envs=args.num_envs,
+                    batch_size=args.batch_size, buffer_size=args.buffer_size, updates_per_step=args.updates_per_step,
+                    eval_every=args.eval_every, set=args.set, run_dir=args.run_dir)
     try:
-        summary = runner.run(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, num_envs=args.num_envs,
-                             batch_size=args.batch_size, buffer_size=args.buffer_size,
-                             updates_per_step=args.updates_per_step, eval_every=args.eval_every,
-                             total_env_steps=args.total_env_steps, set=args.set, run_dir=args.run_dir,
-                             checkpoint=True, checkpoint_every=10**9, time_budget_s=args.budget_s)
+        summary = runner.run(**size, total_env_steps=args.total_env_steps, checkpoint=True, checkpoint_every=10**9,
+                             time_budget_s=args.budget_s)
     except Exception as e:  # recorded, not lost: the soak's job is to report failures
         result["failure"] = {"type": type(e).__name__, "message": str(e)[:4000],
                              "traceback": traceback.format_exc()[-4000:]}

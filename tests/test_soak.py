@@ -59,3 +59,25 @@ def test_soak_cheap_run_end_to_end(tmp_path):
     assert out["status"] == "finished" and out["failure"] is None
     assert out["summary"]["traces"]["chunk"] == 1 and len(out["chunks"]) >= 2  # throughput of every chunk after the first
     assert out["wall_s_total"] >= out["summary"]["train_s"]
+
+
+def test_a_resumed_soak_continues_the_run_and_its_throughput_series(tmp_path):
+    first = soak.main(_args(tmp_path, write_every=10**6, eval_every=256, budget_s=2.0, out=str(tmp_path / "a.json")))
+    assert first["status"] == "finished" and len(first["chunks"]) >= 2
+    second = soak.main(_args(tmp_path, write_every=10**6, budget_s=2.0, resume=True, num_seeds=5,
+                             out=str(tmp_path / "b.json")))
+    assert second["status"] == "finished" and second["failure"] is None
+    k = second["resumed_after_chunks"]
+    assert k == len(first["chunks"]) and len(second["chunks"]) > k
+    assert second["chunks"][:k] == first["chunks"]  # part one's chunks, then the resumed part's
+    steps = [c["env_steps"] for c in second["chunks"]]
+    assert steps == sorted(set(steps)) and steps[k] - steps[k - 1] == steps[1] - steps[0]  # same chunk size
+    assert second["config"]["labels"] == first["config"]["labels"]  # the saved run's size, not num_seeds=5
+    assert second["summary"]["traces"]["chunk"] == 1
+
+
+def test_resuming_a_soak_without_a_checkpoint_is_recorded_as_a_failure(tmp_path):
+    (tmp_path / "run").mkdir()
+    out = soak.main(_args(tmp_path, resume=True))
+    assert out["status"] == "failed" and out["failure"]["type"] == "FileNotFoundError"
+    assert "not a run folder" in out["failure"]["message"]
