@@ -161,8 +161,10 @@ def main(args: Args) -> dict:
     thread.start()
     summary = None
     if args.resume:
+        # the resumed part's first chunk is chunks[this]. Every metrics row is in the checkpoint: a
+        # soak checkpoints only at the end of a part, so a part cut off before that leaves no checkpoint
         _, rows, n = read_run(args.run_dir, args.num_seeds)
-        result["resumed_after_chunks"] = len(rows) // n  # the resumed part's first chunk is chunks[this]
+        result["resumed_after_chunks"] = len(rows) // n
         size = {"resume": args.run_dir}
     else:
         size = dict(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, num_envs=args.num_envs,
