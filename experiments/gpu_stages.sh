@@ -21,7 +21,7 @@
 #   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
 #                 command of ~590 s with its compile and final checkpoint      (reliability)
 #   soak_resume   the soak's second part: the next command on the same warm machine (within its
-#                 idle release) resumes /tmp/soak_run and trains ~370 s more   (reliability)
+#                 idle release) resumes runs/soak_run and trains ~370 s more   (reliability)
 #   determinism   4 short SAC runs (A, B default; C, D deterministic ops): same bits? its cost (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
 #   precision     the env at 4096 with default and with highest matmul precision: error and speed (env)
@@ -125,16 +125,20 @@ for stage in "$@"; do
       # so a run cut off in that checkpoint still hands back what it measured
       lim=$(tlimit 590); budget=$(( lim - ${SOAK_PAD:-170} ))
       if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      timeout "$lim" python3 experiments/soak.py --budget-s "$budget" --out "$OUT/soak.json" > "$OUT/soak.log" 2>&1
+      # the run folder is under the repo's ignored runs/, which a warm machine keeps between calls
+      # (the device README), for soak_resume
+      rm -rf runs/soak_run
+      timeout "$lim" python3 experiments/soak.py --budget-s "$budget" --run-dir runs/soak_run --out "$OUT/soak.json" \
+        > "$OUT/soak.log" 2>&1
       echo "soak rc $?" ;;
     soak_resume)
       # the soak's second part, in the next command on the same (still warm) machine: resumes
-      # /tmp/soak_run from the checkpoint the first part wrote and trains on; its pad (200 s) also
+      # runs/soak_run from the checkpoint the first part wrote and trains on; its pad (200 s) also
       # covers restoring the 27.5 GB state, before the training clock starts
       lim=$(tlimit 590); budget=$(( lim - ${SOAK_PAD:-200} ))
       if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      timeout "$lim" python3 experiments/soak.py --resume --budget-s "$budget" --out "$OUT/soak_part2.json" \
-        > "$OUT/soak_part2.log" 2>&1
+      timeout "$lim" python3 experiments/soak.py --resume --budget-s "$budget" --run-dir runs/soak_run \
+        --out "$OUT/soak_part2.json" > "$OUT/soak_part2.log" 2>&1
       echo "soak_resume rc $?" ;;
     determinism)
       # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 71680 --eval-every 51200" (deterministic ops twice, short)
