@@ -75,6 +75,17 @@ vs_brax() {  # ALGO OURS_S BRAX_S NAME   (OURS_S=... and BRAX_S=... in the envir
   echo "$4 rc $?"
 }
 
+soak_part() {  # PAD NAME [--resume]: one part of the soak, trained for the stage's limit less PAD
+  local lim budget; lim=$(tlimit 590); budget=$(( lim - $1 ))
+  if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; return; fi
+  # the run folder is under the repo's ignored runs/, which a warm machine keeps between calls
+  # (the device README), for soak_resume; a new soak starts from an empty one
+  [ "${3:-}" = --resume ] || rm -rf runs/soak_run
+  timeout "$lim" python3 experiments/soak.py ${3:-} --budget-s "$budget" --run-dir runs/soak_run \
+    --out "$OUT/$2.json" > "$OUT/$2.log" 2>&1
+  echo "$stage rc $?"
+}
+
 gl_setup() {  # filmstrips render through EGL: unpack the GL loaders carried in .gl (see the device README)
   if ls .gl/*.deb >/dev/null 2>&1; then for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig; fi
   export __EGL_VENDOR_LIBRARY_FILENAMES=${__EGL_VENDOR_LIBRARY_FILENAMES:-/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json}
@@ -123,23 +134,12 @@ for stage in "$@"; do
       # training budget = the limit less SOAK_PAD (170 s: compiling ~100 s, then the final checkpoint
       # of the whole state, 27.5 GB of replay buffer included); soak.py rewrites its JSON every 30 s,
       # so a run cut off in that checkpoint still hands back what it measured
-      lim=$(tlimit 590); budget=$(( lim - ${SOAK_PAD:-170} ))
-      if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      # the run folder is under the repo's ignored runs/, which a warm machine keeps between calls
-      # (the device README), for soak_resume
-      rm -rf runs/soak_run
-      timeout "$lim" python3 experiments/soak.py --budget-s "$budget" --run-dir runs/soak_run --out "$OUT/soak.json" \
-        > "$OUT/soak.log" 2>&1
-      echo "soak rc $?" ;;
+      soak_part "${SOAK_PAD:-170}" soak ;;
     soak_resume)
       # the soak's second part, in the next command on the same (still warm) machine: resumes
       # runs/soak_run from the checkpoint the first part wrote and trains on; its pad (200 s) also
       # covers restoring the 27.5 GB state, before the training clock starts
-      lim=$(tlimit 590); budget=$(( lim - ${SOAK_PAD:-200} ))
-      if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      timeout "$lim" python3 experiments/soak.py --resume --budget-s "$budget" --run-dir runs/soak_run \
-        --out "$OUT/soak_part2.json" > "$OUT/soak_part2.log" 2>&1
-      echo "soak_resume rc $?" ;;
+      soak_part "${SOAK_PAD:-200}" soak_part2 --resume ;;
     determinism)
       # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 71680 --eval-every 51200" (deterministic ops twice, short)
       timeout "$(tlimit 590)" python3 experiments/determinism.py --out "$OUT/determinism.json" ${DET_ARGS:-} \
