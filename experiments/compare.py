@@ -260,7 +260,7 @@ def probability_of_improvement_ci(x, y, num_boot: int = 2000, seed: int = 0) -> 
     """P(X > Y) and its 95% bootstrap CI (`jaxrl_cc.stats.probability_of_improvement_ci`)."""
     from jaxrl_cc import stats
 
-    return stats.probability_of_improvement_ci(x, y, num_boot, seed)
+    return stats.probability_of_improvement_ci(x, y, num_boot=num_boot, seed=seed)
 
 
 def iqm(x) -> float:

@@ -81,13 +81,19 @@ def probability_of_improvement(x, y) -> float:
     return float(np.mean((x > y) + 0.5 * (x == y)))
 
 
-def probability_of_improvement_ci(x, y, num_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """`probability_of_improvement(x, y)` and a 95% CI resampling the seeds of x and of y independently."""
+def probability_of_improvement_ci(x, y, confidence: float = 0.95, num_boot: int = 2000,
+                                  seed: int = 0) -> tuple[float, float, float]:
+    """`probability_of_improvement(x, y)` for `x [n]`, `y [m]` and a percentile-bootstrap CI.
+
+    Each resample draws the seeds of x and of y independently, with replacement, as `difference_ci`
+    does. For n < 2 or m < 2 the interval is (nan, nan). Returns `(p, low, high)`.
+    """
     x, y = np.asarray(x, np.float64).reshape(-1), np.asarray(y, np.float64).reshape(-1)
+    check_confidence(confidence)
     p = probability_of_improvement(x, y)
     if x.size < 2 or y.size < 2:
         return p, float("nan"), float("nan")
     rng = np.random.default_rng(seed)
     boots = [probability_of_improvement(x[rng.integers(0, x.size, x.size)], y[rng.integers(0, y.size, y.size)])
              for _ in range(num_boot)]
-    return (p, *percentile_interval(boots, 0.95))
+    return (p, *percentile_interval(boots, confidence))

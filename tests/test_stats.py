@@ -48,3 +48,13 @@ def test_probability_of_improvement_by_hand():
     assert stats.probability_of_improvement([1, 2], [0, 2]) == 0.625  # (1 + 0 + 1 + 0.5) / 4
     p, lo, hi = stats.probability_of_improvement_ci([3.0, 4.0], [1.0, 2.0])
     assert p == 1.0 and lo == hi == 1.0  # every resample keeps x above y
+
+
+def test_probability_of_improvement_ci_narrows_with_a_lower_confidence():
+    x, y = [1.0, 3.0, 5.0, 2.0, 4.0], [2.0, 1.0, 3.0, 0.0, 2.5]
+    p, lo95, hi95 = stats.probability_of_improvement_ci(x, y)
+    _, lo50, hi50 = stats.probability_of_improvement_ci(x, y, confidence=0.5)
+    assert p == stats.probability_of_improvement(x, y)
+    assert lo95 <= lo50 <= p <= hi50 <= hi95 and lo95 < lo50 and hi50 < hi95
+    with pytest.raises(ValueError, match="confidence"):
+        stats.probability_of_improvement_ci(x, y, confidence=0.0)
