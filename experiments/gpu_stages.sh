@@ -21,7 +21,8 @@
 #   soak          ~400 s of SAC at 8 seeds x 1024 envs, batch 4096, 20M buffer/seed, in a
 #                 command of ~590 s with its compile and final checkpoint      (reliability)
 #   soak_resume   the soak's second part: the next command on the same warm machine (within its
-#                 idle release) resumes runs/soak_run and trains ~370 s more   (reliability)
+#                 idle release) resumes runs/soak_run and trains until both parts reach 600 s
+#                 (SOAK_UNTIL_S), ~370 s more at most                          (reliability)
 #   determinism   4 short SAC runs (A, B default; C, D deterministic ops): same bits? its cost (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
 #   precision     the env at 4096 with default and with highest matmul precision: error and speed (env)
@@ -79,9 +80,12 @@ soak_part() {  # PAD NAME [--resume]: one part of the soak, trained for the stag
   local lim budget; lim=$(tlimit 590); budget=$(( lim - $1 ))
   if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; return; fi
   # the run folder is under the repo's ignored runs/, which a warm machine keeps between calls
-  # (the device README), for soak_resume; a new soak starts from an empty one
-  [ "${3:-}" = --resume ] || rm -rf runs/soak_run
-  timeout "$lim" python3 experiments/soak.py ${3:-} --budget-s "$budget" --run-dir runs/soak_run \
+  # (the device README), for soak_resume
+  # a new soak starts from an empty folder; a resumed one stops once both parts have trained
+  # SOAK_UNTIL_S (default 600 s: the 10 minutes), so its command lasts no longer than that needs
+  local more=""
+  if [ "${3:-}" = --resume ]; then more="--resume --until-wall-s ${SOAK_UNTIL_S:-600}"; else rm -rf runs/soak_run; fi
+  timeout "$lim" python3 experiments/soak.py $more --budget-s "$budget" --run-dir runs/soak_run \
     --out "$OUT/$2.json" > "$OUT/$2.log" 2>&1
   echo "$stage rc $?"
 }

@@ -3,6 +3,7 @@
     python experiments/soak.py --budget-s 540 --num-seeds 8 --num-envs 1024 --batch-size 4096 \
         --buffer-size 20000000 --out benchmarks/soak_h100.json          # one GPU, 540 s of training
     python experiments/soak.py --resume --budget-s 400 --out benchmarks/soak_h100_part2.json  # then more
+    python experiments/soak.py --resume --budget-s 400 --until-wall-s 600 ...  # 10 minutes in all, then stop
     python experiments/soak.py --preset tiny --budget-s 5 --out /tmp/soak.json   # CPU smoke run
 
 Trains with `jaxrl_cc.runner.run` (checkpointing at the end, the numerical guards on) for
@@ -62,6 +63,10 @@ class Args:
     """env-step cap per program (the time budget stops the run first)"""
     budget_s: float = 540.0
     """wall-clock budget after compilation"""
+    until_wall_s: float | None = None
+    """stop after the first chunk that ends at least this many seconds into the soak's training
+    clock, which a resumed part carries on (`wall_s` of the chunks): with --resume, 600 makes the
+    two parts 10 minutes of training and the second command no longer than that needs"""
     sample_s: float = 5.0
     """seconds between memory samples"""
     write_every: int = 6
@@ -126,7 +131,8 @@ def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) ->
     if summary is not None:
         result["summary"] = {k: summary[k] for k in ("final_eval_return_mean", "env_steps_per_program",
                                                       "compile_and_warmup_s", "train_s", "env_steps_per_s_total",
-                                                      "updates_per_s_per_program", "traces", "compiles_per_loop_pass")}
+                                                      "updates_per_s_per_program", "traces", "compiles_per_loop_pass",
+                                                      "stopped_by")}
     snapshot = list(samples)
     result["memory_samples"] = snapshot
     peaks = [m["peak_bytes_in_use"] for m in snapshot if "peak_bytes_in_use" in m]
@@ -172,7 +178,7 @@ def main(args: Args) -> dict:
                     eval_every=args.eval_every, set=args.set, run_dir=args.run_dir)
     try:
         summary = runner.run(**size, total_env_steps=args.total_env_steps, checkpoint=True, checkpoint_every=10**9,
-                             time_budget_s=args.budget_s)
+                             time_budget_s=args.budget_s, stop_at_wall_s=args.until_wall_s)
     except Exception as e:  # recorded, not lost: the soak's job is to report failures
         result["failure"] = {"type": type(e).__name__, "message": str(e)[:4000],
                              "traceback": traceback.format_exc()[-4000:]}

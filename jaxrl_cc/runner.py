@@ -132,6 +132,7 @@ def run(
     quiet: bool = False,
     time_budget_s: float | None = None,
     stop_at_return: float | None = None,
+    stop_at_wall_s: float | None = None,
     algo_config: Any = None,
     rollout_length: int | None = None,
     resume: str | None = None,
@@ -165,8 +166,11 @@ def run(
 
     `stop_at_return` ends the run after the first evaluation whose return, averaged over all
     programs (seeds x sweep values), is at least this value: "reached R within T seconds" then
-    costs no more device time than it takes. `summary["stopped_by"]` says what ended the run:
-    "return", "time_budget" or "total_env_steps".
+    costs no more device time than it takes. `stop_at_wall_s` ends it after the first evaluation
+    period that ends at least this many seconds into the run's training clock (the `wall_s` of
+    metrics.csv, which a resumed run carries on): "train T seconds in all" over several processes.
+    `summary["stopped_by"]` says what ended the run: "return", "wall", "time_budget" or
+    "total_env_steps".
     """
     from rich.console import Console
 
@@ -195,6 +199,9 @@ def run(
     if stop_at_return is not None and (isinstance(stop_at_return, bool) or not isinstance(stop_at_return, (int, float))
                                        or not np.isfinite(stop_at_return)):
         raise ValueError(f"stop_at_return must be a finite number (a mean eval return) or None, got {stop_at_return!r}")
+    if stop_at_wall_s is not None and (isinstance(stop_at_wall_s, bool) or not isinstance(stop_at_wall_s, (int, float))
+                                       or not 0 < stop_at_wall_s < float("inf")):
+        raise ValueError(f"stop_at_wall_s must be a positive finite number of seconds or None, got {stop_at_wall_s!r}")
     module = presets.algo_module(algo)
     if not isinstance(num_seeds, int) or num_seeds < 1:
         raise ValueError(f"num_seeds must be a positive int, got {num_seeds!r}")
@@ -342,7 +349,7 @@ def run(
     def save_checkpoint(chunks_done: int) -> None:  # metrics.csv is already current (written after each pass)
         ckpt.save_train_state(ckpt_dir, ts, eval_key,
                               meta={"config": resolved, "chunks_done": chunks_done, "train_s": train_s,
-                                    "wall_s": wall0 + time.perf_counter() - t_start})
+                                    "wall_s": time.perf_counter() - t_start})  # t_start counts wall0 in
 
     writer = _tensorboard(run_dir)
     total = sched["total_env_steps"]
@@ -373,10 +380,11 @@ def run(
             metrics["eval_length"] = result.lengths.mean(axis=-1)
             check_finite(metrics, env_steps, labels)
             sps = sched["eval_period_env_steps"] * n / dt
+            wall_s = round(time.perf_counter() - t_start, 3)  # the run's training clock at this evaluation
             for j, label in enumerate(labels):
                 row = {"program": label, "seed": seed + j % num_seeds,
                        "sweep_value": sweep_values[j // num_seeds], "env_steps": env_steps,
-                       "wall_s": round(time.perf_counter() - t_start, 3), "train_s": round(train_s, 3), **{k: float(np.asarray(v)[j]) for k, v in metrics.items()}}
+                       "wall_s": wall_s, "train_s": round(train_s, 3), **{k: float(np.asarray(v)[j]) for k, v in metrics.items()}}
                 rows.append(row)
                 if writer is not None:
                     for k2, v in row.items():
@@ -396,6 +404,11 @@ def run(
                 stopped_by = "return"
                 console.print(f"mean eval return {mean_return:.1f} >= {stop_at_return:g} (stop_at_return): stopping "
                               f"after {env_steps} env steps ({now - t_start - wall0:.0f} s after compiling)")
+                break
+            if stop_at_wall_s is not None and wall_s >= stop_at_wall_s:
+                stopped_by = "wall"
+                console.print(f"training clock {wall_s:.0f} s >= {stop_at_wall_s:g} s (stop_at_wall_s): stopping "
+                              f"after {env_steps} env steps")
                 break
             if budget_exhausted(now - t_start - wall0, pass_s, time_budget_s):
                 stopped_by = "time_budget"
@@ -421,7 +434,8 @@ def run(
         "state_devices": sharding.devices_of(ts),
         "traces": dict(traces),
         "compiles_per_loop_pass": loop_compiles,
-        "stopped_by": stopped_by, "stop_at_return": stop_at_return, "time_budget_s": time_budget_s,
+        "stopped_by": stopped_by, "stop_at_return": stop_at_return,
+        "stop_at_wall_s": stop_at_wall_s, "time_budget_s": time_budget_s,
     }
     if any(loop_compiles[1:]):
         console.print(f"[yellow]warning: XLA compiled during later training chunks {loop_compiles}: "

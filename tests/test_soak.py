@@ -7,6 +7,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 import soak  # noqa: E402
 
+from jaxrl_cc import checkpoint  # noqa: E402
+
 
 def _rows(steps, train_s, n):
     return [{"env_steps": str(s), "train_s": str(t), "wall_s": str(t + 1)} for s, t in zip(steps, train_s)
@@ -55,20 +57,28 @@ def test_soak_json_is_written_while_the_run_goes_and_a_failure_is_recorded(tmp_p
 
 
 def test_soak_cheap_run_end_to_end(tmp_path):
-    out = soak.main(_args(tmp_path, write_every=10**6, eval_every=256, budget_s=3.0))
-    assert out["status"] == "finished" and out["failure"] is None
+    # the step count, not the clock, ends the run: 3 chunks of 256 after the warm-up, however slow the machine
+    out = soak.main(_args(tmp_path, write_every=10**6, eval_every=256, total_env_steps=1024, budget_s=60.0))
+    assert out["status"] == "finished" and out["failure"] is None and out["summary"]["stopped_by"] == "total_env_steps"
     assert out["summary"]["traces"]["chunk"] == 1 and len(out["chunks"]) >= 2  # throughput of every chunk after the first
     assert out["wall_s_total"] >= out["summary"]["train_s"]
 
 
 def test_a_resumed_soak_continues_the_run_and_its_throughput_series(tmp_path):
-    first = soak.main(_args(tmp_path, write_every=10**6, eval_every=256, budget_s=2.0, out=str(tmp_path / "a.json")))
-    assert first["status"] == "finished" and len(first["chunks"]) >= 2
-    second = soak.main(_args(tmp_path, write_every=10**6, budget_s=2.0, resume=True, num_seeds=5,
-                             out=str(tmp_path / "b.json")))
+    # part one ends by its step count (3 chunks, whatever the machine's speed), part two by the clock
+    first = soak.main(_args(tmp_path, write_every=10**6, eval_every=256, total_env_steps=1024, budget_s=60.0,
+                            out=str(tmp_path / "a.json")))
+    assert first["status"] == "finished" and len(first["chunks"]) == 3
+    until = first["chunks"][-1]["wall_s"] + 1e-3  # the soak's clock goes on: one more chunk reaches it
+    second = soak.main(_args(tmp_path, write_every=10**6, budget_s=60.0, until_wall_s=until, resume=True,
+                             num_seeds=5, out=str(tmp_path / "b.json")))
     assert second["status"] == "finished" and second["failure"] is None
     k = second["resumed_after_chunks"]
-    assert k == len(first["chunks"]) and len(second["chunks"]) > k
+    assert k == len(first["chunks"]) and len(second["chunks"]) == k + 1
+    assert second["summary"]["stopped_by"] == "wall" and second["chunks"][-1]["wall_s"] >= until
+    # the final checkpoint's clock is the run's (part one's time counted once), for a third part
+    meta = checkpoint.load_meta(str(tmp_path / "run" / "checkpoint"))
+    assert second["chunks"][-1]["wall_s"] <= meta["wall_s"] < second["chunks"][-1]["wall_s"] + first["chunks"][-1]["wall_s"]
     assert second["chunks"][:k] == first["chunks"]  # part one's chunks, then the resumed part's
     steps = [c["env_steps"] for c in second["chunks"]]
     assert steps == sorted(set(steps)) and steps[k] - steps[k - 1] == steps[1] - steps[0]  # same chunk size
