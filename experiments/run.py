@@ -68,6 +68,9 @@ class Args:
     """wall-clock budget after compiling: stop before an evaluation period that would end past it"""
     stop_at_return: float | None = None
     """stop after the first evaluation whose mean return over all programs is at least this"""
+    stop_at_wall_s: float | None = None
+    """stop after the first evaluation at least this many seconds into the run's training clock,
+    which --resume carries on: T seconds of training in all, over several processes"""
     video: bool = False
     """at the end, render the first program's deterministic policy (RUN_DIR/videos: GIF/MP4 + filmstrip)"""
 
