@@ -158,7 +158,7 @@ def run(
     `time_budget_s` bounds the wall-clock after compilation (of this process, for a resumed run):
     the run stops before an evaluation period (chunk + evaluation) that would end past the budget,
     judged by how long the last one took, so it ends within the budget unless a period slows down.
-    At least one period runs.
+    At least one period runs. Like `stop_at_wall_s`, it must be a positive finite number of seconds.
 
     `on_compiled()`, if given, is called once after compiling and warming up, before the training
     clock (and `time_budget_s`) starts: e.g. to wait for its turn, so that processes sharing one
@@ -199,9 +199,8 @@ def run(
     if stop_at_return is not None and (isinstance(stop_at_return, bool) or not isinstance(stop_at_return, (int, float))
                                        or not np.isfinite(stop_at_return)):
         raise ValueError(f"stop_at_return must be a finite number (a mean eval return) or None, got {stop_at_return!r}")
-    if stop_at_wall_s is not None and (isinstance(stop_at_wall_s, bool) or not isinstance(stop_at_wall_s, (int, float))
-                                       or not 0 < stop_at_wall_s < float("inf")):
-        raise ValueError(f"stop_at_wall_s must be a positive finite number of seconds or None, got {stop_at_wall_s!r}")
+    _check_seconds("stop_at_wall_s", stop_at_wall_s)
+    _check_seconds("time_budget_s", time_budget_s)
     module = presets.algo_module(algo)
     if not isinstance(num_seeds, int) or num_seeds < 1:
         raise ValueError(f"num_seeds must be a positive int, got {num_seeds!r}")
@@ -448,6 +447,13 @@ def run(
                   f"{', '.join(f'{x:.0f}' for x in final)}) after {summary['env_steps_per_program']} steps; "
                   f"{summary['env_steps_per_s_total']:,.0f} env steps/s; outputs in {run_dir}")
     return summary
+
+
+def _check_seconds(name: str, value: Any) -> None:
+    """Raise unless `value` is None or a positive finite number of seconds (bools refused)."""
+    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                              or not 0 < value < float("inf")):
+        raise ValueError(f"{name} must be a positive finite number of seconds or None, got {value!r}")
 
 
 def budget_exhausted(elapsed_s: float, last_pass_s: float, budget_s: float | None) -> bool:

@@ -66,6 +66,8 @@ def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp
     for bad in (0, -1.0, float("nan"), float("inf"), True, "600"):
         with pytest.raises(ValueError, match="stop_at_wall_s must be a positive finite number"):
             runner.run(algo="sac", preset="cheap", run_dir=str(tmp_path / "bad"), quiet=True, stop_at_wall_s=bad)
+        with pytest.raises(ValueError, match="time_budget_s must be a positive finite number"):
+            runner.run(algo="sac", preset="cheap", run_dir=str(tmp_path / "bad"), quiet=True, time_budget_s=bad)
 
 
 def test_nan_stops_the_run_naming_step_and_component_and_keeps_last_checkpoint(tmp_path, monkeypatch):
