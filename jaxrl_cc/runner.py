@@ -399,20 +399,21 @@ def run(
             loop_compiles.append(_COMPILES[0] - compiles0)
             now = time.perf_counter()
             pass_s = now - t1  # this evaluation period: chunk, evaluation, logging, checkpoint
+            session_s = now - t_start - wall0  # this process's training time (a resumed run's earlier part left out)
             if stop_at_return is not None and mean_return >= stop_at_return:
                 stopped_by = "return"
                 console.print(f"mean eval return {mean_return:.1f} >= {stop_at_return:g} (stop_at_return): stopping "
-                              f"after {env_steps} env steps ({now - t_start - wall0:.0f} s after compiling)")
+                              f"after {env_steps} env steps ({session_s:.0f} s after compiling)")
                 break
             if stop_at_wall_s is not None and wall_s >= stop_at_wall_s:
                 stopped_by = "wall"
                 console.print(f"training clock {wall_s:.0f} s >= {stop_at_wall_s:g} s (stop_at_wall_s): stopping "
                               f"after {env_steps} env steps")
                 break
-            if budget_exhausted(now - t_start - wall0, pass_s, time_budget_s):
+            if budget_exhausted(session_s, pass_s, time_budget_s):
                 stopped_by = "time_budget"
                 console.print(f"time budget of {time_budget_s:.0f} s: stopping after {env_steps} env steps "
-                              f"({now - t_start - wall0:.0f} s; one more evaluation period takes {pass_s:.0f} s)")
+                              f"({session_s:.0f} s; one more evaluation period takes {pass_s:.0f} s)")
                 break
     if writer is not None:
         writer.close()
