@@ -84,7 +84,7 @@ soak_part() {  # PAD NAME [--resume]: one part of the soak, trained for the stag
   # a new soak starts from an empty folder; a resumed one stops once both parts have trained
   # SOAK_UNTIL_S (default 600 s: the 10 minutes), so its command lasts no longer than that needs
   local more=""
-  if [ "${3:-}" = --resume ]; then more="--resume --until-wall-s ${SOAK_UNTIL_S:-600}"; else rm -rf runs/soak_run; fi
+  if [ "${3:-}" = --resume ]; then more="--resume --until-wall-s ${SOAK_UNTIL_S:-600} --no-checkpoint"; else rm -rf runs/soak_run; fi
   timeout "$lim" python3 experiments/soak.py $more --budget-s "$budget" --run-dir runs/soak_run \
     --out "$OUT/$2.json" > "$OUT/$2.log" 2>&1
   echo "$stage rc $?"
@@ -142,7 +142,8 @@ for stage in "$@"; do
     soak_resume)
       # the soak's second part, in the next command on the same (still warm) machine: resumes
       # runs/soak_run from the checkpoint the first part wrote and trains on; its pad (200 s) also
-      # covers restoring the 27.5 GB state, before the training clock starts
+      # covers restoring the 27.5 GB state, before the training clock starts; it saves no checkpoint
+      # at its end (--no-checkpoint: the first part measured that save), ~40 s more for training
       soak_part "${SOAK_PAD:-200}" soak_part2 --resume ;;
     determinism)
       # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 71680 --eval-every 51200" (deterministic ops twice, short)

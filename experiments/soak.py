@@ -78,6 +78,10 @@ class Args:
     are then ignored), e.g. in a second device command on the same machine: one command may run
     10 minutes, compile and checkpoint included, so a longer soak is two commands. The JSON's
     chunks then cover both parts, and `resumed_after_chunks` says where the second one starts"""
+    checkpoint: bool = True
+    """save the whole state at the end of the part (27.5 GB at the default size, ~40 s on an H100).
+    A first part needs it for the resume; a last part (--no-checkpoint) can leave it out, so the
+    device time goes to training, and the run's checkpoint stays the first part's"""
     out: str = "benchmarks/soak.json"
 
 
@@ -177,7 +181,7 @@ def main(args: Args) -> dict:
                     batch_size=args.batch_size, buffer_size=args.buffer_size, updates_per_step=args.updates_per_step,
                     eval_every=args.eval_every, set=args.set, run_dir=args.run_dir)
     try:
-        summary = runner.run(**size, total_env_steps=args.total_env_steps, checkpoint=True, checkpoint_every=10**9,
+        summary = runner.run(**size, total_env_steps=args.total_env_steps, checkpoint=args.checkpoint, checkpoint_every=10**9,
                              time_budget_s=args.budget_s, stop_at_wall_s=args.until_wall_s)
     except Exception as e:  # recorded, not lost: the soak's job is to report failures
         result["failure"] = {"type": type(e).__name__, "message": str(e)[:4000],

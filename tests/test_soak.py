@@ -84,6 +84,12 @@ def test_a_resumed_soak_continues_the_run_and_its_throughput_series(tmp_path):
     assert steps == sorted(set(steps)) and steps[k] - steps[k - 1] == steps[1] - steps[0]  # same chunk size
     assert second["config"]["labels"] == first["config"]["labels"]  # the saved run's size, not num_seeds=5
     assert second["summary"]["traces"]["chunk"] == 1
+    # a last part run with checkpoint=False trains on and leaves the run's checkpoint as it was
+    until3 = second["chunks"][-1]["wall_s"] + 1e-3
+    third = soak.main(_args(tmp_path, write_every=10**6, budget_s=60.0, until_wall_s=until3, resume=True,
+                            checkpoint=False, out=str(tmp_path / "c.json")))
+    assert third["status"] == "finished" and len(third["chunks"]) == len(second["chunks"]) + 1
+    assert checkpoint.load_meta(str(tmp_path / "run" / "checkpoint")) == meta
 
 
 def test_resuming_a_soak_without_a_checkpoint_is_recorded_as_a_failure(tmp_path):
