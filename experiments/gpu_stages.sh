@@ -53,7 +53,13 @@ tlimit() {  # min(N, seconds left before the deadline less 15)
 # one wheel per package: ../shared/device/wheels.sh can leave two versions of one (pyopengl 3.1.10
 # and 4.0.0), which pip refuses to install together; keep the highest version of each
 wheels=$(ls .whl/*.whl | sort -V | awk -F/ '{split($NF, p, "-"); w[tolower(p[1])] = $0} END {for (k in w) print w[k]}')
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $wheels || exit 1
+# a later command on the same warm machine finds them installed (the same wheels: a stamp of their
+# names and sizes) and skips the ~20 s install, e.g. soak_resume after soak
+stamp=$(ls -l $wheels | awk '{print $5, $NF}' | md5sum)
+if [ "$(cat /tmp/site/.wheels_stamp 2>/dev/null)" != "$stamp" ]; then
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $wheels || exit 1
+  echo "$stamp" > /tmp/site/.wheels_stamp
+fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 python3 -c "import gymnasium" 2>/dev/null || { echo "gymnasium is not in .whl: build it with experiments/gpu_wheels.sh"; exit 1; }
 # A later stage on the same (still warm) machine reuses the compiled programs of an earlier one;
