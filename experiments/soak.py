@@ -3,10 +3,10 @@
     python experiments/soak.py --budget-s 540 --num-seeds 8 --num-envs 1024 --batch-size 4096 \
         --buffer-size 20000000 --out benchmarks/soak_h100.json          # one GPU, 540 s of training
     python experiments/soak.py --resume --budget-s 400 --out benchmarks/soak_h100_part2.json  # then more
-    python experiments/soak.py --resume --budget-s 400 --until-wall-s 600 ...  # 10 minutes in all, then stop
+    python experiments/soak.py --resume --budget-s 400 --until-wall-s 600 --no-checkpoint ...  # 10 minutes in all, then stop
     python experiments/soak.py --preset tiny --budget-s 5 --out /tmp/soak.json   # CPU smoke run
 
-Trains with `jaxrl_cc.runner.run` (checkpointing at the end, the numerical guards on) for
+Trains with `jaxrl_cc.runner.run` (checkpointing at the end unless --no-checkpoint, the numerical guards on) for
 `budget_s` seconds after compilation, while a background thread samples the device's
 `memory_stats()` every `sample_s` seconds. Writes one JSON with the command, device, package
 versions, the resolved config, memory samples over time (bytes in use, peak, limit), the
