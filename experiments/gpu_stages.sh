@@ -25,6 +25,7 @@
 #                 (SOAK_UNTIL_S), ~370 s more at most                          (reliability)
 #   determinism   4 short SAC runs (A, B default; C, D deterministic ops): same bits? its cost (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
+#   step_jit_ab   Walker2d.step's per-instance jit (commit 51d7866) against the inline step before it, 4096 envs
 #   precision     the env at 4096 with default and with highest matmul precision: error and speed (env)
 #   train_sac, train_td3, train_ppo
 #                 one algorithm's 5 seeds trained as the study trains them (runs/compare/ALGO), stopping at
@@ -165,6 +166,10 @@ for stage in "$@"; do
       NCCL_NVLS_ENABLE=0 timeout "$lim" python3 experiments/bench_multi_gpu.py --num-seeds 16 ${MG_ARGS:-} \
         --out "$OUT/multi_gpu.json" > "$OUT/multi_gpu.log" 2>&1
       echo "multi_gpu rc $?" ;;
+    step_jit_ab)  # Walker2d.step's per-instance jit vs the inline step before it: same speed? (~100 s; AB_ARGS for more options)
+      timeout "$(tlimit 290)" python3 experiments/ab_step_jit.py --out "$OUT/step_jit_ab.json" ${AB_ARGS:-} \
+        > "$OUT/step_jit_ab.log" 2>&1
+      echo "step_jit_ab rc $?" ;;
     precision)  # is the GPU's one-step error vs Gymnasium float32/TF32 rounding? default vs highest matmul precision
       for prec in default highest; do
         JAX_DEFAULT_MATMUL_PRECISION=$prec timeout 240 python3 experiments/bench_env.py --batch-sizes 4096 \

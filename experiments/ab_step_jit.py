@@ -1,0 +1,83 @@
+"""A/B of `Walker2d.step`'s per-instance `jax.jit` (commit 51d7866) against the step before it.
+
+    python experiments/ab_step_jit.py --batch 4096 --steps 100 --out benchmarks/step_jit_ab.json
+
+Before 51d7866, `step` traced its body inline into every program that called it; since then it calls
+one `jax.jit` per instance, which traces MJX's step once per input signature (much less CPU tracing
+time) and which XLA inlines into the enclosing program. This checks that the compiled program is
+no slower: both forms step `batch` envs for `steps` steps in one `lax.scan` (`bench_env.env_program`,
+random actions drawn inside), are compiled apart, then timed alternately, `repeats` calls each. It
+reports the median seconds of each, the ratio new/old, and whether the final observations are
+bitwise equal.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+
+import jax
+import numpy as np
+import tyro
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_env import env_program  # noqa: E402
+
+from jaxrl_cc import checkpoint  # noqa: E402
+from jaxrl_cc.envs.walker2d import Walker2d  # noqa: E402
+
+
+class InlineStepWalker2d(Walker2d):
+    """`Walker2d` with the step of commit 4557055: the body traced inline, no per-instance jit."""
+
+    def step(self, state, action):
+        return self._step(state, self.check_action(action))
+
+
+@dataclass
+class Args:
+    batch: int = 4096
+    steps: int = 100
+    repeats: int = 7
+    out: str = "benchmarks/step_jit_ab.json"
+
+
+def main(args: Args) -> dict:
+    if args.batch < 1 or args.steps < 1 or args.repeats < 1:
+        raise ValueError(f"batch, steps and repeats must be >= 1, got {args.batch}, {args.steps}, {args.repeats}")
+    key = jax.random.PRNGKey(0)
+    res = {"command": "python " + " ".join(sys.argv), "device": jax.devices()[0].device_kind,
+           "platform": platform.platform(), "versions": checkpoint.package_versions(),
+           "batch": args.batch, "steps": args.steps}
+    exes, states = {}, {}
+    for name, cls in (("inline", InlineStepWalker2d), ("jit", Walker2d)):
+        env = cls()
+        states[name] = jax.jit(jax.vmap(env.reset))(jax.random.split(key, args.batch))
+        t0 = time.perf_counter()
+        exes[name] = jax.jit(env_program(env, args.steps, env.action_size)).lower(states[name], key).compile()
+        res[f"compile_s_{name}"] = time.perf_counter() - t0
+    outs = {n: np.asarray(jax.block_until_ready(exes[n](states[n], key))) for n in exes}
+    res["bitwise_equal"] = bool(np.array_equal(outs["inline"], outs["jit"]))
+    times = {n: [] for n in exes}
+    for i in range(args.repeats):
+        for n in ("inline", "jit") if i % 2 == 0 else ("jit", "inline"):
+            t0 = time.perf_counter()
+            jax.block_until_ready(exes[n](states[n], key))
+            times[n].append(time.perf_counter() - t0)
+    for n, ts in times.items():
+        res[f"run_s_{n}"] = ts
+        res[f"env_steps_per_s_{n}"] = args.batch * args.steps / float(np.median(ts))
+    res["time_ratio_jit_over_inline"] = float(np.median(times["jit"]) / np.median(times["inline"]))
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(res, f, indent=1)
+    print(json.dumps(res, indent=1))
+    return res
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
