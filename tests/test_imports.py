@@ -21,7 +21,7 @@ def test_importing_every_module_and_script_starts_no_backend():
         names = [m.name for m in pkgutil.walk_packages(jaxrl_cc.__path__, "jaxrl_cc.")]
         sys.path.insert(0, "experiments")
         sys.argv = ["x"]
-        names += ["run", "compare", "ablation_td3", "soak", "determinism", "bench_seeds", "bench_multi_gpu"]
+        names += ["run", "compare", "ablation_td3", "soak", "determinism", "bench_seeds", "bench_multi_gpu", "bench_env", "ab_step_jit"]
         import jax._src.xla_bridge as xb
         for name in names:
             importlib.import_module(name)
