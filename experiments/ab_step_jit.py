@@ -6,9 +6,9 @@ Before 51d7866, `step` traced its body inline into every program that called it;
 one `jax.jit` per instance, which traces MJX's step once per input signature (much less CPU tracing
 time) and which XLA inlines into the enclosing program. This checks that the compiled program is
 no slower: both forms step `batch` envs for `steps` steps in one `lax.scan` (`bench_env.env_program`,
-random actions drawn inside), are compiled apart, then timed alternately, `repeats` calls each. It
-reports the median seconds of each, the ratio new/old, and whether the final observations are
-bitwise equal.
+random actions drawn inside), are compiled one after the other (`bench_env.compile_all`), then timed
+alternately, `repeats` calls each. It reports every call's seconds, env steps per second at the
+median, the ratio of median times jit/inline, and whether the final observations are bitwise equal.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_env import env_program  # noqa: E402
+from bench_env import compile_all, env_program  # noqa: E402
 
 from jaxrl_cc import checkpoint  # noqa: E402
 from jaxrl_cc.envs.walker2d import Walker2d  # noqa: E402
@@ -47,19 +47,19 @@ class Args:
 
 
 def main(args: Args) -> dict:
-    if args.batch < 1 or args.steps < 1 or args.repeats < 1:
-        raise ValueError(f"batch, steps and repeats must be >= 1, got {args.batch}, {args.steps}, {args.repeats}")
+    for name in ("batch", "steps", "repeats"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {getattr(args, name)}")
     key = jax.random.PRNGKey(0)
     res = {"command": "python " + " ".join(sys.argv), "device": jax.devices()[0].device_kind,
            "platform": platform.platform(), "versions": checkpoint.package_versions(),
            "batch": args.batch, "steps": args.steps}
-    exes, states = {}, {}
-    for name, cls in (("inline", InlineStepWalker2d), ("jit", Walker2d)):
-        env = cls()
-        states[name] = jax.jit(jax.vmap(env.reset))(jax.random.split(key, args.batch))
-        t0 = time.perf_counter()
-        exes[name] = jax.jit(env_program(env, args.steps, env.action_size)).lower(states[name], key).compile()
-        res[f"compile_s_{name}"] = time.perf_counter() - t0
+    envs = {"inline": InlineStepWalker2d(), "jit": Walker2d()}
+    states = {n: jax.jit(jax.vmap(env.reset))(jax.random.split(key, args.batch)) for n, env in envs.items()}
+    compiled = compile_all({n: (env_program(env, args.steps, env.action_size), (states[n], key)) for n, env in envs.items()},
+                           workers=1)
+    exes = {n: exe for n, (exe, _) in compiled.items()}
+    res.update({f"compile_s_{n}": compile_s for n, (_, compile_s) in compiled.items()})
     outs = {n: np.asarray(jax.block_until_ready(exes[n](states[n], key))) for n in exes}
     res["bitwise_equal"] = bool(np.array_equal(outs["inline"], outs["jit"]))
     times = {n: [] for n in exes}
