@@ -149,7 +149,9 @@ def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) ->
 def main(args: Args) -> dict:
     result = {"command": "python experiments/soak.py " + " ".join(sys.argv[1:]),
               "device": checkpoint.device_label(), "packages": checkpoint.package_versions(),
-              "args": vars(args), "status": "running", "memory_samples": [], "failure": None}
+              "args": vars(args),
+              "xla_python_client_mem_fraction": os.environ.get("XLA_PYTHON_CLIENT_MEM_FRACTION"),
+              "status": "running", "memory_samples": [], "failure": None}
     samples, stop = [], threading.Event()
     t0 = time.perf_counter()
 
