@@ -68,6 +68,12 @@ def _is_oom(err: BaseException) -> bool:
         s in text for s in ("RESOURCE_EXHAUSTED", "Out of memory", "out of memory", "OOM"))
 
 
+def xla_env() -> dict:
+    """The XLA settings from the environment that change how much device memory a run may take."""
+    return {k: os.environ.get(k) for k in ("XLA_PYTHON_CLIENT_PREALLOCATE", "XLA_PYTHON_CLIENT_MEM_FRACTION",
+                                           "XLA_PYTHON_CLIENT_ALLOCATOR", "XLA_FLAGS")}
+
+
 def device_memory() -> dict:
     """The first device's bytes in use, peak and limit, where the backend reports them (not the CPU)."""
     import jax
@@ -155,8 +161,7 @@ def main(args: Args) -> dict:
         "command": "python experiments/bench_seeds.py " + " ".join(sys.argv[1:]),
         "device": device, "num_devices_used": 1,
         "packages": checkpoint.package_versions(),
-        "xla_env": {k: os.environ.get(k) for k in ("XLA_PYTHON_CLIENT_PREALLOCATE", "XLA_PYTHON_CLIENT_MEM_FRACTION",
-                                                   "XLA_PYTHON_CLIENT_ALLOCATOR", "XLA_FLAGS")},
+        "xla_env": xla_env(),
         "args": dataclasses.asdict(args), "results": [],
     }
     write_json(args.out, result)

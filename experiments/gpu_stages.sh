@@ -91,16 +91,17 @@ soak_part() {  # PAD NAME [--resume]: one part of the soak, trained for the stag
   # a new soak starts from an empty folder; a resumed one stops once both parts have trained
   # SOAK_UNTIL_S (default 600 s: the issue's 10 minutes), so its command lasts no longer than that needs
   local more=""
-  # on a card other than an H100 (an H200, when no H100 is lent) the soak keeps to the memory JAX
-  # takes on an H100 (its default 75 % of 81559 MiB), so its figures still answer "fits on one H100";
-  # soak.py records the fraction in its JSON
-  if [ -z "${XLA_PYTHON_CLIENT_MEM_FRACTION:-}" ] && command -v nvidia-smi >/dev/null && ! nvidia-smi --query-gpu=name --format=csv,noheader | grep -q H100; then
-    local total; total=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -1)
-    XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.75 * 81559 / $total, 4))")
-    export XLA_PYTHON_CLIENT_MEM_FRACTION
+  # on a card other than an H100 (an H200, when no H100 is lent) soak.py keeps to about the memory
+  # JAX takes on an H100 (its default 75 % of 81559 MiB), so its figures still answer "fits on one
+  # H100"; set for soak.py alone (not the stages after it), which records it in its JSON's xla_env
+  local frac="${XLA_PYTHON_CLIENT_MEM_FRACTION:-}" total
+  if [ -z "$frac" ] && command -v nvidia-smi >/dev/null && ! nvidia-smi --query-gpu=name --format=csv,noheader | grep -q H100; then
+    total=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -1)
+    frac=$(python3 -c "print(round(0.75 * 81559 / $total, 4))")
   fi
   if [ "${3:-}" = --resume ]; then more="--resume --until-wall-s ${SOAK_UNTIL_S:-600} --no-checkpoint"; else rm -rf runs/soak_run; fi
-  timeout "$lim" python3 experiments/soak.py $more --budget-s "$budget" --run-dir runs/soak_run \
+  env ${frac:+XLA_PYTHON_CLIENT_MEM_FRACTION=$frac} \
+    timeout "$lim" python3 experiments/soak.py $more --budget-s "$budget" --run-dir runs/soak_run \
     --out "$OUT/$2.json" > "$OUT/$2.log" 2>&1
   echo "$stage rc $?"
 }

@@ -35,7 +35,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from bench_seeds import device_memory, write_json  # noqa: E402
+from bench_seeds import device_memory, write_json, xla_env  # noqa: E402
 
 from jaxrl_cc import checkpoint, runner  # noqa: E402
 
@@ -149,9 +149,8 @@ def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) ->
 def main(args: Args) -> dict:
     result = {"command": "python experiments/soak.py " + " ".join(sys.argv[1:]),
               "device": checkpoint.device_label(), "packages": checkpoint.package_versions(),
-              "args": vars(args),
-              "xla_python_client_mem_fraction": os.environ.get("XLA_PYTHON_CLIENT_MEM_FRACTION"),
-              "status": "running", "memory_samples": [], "failure": None}
+              "xla_env": xla_env(), "args": vars(args), "status": "running", "memory_samples": [],
+              "failure": None}
     samples, stop = [], threading.Event()
     t0 = time.perf_counter()
 
