@@ -23,6 +23,10 @@
 #   soak_resume   the soak's second part: the next command on the same warm machine (within its
 #                 idle release) resumes runs/soak_run and trains until both parts reach 600 s
 #                 (SOAK_UNTIL_S), ~370 s more at most                          (reliability)
+#   soak_bg soak_watch
+#                 the soak (600 s of training, SOAK_BG_S) as a detached process that outlives its command:
+#                 `soak_bg soak_watch` in one command, then `soak_watch` in the next on the same warm
+#                 machine, each handing back the soak's JSON and log as they stand        (reliability)
 #   determinism   4 short SAC runs (A, B default; C, D deterministic ops): same bits? its cost (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
 #   step_jit_ab   Walker2d.step's per-instance jit (commit 51d7866) against the inline step before it, 4096 envs
@@ -83,6 +87,15 @@ vs_brax() {  # ALGO OURS_S BRAX_S NAME   (OURS_S=... and BRAX_S=... in the envir
   echo "$4 rc $?"
 }
 
+soak_mem_frac() {  # the XLA_PYTHON_CLIENT_MEM_FRACTION a soak runs under ("" for JAX's default)
+  local frac="${XLA_PYTHON_CLIENT_MEM_FRACTION:-}" total
+  if [ -z "$frac" ] && command -v nvidia-smi >/dev/null && ! nvidia-smi --query-gpu=name --format=csv,noheader | grep -q H100; then
+    total=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -1)
+    frac=$(python3 -c "print(round(0.75 * 81559 / $total, 4))")
+  fi
+  echo "$frac"
+}
+
 soak_part() {  # PAD NAME [--resume]: one part of the soak, trained for the stage's limit less PAD
   local lim budget; lim=$(tlimit 590); budget=$(( lim - $1 ))
   if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; return; fi
@@ -94,11 +107,7 @@ soak_part() {  # PAD NAME [--resume]: one part of the soak, trained for the stag
   # on a card other than an H100 (an H200, when no H100 is lent) soak.py keeps to about the memory
   # JAX takes on an H100 (its default 75 % of 81559 MiB), so its figures still answer "fits on one
   # H100"; set for soak.py alone (not the stages after it), which records it in its JSON's xla_env
-  local frac="${XLA_PYTHON_CLIENT_MEM_FRACTION:-}" total
-  if [ -z "$frac" ] && command -v nvidia-smi >/dev/null && ! nvidia-smi --query-gpu=name --format=csv,noheader | grep -q H100; then
-    total=$(nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits | head -1)
-    frac=$(python3 -c "print(round(0.75 * 81559 / $total, 4))")
-  fi
+  local frac; frac=$(soak_mem_frac)
   if [ "${3:-}" = --resume ]; then more="--resume --until-wall-s ${SOAK_UNTIL_S:-600} --no-checkpoint"; else rm -rf runs/soak_run; fi
   env ${frac:+XLA_PYTHON_CLIENT_MEM_FRACTION=$frac} \
     timeout "$lim" python3 experiments/soak.py $more --budget-s "$budget" --run-dir runs/soak_run \
@@ -161,6 +170,31 @@ for stage in "$@"; do
       # covers restoring the 27.5 GB state, before the training clock starts; it saves no checkpoint
       # at its end (--no-checkpoint: the first part measured that save), ~40 s more for training
       soak_part "${SOAK_PAD:-200}" soak_part2 --resume ;;
+    soak_bg)
+      # the soak as a detached process (setsid: the device README lets such a process outlive its
+      # command, until the machine goes back), trained for SOAK_BG_S (600) s after compiling, with no
+      # final checkpoint (soak_h100_181s measured that save); soak_watch, in this command and in the
+      # next one on the same warm machine (within its idle release), hands its JSON and log back.
+      # Ten minutes of training in one process, over two commands of at most 600 s each.
+      # SOAK_ARGS passes more options to soak.py (e.g. "--preset tiny" for a CPU smoke run)
+      rm -rf runs/soak_run runs/soak_bg; mkdir -p runs/soak_bg
+      frac=$(soak_mem_frac)
+      env ${frac:+XLA_PYTHON_CLIENT_MEM_FRACTION=$frac} setsid nohup python3 experiments/soak.py --no-checkpoint \
+        --budget-s "${SOAK_BG_S:-600}" --write-every 2 --run-dir runs/soak_run --out runs/soak_bg/soak.json ${SOAK_ARGS:-} \
+        > runs/soak_bg/soak.log 2>&1 < /dev/null &
+      echo "soak_bg started (pid $!)" ;;
+    soak_watch)
+      # copies the detached soak's JSON and log into $OUT every 5 s (through a temporary name, so a
+      # command cut off mid-copy still hands back whole files) until the soak ends or the deadline
+      if [ ! -d runs/soak_bg ]; then echo "soak_watch: no soak_bg on this machine"; continue; fi
+      while :; do
+        for f in soak.json soak.log; do
+          if [ -f "runs/soak_bg/$f" ]; then cp "runs/soak_bg/$f" "$OUT/.$f.tmp" && mv "$OUT/.$f.tmp" "$OUT/$f"; fi
+        done
+        if ! pgrep -f "experiments/soak.py --no-checkpoint" >/dev/null; then echo "soak_watch: soak ended at ${SECONDS} s"; break; fi
+        if [ $(( DEADLINE_S - SECONDS - 15 )) -le 5 ]; then echo "soak_watch: deadline at ${SECONDS} s, soak still running"; break; fi
+        sleep 5
+      done ;;
     determinism)
       # DET_ARGS passes more options, e.g. "--runs C D --total-env-steps 71680 --eval-every 51200" (deterministic ops twice, short)
       timeout "$(tlimit 590)" python3 experiments/determinism.py --out "$OUT/determinism.json" ${DET_ARGS:-} \
@@ -222,7 +256,7 @@ for stage in "$@"; do
         --run-root runs/compare ${STUDY_ARGS:---no-filmstrips} > "$OUT/$stage.log" 2>&1
       echo "$stage rc $?"
       study_pack ;;
-    *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume" \
+    *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume soak_bg soak_watch" \
          "determinism multi_gpu precision study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac
