@@ -96,6 +96,9 @@ soak_mem_frac() {  # the XLA_PYTHON_CLIENT_MEM_FRACTION a soak runs under ("" fo
   echo "$frac"
 }
 
+# the soak_bg stage's JSON and log, under the repo's ignored runs/ that a warm machine keeps for soak_watch
+soak_bg_dir=runs/soak_bg
+
 soak_part() {  # PAD NAME [--resume]: one part of the soak, trained for the stage's limit less PAD
   local lim budget; lim=$(tlimit 590); budget=$(( lim - $1 ))
   if [ "$budget" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; return; fi
@@ -176,23 +179,25 @@ for stage in "$@"; do
       # final checkpoint (soak_h100_181s measured that save); soak_watch, in this command and in the
       # next one on the same warm machine (within its idle release), hands its JSON and log back.
       # Ten minutes of training in one process, over two commands of at most 600 s each.
-      # SOAK_ARGS passes more options to soak.py (e.g. "--preset tiny" for a CPU smoke run)
-      rm -rf runs/soak_run runs/soak_bg; mkdir -p runs/soak_bg
+      # SOAK_ARGS passes more options to soak.py, e.g. for a CPU smoke run "--preset tiny --num-seeds 2
+      # --num-envs None --batch-size None --buffer-size None --eval-every None" (the preset's sizes)
+      rm -rf runs/soak_run "$soak_bg_dir"; mkdir -p "$soak_bg_dir"
       frac=$(soak_mem_frac)
       env ${frac:+XLA_PYTHON_CLIENT_MEM_FRACTION=$frac} setsid nohup python3 experiments/soak.py --no-checkpoint \
-        --budget-s "${SOAK_BG_S:-600}" --write-every 2 --run-dir runs/soak_run --out runs/soak_bg/soak.json ${SOAK_ARGS:-} \
-        > runs/soak_bg/soak.log 2>&1 < /dev/null &
+        --budget-s "${SOAK_BG_S:-600}" --write-every 2 --run-dir runs/soak_run --out "$soak_bg_dir/soak.json" ${SOAK_ARGS:-} \
+        > "$soak_bg_dir/soak.log" 2>&1 < /dev/null &
       echo "soak_bg started (pid $!)" ;;
     soak_watch)
       # copies the detached soak's JSON and log into $OUT every 5 s (through a temporary name, so a
-      # command cut off mid-copy still hands back whole files) until the soak ends or the deadline
-      if [ ! -d runs/soak_bg ]; then echo "soak_watch: no soak_bg on this machine"; continue; fi
+      # command cut off mid-copy still hands back whole files) until the soak ends or the deadline;
+      # the soak is the process writing $soak_bg_dir/soak.json
+      if [ ! -d "$soak_bg_dir" ]; then echo "soak_watch: no soak_bg on this machine"; continue; fi
       while :; do
         for f in soak.json soak.log; do
-          if [ -f "runs/soak_bg/$f" ]; then cp "runs/soak_bg/$f" "$OUT/.$f.tmp" && mv "$OUT/.$f.tmp" "$OUT/$f"; fi
+          if [ -f "$soak_bg_dir/$f" ]; then cp "$soak_bg_dir/$f" "$OUT/.$f.tmp" && mv "$OUT/.$f.tmp" "$OUT/$f"; fi
         done
-        if ! pgrep -f "experiments/soak.py --no-checkpoint" >/dev/null; then echo "soak_watch: soak ended at ${SECONDS} s"; break; fi
-        if [ $(( DEADLINE_S - SECONDS - 15 )) -le 5 ]; then echo "soak_watch: deadline at ${SECONDS} s, soak still running"; break; fi
+        if ! pgrep -f "experiments/soak.py .*--out $soak_bg_dir/soak.json" >/dev/null; then echo "soak_watch: soak ended at ${SECONDS} s"; break; fi
+        if [ "$(tlimit 590)" -le 5 ]; then echo "soak_watch: deadline at ${SECONDS} s, soak still running"; break; fi
         sleep 5
       done ;;
     determinism)

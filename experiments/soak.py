@@ -4,7 +4,8 @@
         --buffer-size 20000000 --out benchmarks/soak_h100.json          # one GPU, 540 s of training
     python experiments/soak.py --resume --budget-s 400 --out benchmarks/soak_h100_part2.json  # then more
     python experiments/soak.py --resume --budget-s 400 --until-wall-s 600 --no-checkpoint ...  # 10 minutes in all, then stop
-    python experiments/soak.py --preset tiny --budget-s 5 --out /tmp/soak.json   # CPU smoke run
+    python experiments/soak.py --preset tiny --num-seeds 2 --num-envs None --batch-size None \
+        --buffer-size None --eval-every None --budget-s 5 --out /tmp/soak.json    # CPU smoke run (the preset's sizes)
 
 Trains with `jaxrl_cc.runner.run` (checkpointing at the end unless --no-checkpoint, the numerical guards on) for
 `budget_s` seconds after compilation, while a background thread samples the device's
