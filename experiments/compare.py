@@ -139,6 +139,9 @@ class Args:
     """per-algorithm replay capacities (transitions per seed) of off-policy algorithms, ALGO=N ...,
     e.g. --buffer-size sac=5000000 (default: the preset's; a run already in RUN_ROOT with another
     capacity is an error, not silently reused)"""
+    physics_precision: str = "highest"
+    """precision of the matrix products in Walker2d's physics: highest (true float32, Gymnasium's error on
+    every backend) or default (the backend's, TF32 on tensor-core GPUs); runs found in RUN_ROOT must match"""
     train_only: bool = False
     """train (and --slim) the runs, then stop: no evaluation, no report (a later command without it
     reuses the finished runs and evaluates them)"""
@@ -335,7 +338,8 @@ def resumable(run_dir: str) -> bool:
 
 def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budget_s: float | None,
           total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool,
-          sweep: str | None = None, stop_at_return: float | None = None, buffer_size: int | None = None) -> str:
+          sweep: str | None = None, stop_at_return: float | None = None, buffer_size: int | None = None,
+          physics_precision: str = "highest") -> str:
     """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
 
     `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
@@ -357,6 +361,10 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
         if buffer_size is not None and kept != buffer_size:
             raise ValueError(f"{run_dir!r} was trained with buffer_size={kept!r}, not {buffer_size!r}: pass "
                              "--retrain or another --run-root")
+        kept = policy_io.run_env_options(saved_config).get("physics_precision", physics_precision)
+        if kept != physics_precision:
+            raise ValueError(f"{run_dir!r} was trained with physics_precision={kept!r}, not {physics_precision!r}: "
+                             "pass --retrain, --physics-precision " + kept + " or another --run-root")
     if finished(run_dir):
         return "reused"
     common = dict(total_env_steps=total_env_steps, checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
@@ -366,7 +374,8 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
         runner.run(resume=run_dir, time_budget_s=left, **common)
         return "resumed"
     runner.run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir, time_budget_s=budget_s,
-               eval_every=eval_every, sweep=sweep, buffer_size=buffer_size, **common)
+               eval_every=eval_every, sweep=sweep, buffer_size=buffer_size, physics_precision=physics_precision,
+               **common)
     return "trained"
 
 
@@ -1126,7 +1135,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
             algo = args.algos[i]
             how = train(algo, run_dir, preset, num_seeds, args.seed, args.budget_s, steps_cap.get(algo),
                         eval_cap.get(algo), args.checkpoint_every, args.retrain, stop_at_return=stop_at.get(algo),
-                        buffer_size=buffer_cap.get(algo))
+                        buffer_size=buffer_cap.get(algo), physics_precision=args.physics_precision)
             print(f"[{algo}] {how}: {run_dir}", flush=True)
             if args.slim:
                 freed = slim(run_dir)
@@ -1182,7 +1191,8 @@ def run_sweeps(args: Args, study: dict[str, Any], sweeps: dict, skipped: dict, p
         spec = "+".join(fields) + "=" + ",".join(f"{v:.6g}" for v in values)
         try:
             how = train(algo, run_dir, preset, num_seeds, args.seed, args.budget_s, steps_cap.get(algo),
-                        eval_cap.get(algo), args.checkpoint_every, args.retrain, sweep=spec)
+                        eval_cap.get(algo), args.checkpoint_every, args.retrain, sweep=spec,
+                        physics_precision=args.physics_precision)
         except runner.NonFiniteError as err:  # one diverging value stops the whole vmapped program
             study["sweep"]["skipped"][algo] = f"training stopped: {err}"
             print(f"[{algo}] sweep {spec}: {err}", flush=True)

@@ -30,7 +30,9 @@
 #   determinism   4 short SAC runs (A, B default; C, D deterministic ops): same bits? its cost (reliability)
 #   multi_gpu     16 SAC seeds sharded over 1, 2, 4, 8 GPUs (as many as the kind has): scaling    (multi-GPU)
 #   step_jit_ab   Walker2d.step's per-instance jit (commit 51d7866) against the inline step before it, 4096 envs
-#   precision     the env at 4096 with default and with highest matmul precision: error and speed (env)
+#   physics_precision
+#                 Walker2d at physics_precision "highest" and "default": one-step and 20-step open-loop error
+#                 against Gymnasium, env steps/s at 4096 and 16384 envs (bench_physics_precision.py)
 #   train_sac, train_td3, train_ppo
 #                 one algorithm's 5 seeds trained as the study trains them (runs/compare/ALGO), stopping at
 #                 the first evaluation whose mean reaches its issue's goal (SAC, TD3 4500; PPO 4000; GOAL=R
@@ -218,13 +220,10 @@ for stage in "$@"; do
       timeout "$(tlimit 290)" python3 experiments/ab_step_jit.py --out "$OUT/step_jit_ab.json" ${AB_ARGS:-} \
         > "$OUT/step_jit_ab.log" 2>&1
       echo "step_jit_ab rc $?" ;;
-    precision)  # is the GPU's one-step error vs Gymnasium float32/TF32 rounding? default vs highest matmul precision
-      for prec in default highest; do
-        JAX_DEFAULT_MATMUL_PRECISION=$prec timeout 240 python3 experiments/bench_env.py --batch-sizes 4096 \
-          --autoreset-batches 4096 --repeats 2 --solver-batch 4096 --solver-settings 8,8 \
-          --out "$OUT/precision_$prec.json" > "$OUT/precision_$prec.log" 2>&1
-        echo "precision $prec rc $?"
-      done ;;
+    physics_precision)  # Walker2d at physics_precision highest and default: error vs Gymnasium, env steps/s (~250 s)
+      timeout "$(tlimit 560)" python3 experiments/bench_physics_precision.py --out "$OUT/physics_precision.json" ${PP_ARGS:-} \
+        > "$OUT/physics_precision.log" 2>&1
+      echo "physics_precision rc $?" ;;
     study_td3|study_sac|study_ppo)  # the study, one algorithm per command, carried between machines
       case "$stage" in study_td3) algos="td3" ;; study_sac) algos="td3 sac" ;; *) algos="td3 sac ppo" ;; esac
       gl_setup
@@ -262,7 +261,7 @@ for stage in "$@"; do
       echo "$stage rc $?"
       study_pack ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume soak_bg soak_watch" \
-         "determinism multi_gpu precision study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
+         "determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac
 done

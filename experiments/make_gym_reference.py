@@ -1,6 +1,6 @@
 """Write `benchmarks/data/gym_reference.npz`: Gymnasium Walker2d-v5 one-step transitions (CPU, float64).
 
-States come from Gymnasium rollouts under varied actions (tests/gym_reference.py); each is
+States come from Gymnasium rollouts under varied actions (`jaxrl_cc.conformance.collect_states`); each is
 loaded with a zero solver warm start and stepped once. Used by bench_env.py on machines
 without gymnasium. `python experiments/make_gym_reference.py [N]`
 """
@@ -10,8 +10,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from tests import gym_reference as ref  # noqa: E402
+from jaxrl_cc import conformance as ref
 
 n = int(sys.argv[1]) if len(sys.argv) > 1 else 256
 s = ref.collect_states(n, seed=11)

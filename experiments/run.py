@@ -64,6 +64,9 @@ class Args:
     """'all' or N: shard the programs (seeds x sweep values, a multiple of the device count) over the first N devices"""
     shard_envs: bool = False
     """(ppo/a2c) shard each program's environments over --devices instead, gradients averaged across devices"""
+    physics_precision: Literal["highest", "default"] = "highest"
+    """Walker2d's physics: highest (true float32 matrix products, Gymnasium's error on every backend) or
+    default (the backend's own precision, TF32 on tensor-core GPUs: faster, ~0.1 max obs error per step)"""
     time_budget_s: float | None = None
     """wall-clock budget after compiling: stop before an evaluation period that would end past it"""
     stop_at_return: float | None = None

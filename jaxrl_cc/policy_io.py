@@ -55,21 +55,29 @@ def read_config(run_dir: str) -> dict[str, Any]:
 
 
 @functools.lru_cache(maxsize=None)
-def make_env(name: str) -> Any:
-    """The environment a run was trained on, from config.json's `env` (default options, as the runner).
+def make_env(name: str, **options: Any) -> Any:
+    """The environment a run was trained on, from config.json's `env` and `env_options`.
 
-    One instance per name and process: environments are never mutated, and jitted functions
-    that take the environment as a static argument (`render.run_episode`) then compile once.
+    One instance per name, options and process: environments are never mutated, and jitted
+    functions that take the environment as a static argument (`render.run_episode`) then compile once.
     """
     if name == "walker2d":
         from jaxrl_cc.envs.walker2d import Walker2d
 
-        return Walker2d()
+        return Walker2d(**options)
     if name == "point_mass":
         from jaxrl_cc.envs.point_mass import PointMass
 
         return PointMass()
     raise ValueError(f"unknown env {name!r} in config.json; allowed: {', '.join(presets.ENVS)}")
+
+
+def run_env_options(cfg: dict[str, Any]) -> dict[str, Any]:
+    """config.json's `env_options`; a walker2d run saved before they were recorded ran the physics at
+    the backend's default precision (`physics_precision="default"`), and is rebuilt so."""
+    if "env_options" in cfg:
+        return dict(cfg["env_options"])
+    return {"physics_precision": "default"} if cfg["env"] == "walker2d" else {}
 
 
 def _from_dict(cls: type, values: dict[str, Any]) -> Any:
@@ -98,7 +106,7 @@ def _setup(run_dir: str) -> tuple[dict[str, Any], ModuleType, Any, Any, Any]:
     algo = presets.algo_module(cfg["algo"])
     config = _from_dict(algo.Config, cfg["algo_config"])
     tc_cls = train_onpolicy.TrainConfig if cfg["algo"] in presets.ON_POLICY else TrainConfig
-    return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"])
+    return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"], **run_env_options(cfg))
 
 
 def _has_checkpoint(run_dir: str) -> bool:

@@ -80,14 +80,12 @@ def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[st
             raise NonFiniteError(f"non-finite {name} at env step {env_steps} in {', '.join(which)}")
 
 
-def _make_env(name: str):
-    if name == "point_mass":
-        from jaxrl_cc.envs.point_mass import PointMass
+def env_options(env_name: str, physics_precision: str) -> dict[str, Any]:
+    """The env's constructor options a run records in config.json (`env_options`); checked here."""
+    from jaxrl_cc.envs.walker2d import check_physics_precision
 
-        return PointMass()
-    from jaxrl_cc.envs.walker2d import Walker2d
-
-    return Walker2d()
+    check_physics_precision(physics_precision, owner="--physics-precision: Walker2d")
+    return {"physics_precision": physics_precision} if env_name == "walker2d" else {}
 
 
 def schedule(tc: Any, steps_per_iter: int) -> dict[str, Any]:
@@ -139,6 +137,7 @@ def run(
     checkpoint_every: int = 5,
     devices: int | str = 1,
     shard_envs: bool = False,
+    physics_precision: str = "highest",
     on_compiled: Callable[[], None] | None = None,
 ) -> dict:
     """Train `num_seeds` (x sweep values) agents; returns the summary dict also written to summary.json.
@@ -160,6 +159,10 @@ def run(
     judged by how long the last one took, so it ends within the budget unless a period slows down.
     At least one period runs. Like `stop_at_wall_s`, it must be a positive finite number of seconds.
 
+    `physics_precision` ("highest" or "default"): the precision of the matrix products in the env's
+    physics (`Walker2d(physics_precision=...)`); recorded in config.json's `env_options`, which
+    `--resume` reuses.
+
     `on_compiled()`, if given, is called once after compiling and warming up, before the training
     clock (and `time_budget_s`) starts: e.g. to wait for its turn, so that processes sharing one
     device train one at a time (`experiments/ablation_td3.py`).
@@ -177,7 +180,8 @@ def run(
     console = Console(quiet=quiet)
     args = dict(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, total_env_steps=total_env_steps,
                 num_envs=num_envs, updates_per_step=updates_per_step, batch_size=batch_size, buffer_size=buffer_size,
-                eval_every=eval_every, set=list(set or []), sweep=sweep, rollout_length=rollout_length)
+                eval_every=eval_every, set=list(set or []), sweep=sweep, rollout_length=rollout_length,
+                physics_precision=physics_precision)
     saved = None
     if resume is not None:
         saved = _read_run_config(resume)
@@ -186,6 +190,9 @@ def run(
         if new_total is not None:
             args["total_env_steps"] = new_total
         algo, preset, num_seeds, seed, sweep = (args[k] for k in ("algo", "preset", "num_seeds", "seed", "sweep"))
+        # a run saved before the option existed ran the backend's default precision
+        physics_precision = saved.get("env_options", {}).get("physics_precision", "default")
+        args["physics_precision"] = physics_precision
         total_env_steps, num_envs, updates_per_step, batch_size, buffer_size, eval_every, rollout_length = (
             args[k] for k in ("total_env_steps", "num_envs", "updates_per_step", "batch_size", "buffer_size",
                               "eval_every", "rollout_length"))
@@ -228,7 +235,10 @@ def run(
         raise ValueError(f"--shard-envs applies to the on-policy algorithms ({', '.join(presets.ON_POLICY)}), "
                          f"not {algo}; off-policy runs shard seeds with --devices alone")
     env_name = presets.preset_env(preset)
-    env = _make_env(env_name)
+    env_opts = env_options(env_name, physics_precision)
+    from jaxrl_cc.policy_io import make_env
+
+    env = make_env(env_name, **env_opts)
 
     # --- the batch of programs: sweep values x seeds
     # FIELD=V1,V2,... ; FIELD1+FIELD2=V1,... sets every named field to each value (tied, e.g. all learning rates)
@@ -286,7 +296,7 @@ def run(
         return jax.vmap(f, in_axes=(ts_axes, cfg_axis), out_axes=(ts_axes, 0))
     run_dir = run_dir or os.path.join("runs", f"{algo}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}")
     os.makedirs(run_dir, exist_ok=True)
-    resolved = {"args": args, "algo": algo, "preset": preset, "env": env_name, "labels": labels, "sweep_field": sweep_field,
+    resolved = {"args": args, "algo": algo, "preset": preset, "env": env_name, "env_options": env_opts, "labels": labels, "sweep_field": sweep_field,
                 "sweep_values": sweep_values, "algo_config": _config_dict(config), "train_config": _config_dict(tc),
                 "schedule": sched, "device": device, "packages": ckpt.package_versions(),
                 "placement": {"devices": [str(d) for d in device_list], "sharded_axis": placement.axis}}

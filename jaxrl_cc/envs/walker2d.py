@@ -15,6 +15,13 @@ Semantics follow Gymnasium 1.x `gymnasium/envs/mujoco/walker2d_v5.py` line by li
 * obs = qpos[1:] (or all of qpos) followed by clip(qvel, -10, 10);
 * reset: qpos0 + U(-s, s), qvel U(-s, s), s = reset_noise_scale.
 
+Physics precision: MuJoCo computes in float64 on the CPU; MJX here runs in float32, and on GPUs
+with TF32 tensor cores (A100, H100, H200) JAX's default precision rounds the inputs of float32
+matrix products to TF32 (10-bit mantissa). `physics_precision="highest"` (the default) scopes
+`jax.default_matmul_precision("highest")` to the physics step, so its products are true float32
+on every backend, while the networks keep whatever precision their own code asks for. See
+`PHYSICS_PRECISIONS` for the measured error and cost of each setting.
+
 Extension (not in Gymnasium): a non-finite physics state (NaN/inf in qpos/qvel/qacc)
 ends the episode as terminated with `info["nonfinite"] = 1`; its observation and
 reward are zeroed so that nothing non-finite reaches a learner. A `Perturbation` in the
@@ -51,6 +58,22 @@ INFO_KEYS = (
     "z_distance_from_origin",
     "nonfinite",
 )
+
+
+# Measured on the 256 Gymnasium (float64) reference states of benchmarks/data/gym_reference.npz, one
+# env step each (benchmarks/physics_precision_*.json has the GPU figures and their costs):
+#   "highest": every matrix product of the physics in true float32: max obs error 7.0e-5 on an H200
+#              (8.9e-5 for float32 on a CPU), max reward error 4.6e-6;
+#   "default": the backend's default, TF32 on tensor-core GPUs: max obs error 0.104 on an H200;
+#              identical to "highest" on a CPU, which has no TF32.
+PHYSICS_PRECISIONS = ("highest", "default")
+
+
+def check_physics_precision(value: Any, owner: str = "Walker2d") -> str:
+    """`value` if it is one of `PHYSICS_PRECISIONS`, else a ValueError naming it and the allowed values."""
+    if not isinstance(value, str) or value not in PHYSICS_PRECISIONS:
+        raise ValueError(f"{owner}(physics_precision={value!r}) is not allowed; allowed: {', '.join(PHYSICS_PRECISIONS)}")
+    return value
 
 
 def gymnasium_xml_path() -> str:
@@ -128,6 +151,10 @@ class Walker2d:
     `benchmarks/data/gym_reference.npz` (max 1.1e-4 on obs); 4/8 leaves 2 of them above 1e-3
     (max 0.028). See `benchmarks/solver_conformance_cpu.json`.
 
+    `physics_precision` ("highest" or "default"): the precision of the matrix products inside the
+    physics step (see the module docstring and `PHYSICS_PRECISIONS`). "highest" keeps the GPU at
+    the CPU's float32 error against Gymnasium; "default" lets a tensor-core GPU use TF32.
+
     Differentiating through `step`: forward mode (`jax.jvp`) works with any settings; reverse
     mode (`jax.grad`) cannot go through the solver's `while_loop`, so it needs
     `solver_iterations=1` (which changes the physics). See `notebooks/04_grad_through_mjx.ipynb`.
@@ -150,7 +177,9 @@ class Walker2d:
         solver_iterations: int | None = 8,
         ls_iterations: int | None = 8,
         xml_file: str | None = None,
+        physics_precision: str = "highest",
     ):
+        self.physics_precision = check_physics_precision(physics_precision)
         self.forward_reward_weight = _check_range("forward_reward_weight", forward_reward_weight, -1e6, 1e6)
         self.ctrl_cost_weight = _check_range("ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e6)
         self.healthy_reward = _check_range("healthy_reward", healthy_reward, -1e6, 1e6)
@@ -198,7 +227,8 @@ class Walker2d:
     def __repr__(self) -> str:
         return (
             f"Walker2d(frame_skip={self.frame_skip}, dt={self.dt}, max_episode_steps={self.max_episode_steps}, "
-            f"iterations={self.mj_model.opt.iterations}, ls_iterations={self.mj_model.opt.ls_iterations})"
+            f"iterations={self.mj_model.opt.iterations}, ls_iterations={self.mj_model.opt.ls_iterations}, "
+            f"physics_precision={self.physics_precision!r})"
         )
 
     # ------------------------------------------------------------------ physics helpers
@@ -294,6 +324,12 @@ class Walker2d:
         return self._step_jit(state, self.check_action(action))
 
     def _step(self, state: EnvState, action: jax.Array) -> EnvState:
+        # the precision is bound to each matrix product as it is traced: scoped to the physics,
+        # whatever the enclosing program (a training chunk, an evaluation) asks for elsewhere
+        with jax.default_matmul_precision(self.physics_precision):
+            return self._step_physics(state, action)
+
+    def _step_physics(self, state: EnvState, action: jax.Array) -> EnvState:
         pert = state.perturbation
         model = self.model
         ctrl = action

@@ -1,0 +1,13 @@
+"""Walker2d's physics at each `physics_precision`: error against Gymnasium and env steps/s, on one device.
+
+    python experiments/bench_physics_precision.py --out benchmarks/physics_precision_h100.json
+
+See `jaxrl_cc.bench.physics_precision` for what is measured.
+"""
+
+import tyro
+
+from jaxrl_cc.bench import physics_precision
+
+if __name__ == "__main__":
+    physics_precision.run(tyro.cli(physics_precision.Args))

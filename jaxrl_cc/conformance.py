@@ -1,0 +1,161 @@
+"""Teacher-forced conformance of the MJX Walker2d against Gymnasium's CPU `Walker2d-v5` (float64).
+
+Two checks, both on states that Gymnasium itself produced:
+
+* one step: each reference state is loaded with `reset_to` (Gymnasium's `set_state` after
+  `mj_resetData`, so the solver's warm start is zero on both sides) and stepped once with the
+  reference action; observation, reward and `terminated` are compared (`one_step_errors`);
+* open loop: B episodes start from reset-noise states and follow the same action sequence for
+  T steps on both sides, with no correction in between, so errors compound (`open_loop_errors`).
+
+The Gymnasium side (`collect_states`, `step_from`, `gym_open_loop`) needs `gymnasium[mujoco]`;
+`benchmarks/data/gym_reference.npz` holds 256 one-step references for machines without it
+(`experiments/make_gym_reference.py` writes it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+# ---------------------------------------------------------------- the Gymnasium side (CPU, float64)
+def load_state(genv: Any, qpos: np.ndarray, qvel: np.ndarray) -> None:
+    """Gymnasium `set_state` after `mj_resetData`, so the solver warm start is zero as in `reset_to`."""
+    import mujoco
+
+    u = genv.unwrapped
+    mujoco.mj_resetData(u.model, u.data)
+    u.set_state(qpos, qvel)
+
+
+def collect_states(n: int, seed: int = 0, action_scale: float = 1.5) -> dict[str, np.ndarray]:
+    """`n` states visited by Gymnasium rollouts under varied actions, plus the action to apply next.
+
+    Actions mix uniform noise in +-action_scale (so some lie outside [-1, 1]) with slow
+    sinusoids (so the walker leans, lifts its feet and falls, reaching varied contacts).
+    Returns dict of arrays: qpos [n, 9], qvel [n, 9], action [n, 6].
+    """
+    import gymnasium as gym
+
+    rng = np.random.default_rng(seed)
+    genv = gym.make("Walker2d-v5")
+    genv.reset(seed=seed)
+    u = genv.unwrapped
+    out: dict[str, list] = {"qpos": [], "qvel": [], "action": []}
+    t = 0
+    phase = rng.uniform(0, 2 * np.pi, 6)
+    while len(out["qpos"]) < n:
+        a = 0.8 * np.sin(0.05 * t + phase) + rng.uniform(-action_scale, action_scale, 6) * 0.6
+        if t % 7 == 3:
+            out["qpos"].append(u.data.qpos.copy())
+            out["qvel"].append(u.data.qvel.copy())
+            out["action"].append(a.astype(np.float32))
+        _, _, term, trunc, _ = genv.step(a)
+        t += 1
+        if term or trunc:
+            genv.reset(seed=int(rng.integers(1 << 30)))
+            phase = rng.uniform(0, 2 * np.pi, 6)
+    genv.close()
+    return {k: np.stack(v) for k, v in out.items()}
+
+
+def step_from(qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray):
+    """Gymnasium's (obs [T, 17], reward [T], terminated [T], infos) stepping `actions` [T, 6] from (qpos, qvel)."""
+    import gymnasium as gym
+
+    genv = gym.make("Walker2d-v5")
+    genv.reset(seed=0)
+    load_state(genv, qpos, qvel)
+    obs, rew, term, info = [], [], [], []
+    for a in actions:
+        o, r, te, _, inf = genv.step(np.asarray(a, np.float64))
+        obs.append(o)
+        rew.append(r)
+        term.append(te)
+        info.append(inf)
+    genv.close()
+    return np.stack(obs), np.asarray(rew), np.asarray(term), info
+
+
+def open_loop_inputs(num: int, horizon: int, seed: int = 7, noise: float = 5e-3,
+                     action_scale: float = 1.2) -> dict[str, np.ndarray]:
+    """Start states (Gymnasium's reset noise around qpos0) and actions for `num` open-loop episodes.
+
+    Returns qpos0 [num, 9], qvel0 [num, 9], actions [horizon, num, 6] (uniform in +-action_scale).
+    """
+    import mujoco
+
+    from jaxrl_cc.envs.walker2d import gymnasium_xml_path
+
+    qpos_init = np.asarray(mujoco.MjModel.from_xml_path(gymnasium_xml_path()).qpos0, np.float64)
+    rng = np.random.default_rng(seed)
+    return {
+        "qpos0": qpos_init + rng.uniform(-noise, noise, (num, qpos_init.size)),
+        "qvel0": rng.uniform(-noise, noise, (num, qpos_init.size)),
+        "actions": rng.uniform(-action_scale, action_scale, (horizon, num, 6)).astype(np.float32),
+    }
+
+
+def gym_open_loop(inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Gymnasium's obs [T, B, 17], reward [T, B], terminated [T, B] for `open_loop_inputs`."""
+    obs, rew, term = [], [], []
+    for b in range(inputs["qpos0"].shape[0]):
+        o, r, t, _ = step_from(inputs["qpos0"][b], inputs["qvel0"][b], inputs["actions"][:, b])
+        obs.append(o), rew.append(r), term.append(t)
+    return {"obs": np.stack(obs, 1), "reward": np.stack(rew, 1), "terminated": np.stack(term, 1).astype(np.float32)}
+
+
+# ---------------------------------------------------------------- our side, and the comparison
+def batched_step(env: Any) -> Callable:
+    """`jax.jit(jax.vmap(env.step))`: the program both checks run."""
+    return jax.jit(jax.vmap(env.step))
+
+
+def _error_stats(obs_err: np.ndarray, rew_err: np.ndarray) -> dict[str, float]:
+    return {"obs_max_abs_err": float(obs_err.max()), "obs_p99_abs_err": float(np.quantile(obs_err, 0.99)),
+            "obs_median_abs_err": float(np.median(obs_err)), "reward_max_abs_err": float(rew_err.max()),
+            "reward_median_abs_err": float(np.median(rew_err))}
+
+
+def one_step_errors(env: Any, ref: dict[str, np.ndarray], step: Callable | None = None) -> dict[str, Any]:
+    """One step from each reference state: error statistics against Gymnasium.
+
+    ref: qpos [N, nq], qvel [N, nv], action [N, nu], obs [N, obs], reward [N], terminated [N]
+    (the arrays of `gym_reference.npz`). Errors are absolute; obs errors are the max over the
+    observation's components per state, then the max / 99th percentile / median over states.
+    """
+    step = batched_step(env) if step is None else step
+    start = jax.vmap(env.reset_to)(jnp.asarray(ref["qpos"], jnp.float32), jnp.asarray(ref["qvel"], jnp.float32))
+    out = jax.device_get(step(start, jnp.asarray(ref["action"], jnp.float32)))
+    obs_err = np.abs(np.asarray(out.obs, np.float64) - ref["obs"]).max(axis=-1)
+    rew_err = np.abs(np.asarray(out.reward, np.float64) - ref["reward"])
+    agree = np.asarray(out.terminated) == np.asarray(ref["terminated"])
+    return {"num_states": int(len(rew_err)), **_error_stats(obs_err, rew_err),
+            "terminated_agree": int(agree.sum()), "terminated_agreement": float(agree.mean())}
+
+
+def open_loop_errors(env: Any, inputs: dict[str, np.ndarray], gym: dict[str, np.ndarray],
+                     step: Callable | None = None) -> dict[str, Any]:
+    """`inputs`' episodes stepped open loop on our env against Gymnasium's (`gym_open_loop`).
+
+    Returns the statistics over all steps and episodes, the max obs error at each step
+    (`obs_max_abs_err_per_step`, [T]) and how many (step, episode) pairs agree on `terminated`.
+    """
+    step = batched_step(env) if step is None else step
+    state = jax.vmap(env.reset_to)(jnp.asarray(inputs["qpos0"], jnp.float32), jnp.asarray(inputs["qvel0"], jnp.float32))
+    obs, rew, term = [], [], []
+    for a in inputs["actions"]:
+        state = step(state, jnp.asarray(a))
+        out = jax.device_get((state.obs, state.reward, state.terminated))
+        obs.append(out[0]), rew.append(out[1]), term.append(out[2])
+    obs_err = np.abs(np.asarray(obs, np.float64) - gym["obs"]).max(axis=-1)  # [T, B]
+    rew_err = np.abs(np.asarray(rew, np.float64) - gym["reward"])
+    agree = np.asarray(term) == gym["terminated"]
+    return {"num_episodes": int(obs_err.shape[1]), "horizon": int(obs_err.shape[0]), **_error_stats(obs_err, rew_err),
+            "obs_max_abs_err_per_step": [float(x) for x in obs_err.max(axis=1)],
+            "terminated_agree": int(agree.sum()), "terminated_pairs": int(agree.size)}
