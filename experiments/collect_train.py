@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxrl_cc import policy_io
 from jaxrl_cc.stats import iqm, mean_ci
 
 GOALS = {"sac": 4500.0, "td3": 4500.0, "ppo": 4000.0, "ddpg": 4500.0, "a2c": 4000.0}
@@ -41,7 +42,8 @@ def at_steps(steps: np.ndarray, returns: np.ndarray, target: int) -> dict:
     return out
 
 
-def collect(files: Path, algo: str, dest: str, command: str, device_note: str, root: Path) -> dict:
+def collect(files: Path, algo: str, dest: str, command: str, device_note: str, root: Path,
+            git_commit: str | None = None) -> dict:
     if algo not in GOALS:
         raise ValueError(f"--algo must be one of {sorted(GOALS)}, got {algo!r}")
     summary = json.loads((files / f"train_{algo}_summary.json").read_text())
@@ -75,6 +77,8 @@ def collect(files: Path, algo: str, dest: str, command: str, device_note: str, r
         "device": f"{summary['device']} ({device_note})",
         "gpu_txt": gpu,
         "packages": config.get("packages"),
+        "physics_precision": policy_io.run_env_options(config).get("physics_precision"),
+        "git_commit": git_commit,
         "config": config,
         "goal": {"mean_deterministic_eval_return": goal, "within_s_with_compile": GOAL_WITHIN_S,
                  "first_eval_reaching_it": reached[0] if reached else None,
@@ -102,9 +106,10 @@ def main() -> None:
     p.add_argument("--dest", required=True)
     p.add_argument("--command", required=True)
     p.add_argument("--device-note", default="")
+    p.add_argument("--git-commit", default=None, help="the commit the GPU command ran")
     p.add_argument("--root", type=Path, default=Path(__file__).resolve().parents[1])
     a = p.parse_args()
-    r = collect(a.files, a.algo, a.dest, a.command, a.device_note, a.root)
+    r = collect(a.files, a.algo, a.dest, a.command, a.device_note, a.root, a.git_commit)
     f = r["final"]
     print(f"final {f['mean']:.0f} [{f['ci95'][0]:.0f}, {f['ci95'][1]:.0f}] at {f['env_steps']} steps; "
           f"goal met: {r['goal']['met']}; at 1M: {r['at_1M_env_steps']['mean']:.0f}"
