@@ -24,6 +24,8 @@ import jax
 import numpy as np
 import tyro
 
+from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_env import compile_all, env_program  # noqa: E402
 
@@ -52,7 +54,7 @@ def main(args: Args) -> dict:
             raise ValueError(f"{name} must be an integer >= 1, got {getattr(args, name)}")
     key = jax.random.PRNGKey(0)
     res = {"command": "python " + " ".join(sys.argv), "device": jax.devices()[0].device_kind,
-           "platform": platform.platform(), "versions": checkpoint.package_versions(),
+           "platform": platform.platform(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "versions": checkpoint.package_versions(),
            "batch": args.batch, "steps": args.steps}
     envs = {"inline": InlineStepWalker2d(), "jit": Walker2d()}
     states = {n: jax.jit(jax.vmap(env.reset))(jax.random.split(key, args.batch)) for n, env in envs.items()}

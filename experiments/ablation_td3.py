@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import tyro
 
+from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
+
 from jaxrl_cc import checkpoint, presets, runner, stats
 from jaxrl_cc.algos import td3
 
@@ -95,7 +97,7 @@ def main(args: Args) -> dict:
     if args.parallel:
         return _parallel(args)
     result = {"command": "python experiments/ablation_td3.py " + " ".join(sys.argv[1:]),
-              "device": checkpoint.device_label(), "packages": checkpoint.package_versions(), "variants": {}}
+              "device": checkpoint.device_label(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "packages": checkpoint.package_versions(), "variants": {}}
     base = presets.algo_config("td3", args.preset)
     turns = Turns(args.turn_dir) if args.turn_dir is not None else None
     for job in jobs(args.variants, args.fuse):
@@ -195,7 +197,7 @@ def _parallel(args: Args) -> dict:
     # this parent never starts a jax backend: on a GPU that would preallocate most of the memory its
     # children need (the device is read from their JSONs)
     result = {"command": "python experiments/ablation_td3.py " + " ".join(sys.argv[1:]), "device": None,
-              "packages": checkpoint.package_versions(),
+              "physics_precision": DEFAULT_PHYSICS_PRECISION, "packages": checkpoint.package_versions(),
               "mode": "parallel: one process per variant sharing the device, "
                       + ("compiling and training all at once" if args.concurrent else
                          "compiling one after another and training one after another, in this order"),

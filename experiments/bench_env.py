@@ -23,6 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import tyro
+
+from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
 from mujoco import mjx
 
 from jaxrl_cc import checkpoint
@@ -95,7 +97,8 @@ def bare_program(env: Walker2d, steps: int):
             key, k = jax.random.split(key)
             ctrl = jax.random.uniform(k, (data.qpos.shape[0], nu), minval=-1, maxval=1)
             data = data.replace(ctrl=ctrl)
-            data = jax.vmap(lambda d: jax.lax.fori_loop(0, frame_skip, lambda _, x: mjx.step(model, x), d))(data)
+            with jax.default_matmul_precision(env.physics_precision):  # as inside Walker2d.step
+                data = jax.vmap(lambda d: jax.lax.fori_loop(0, frame_skip, lambda _, x: mjx.step(model, x), d))(data)
             return (data, key), None
 
         (data, _), _ = jax.lax.scan(body, (data, key), None, length=steps)
@@ -221,7 +224,7 @@ def main(args: Args) -> None:
         "command": "python experiments/bench_env.py " + " ".join(os.sys.argv[1:]),
         "device": checkpoint.device_label(device),
         "python": platform.python_version(),
-        "packages": checkpoint.package_versions(),
+        "physics_precision": DEFAULT_PHYSICS_PRECISION, "packages": checkpoint.package_versions(),
         "matmul_precision": str(jax.config.jax_default_matmul_precision),  # None: the backend default (may use TF32 on GPU)
         "max_steps_per_call": args.steps,
         "transitions_per_call": args.transitions_per_call,

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import tyro
 
+from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
@@ -88,7 +90,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict:
     root = args.run_root or tempfile.mkdtemp(prefix="bench_multi_gpu_")
     result = {"command": "python experiments/bench_multi_gpu.py " + " ".join(sys.argv[1:] if argv is None else argv),
               "device": checkpoint.device_label(devs[0]), "devices_on_host": len(devs),
-              "packages": checkpoint.package_versions(), "xla_flags": os.environ.get("XLA_FLAGS"),
+              "physics_precision": DEFAULT_PHYSICS_PRECISION, "packages": checkpoint.package_versions(), "xla_flags": os.environ.get("XLA_FLAGS"),
               "args": vars(args), "total_env_steps_per_seed": total, "entries": []}
     for d in counts:
         s = runner.run(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, total_env_steps=total,

@@ -32,6 +32,8 @@ from typing import Literal
 
 import tyro
 
+from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
@@ -160,7 +162,7 @@ def main(args: Args) -> dict:
     result = {
         "command": "python experiments/bench_seeds.py " + " ".join(sys.argv[1:]),
         "device": device, "num_devices_used": 1,
-        "packages": checkpoint.package_versions(),
+        "physics_precision": DEFAULT_PHYSICS_PRECISION, "packages": checkpoint.package_versions(),
         "xla_env": xla_env(),
         "args": dataclasses.asdict(args), "results": [],
     }

@@ -31,6 +31,8 @@ import jax
 import numpy as np
 import tyro
 
+from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
+
 from bench_seeds import write_json  # noqa: E402  (experiments/ is on sys.path when run as a script)
 from jaxrl_cc import checkpoint, runner
 
@@ -195,7 +197,7 @@ def main(args: Args) -> None:
                          "or pass --brax-budget-s 0")
     brax_overrides = parse_brax_set(args.brax_set, args.algo) if args.brax_budget_s > 0 else {}
     result = {"command": "python experiments/bench_vs_brax.py " + " ".join(sys.argv[1:]),
-              "device": checkpoint.device_label(), "packages": checkpoint.package_versions(),
+              "device": checkpoint.device_label(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "packages": checkpoint.package_versions(),
               "jax_compilation_cache_dir": os.environ.get("JAX_COMPILATION_CACHE_DIR"),
               "jax_cache_entries_before": _cache_entries(os.environ.get("JAX_COMPILATION_CACHE_DIR"))}
     total = args.total_env_steps or (200_000_000 if args.algo in ("ppo", "a2c") else 5_000_000)

@@ -1111,8 +1111,8 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, str]:
                          "or --sweep")
     out = args.out or os.path.join(args.run_root, "report")
     meta = {"command": "python experiments/compare.py " + " ".join(sys.argv[1:] if argv is None else argv),
-            "device": checkpoint.device_label(), "packages": checkpoint.package_versions(),
-            "args": asdict(args), "preset": preset, "num_seeds": num_seeds, "eval_episodes": eval_episodes,
+            "device": checkpoint.device_label(), "physics_precision": args.physics_precision,
+            "packages": checkpoint.package_versions(), "args": asdict(args), "preset": preset, "num_seeds": num_seeds, "eval_episodes": eval_episodes,
             "eval_steps": eval_steps, "early_fraction": args.early_fraction, "late_fraction": args.late_fraction,
             "time": time.strftime("%Y-%m-%d %H:%M:%S"), "notes": [], "gym_episodes": gym_episodes}
     if args.runs:

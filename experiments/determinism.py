@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import tyro
 
+from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
@@ -119,7 +121,7 @@ def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -
     flag_sets = {"A": base_flags, "B": base_flags, "C": det_flags, "D": det_flags}
     runs = {r: flag_sets[r] for r in args.runs}
     result = {"command": "python experiments/determinism.py " + " ".join(argv),
-              "device": None, "packages": checkpoint.package_versions(),  # the device: read from the runs
+              "device": None, "physics_precision": DEFAULT_PHYSICS_PRECISION, "packages": checkpoint.package_versions(),  # the device: read from the runs
               "args": {k: v for k, v in vars(args).items() if k != "child"},
               "total_env_steps_per_seed": total_steps(args), "xla_flags": runs, "runs": {}}
     for name, flags in runs.items():

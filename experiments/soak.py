@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import tyro
 
+from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
@@ -149,7 +151,7 @@ def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) ->
 
 def main(args: Args) -> dict:
     result = {"command": "python experiments/soak.py " + " ".join(sys.argv[1:]),
-              "device": checkpoint.device_label(), "packages": checkpoint.package_versions(),
+              "device": checkpoint.device_label(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "packages": checkpoint.package_versions(),
               "xla_env": xla_env(), "args": vars(args), "status": "running", "memory_samples": [],
               "failure": None}
     samples, stop = [], threading.Event()

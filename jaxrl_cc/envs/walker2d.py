@@ -67,6 +67,7 @@ INFO_KEYS = (
 #   "default": the backend's default, TF32 on tensor-core GPUs: max obs error 0.104 on an H200;
 #              identical to "highest" on a CPU, which has no TF32.
 PHYSICS_PRECISIONS = ("highest", "default")
+DEFAULT_PHYSICS_PRECISION = "highest"
 
 
 def check_physics_precision(value: Any, owner: str = "Walker2d") -> str:
@@ -177,7 +178,7 @@ class Walker2d:
         solver_iterations: int | None = 8,
         ls_iterations: int | None = 8,
         xml_file: str | None = None,
-        physics_precision: str = "highest",
+        physics_precision: str = DEFAULT_PHYSICS_PRECISION,
     ):
         self.physics_precision = check_physics_precision(physics_precision)
         self.forward_reward_weight = _check_range("forward_reward_weight", forward_reward_weight, -1e6, 1e6)
