@@ -77,7 +77,7 @@ def run_env_options(cfg: dict[str, Any]) -> dict[str, Any]:
     the backend's default precision (`physics_precision="default"`), and is rebuilt so."""
     if "env_options" in cfg:
         return dict(cfg["env_options"])
-    return {"physics_precision": "default"} if cfg["env"] == "walker2d" else {}
+    return {"physics_precision": "default"} if cfg.get("env", "walker2d") == "walker2d" else {}
 
 
 def _from_dict(cls: type, values: dict[str, Any]) -> Any:
