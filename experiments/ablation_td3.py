@@ -104,7 +104,7 @@ def main(args: Args) -> dict:
         names = [SHORT[v] for v in job]
         cfgs = [base.replace(**VARIANTS[n]) for n in names]
         for cfg in cfgs:
-            td3.validate_config(cfg)
+            cfg.validate()
         # one program for the job: a sweep over target_noise when it holds several variants
         sweep = None if len(job) == 1 else "target_noise=" + ",".join(repr(float(c.target_noise)) for c in cfgs)
         waited = {}

@@ -36,6 +36,15 @@ class MLP(nn.Module):
             x = act(nn.Dense(size)(x))
         return nn.Dense(self.out_dim)(x)
 
+    @staticmethod
+    def output_size(params: dict) -> int:
+        """`out_dim` of an MLP from its own parameters (`{"Dense_0": ..., ..., "Dense_L": ...}`).
+
+        The output layer is the one with the highest index; the width of its bias is `out_dim`.
+        """
+        last = max(params, key=lambda name: int(name.rsplit("_", 1)[1]))
+        return int(params[last]["bias"].shape[-1])
+
 
 class QEnsemble(nn.Module):
     """`num_critics` independent Q-networks Q_i(s, a), parameters stacked on a leading axis.
@@ -76,6 +85,11 @@ class GaussianActor(nn.Module):
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (jnp.tanh(log_std) + 1.0)
         return mean, log_std
 
+    @staticmethod
+    def action_size(params: dict) -> int:
+        """`act_dim` of a GaussianActor from its parameters (its MLP emits mean and log_std: 2 * act_dim)."""
+        return MLP.output_size(params["params"]["MLP_0"]) // 2
+
 
 class DeterministicActor(nn.Module):
     """Deterministic policy mu(s) = tanh(MLP(s)): `obs [..., obs_dim] -> action [..., act_dim]` in [-1, 1]."""
@@ -86,6 +100,11 @@ class DeterministicActor(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         return jnp.tanh(MLP(self.hidden_sizes, self.act_dim)(obs))
+
+    @staticmethod
+    def action_size(params: dict) -> int:
+        """`act_dim` of a DeterministicActor from its parameters."""
+        return MLP.output_size(params["params"]["MLP_0"])
 
 
 def tanh_log_det_jacobian(u: jax.Array) -> jax.Array:

@@ -20,7 +20,6 @@ hyperparameters, so the policy is the same either way.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import os
 from collections.abc import Callable
@@ -31,8 +30,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrl_cc import algos, presets
 from jaxrl_cc import checkpoint as ckpt
-from jaxrl_cc import presets
+from jaxrl_cc.envs import make_env
 from jaxrl_cc import train_onpolicy
 from jaxrl_cc.train import TrainConfig, TrainState, make_train
 
@@ -52,24 +52,6 @@ def read_config(run_dir: str) -> dict[str, Any]:
     if missing:
         raise ValueError(f"{path} lacks {', '.join(missing)}: not written by jaxrl_cc.runner")
     return cfg
-
-
-@functools.lru_cache(maxsize=None)
-def make_env(name: str, **options: Any) -> Any:
-    """The environment a run was trained on, from config.json's `env` and `env_options`.
-
-    One instance per name, options and process: environments are never mutated, and jitted
-    functions that take the environment as a static argument (`render.run_episode`) then compile once.
-    """
-    if name == "walker2d":
-        from jaxrl_cc.envs.walker2d import Walker2d
-
-        return Walker2d(**options)
-    if name == "point_mass":
-        from jaxrl_cc.envs.point_mass import PointMass
-
-        return PointMass()
-    raise ValueError(f"unknown env {name!r} in config.json; allowed: {', '.join(presets.ENVS)}")
 
 
 def run_env_options(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -93,7 +75,9 @@ def state_template(algo: ModuleType, config: Any, tc: TrainConfig, env: Any, num
     """Abstract (ShapeDtypeStruct) TrainState of `num_programs` vmapped programs, as `runner.run` builds it."""
     from jaxrl_cc.runner import state_axes
 
-    tr = (train_onpolicy.make_train if getattr(algo, "ON_POLICY", False) else make_train)(algo, env)
+    # the train config's type says which loop trains the algorithm
+    on_policy = isinstance(tc, train_onpolicy.TrainConfig)
+    tr = (train_onpolicy.make_train if on_policy else make_train)(algo, env)
     key = jax.random.PRNGKey(0)
     axes = state_axes(jax.eval_shape(lambda k: tr.init(k, config, tc), key))
     keys = jax.ShapeDtypeStruct((num_programs, *key.shape), key.dtype)
@@ -181,13 +165,8 @@ def load_actor_params(run_dir: str) -> tuple[ModuleType, Any, Any, Any]:
 
 def deterministic_act(config: Any, params: Any, obs: jax.Array) -> jax.Array:
     """The deterministic action of the algorithm whose `Config` type `config` has (sac, td3/ddpg)."""
-    algo = _ALGO_OF_CONFIG.get(type(config))
-    if algo is None:
-        raise TypeError(f"no algorithm has a config of type {type(config).__qualname__}")
+    algo = algos.module_of_config(config)
     return algo.act(params, obs, jax.random.PRNGKey(0), config, True)  # the key is unused when deterministic
-
-
-_ALGO_OF_CONFIG = {presets.algo_module(a).Config: presets.algo_module(a) for a in presets.ALGOS}
 
 
 def policy_from_state(algo: ModuleType, config: Any, ts: TrainState, program: int = 0) -> tuple[Policy, Any]:
@@ -203,7 +182,7 @@ def policy_from_state(algo: ModuleType, config: Any, ts: TrainState, program: in
 
 def policy_from_params(algo: ModuleType, config: Any, actor_params: Any, program: int = 0) -> tuple[Policy, Any]:
     """`policy_from_state` from the actor parameters alone (leaves `[n_programs, ...]`, as `load_actor_params` gives)."""
-    if _ALGO_OF_CONFIG.get(type(config)) is not algo:
+    if algos.module_of_config(config) is not algo:
         raise TypeError(f"config of type {type(config).__qualname__} does not belong to {algo.__name__}")
     n = jax.tree.leaves(actor_params)[0].shape[0]
     if isinstance(program, bool) or not isinstance(program, int) or not 0 <= program < n:

@@ -10,20 +10,20 @@ from __future__ import annotations
 
 from typing import Any
 
-from jaxrl_cc import train_onpolicy
+from jaxrl_cc import algos, train_onpolicy
 from jaxrl_cc.algos import ppo, sac, td3
+from jaxrl_cc.envs import env_names
 from jaxrl_cc.train import TrainConfig
 
-ALGOS = ("sac", "td3", "ddpg", "ppo", "a2c")
-ON_POLICY = ("ppo", "a2c")
+ALGOS = algos.names()
+ON_POLICY = algos.names(on_policy=True)
 PRESETS = ("default", "tiny", "cheap")
-ENVS = ("walker2d", "point_mass")
+ENVS = env_names()
 
 
 def algo_module(name: str):
-    if name not in ALGOS:
-        raise ValueError(f"unknown algo {name!r}; allowed: {', '.join(ALGOS)}")
-    return {"sac": sac, "td3": td3, "ddpg": td3, "ppo": ppo, "a2c": ppo}[name]
+    """The module implementing algorithm `name` (`jaxrl_cc.algos.get(name).module`)."""
+    return algos.get(name).module
 
 
 def algo_config(name: str, preset: str) -> Any:

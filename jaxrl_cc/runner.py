@@ -24,6 +24,7 @@ from jaxrl_cc import buffer as rb
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc import presets
 from jaxrl_cc import sharding
+from jaxrl_cc.envs import make_env
 from jaxrl_cc.train import example_transition, make_train
 from jaxrl_cc.train_onpolicy import make_train as make_train_onpolicy
 
@@ -81,11 +82,15 @@ def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[st
 
 
 def env_options(env_name: str, physics_precision: str) -> dict[str, Any]:
-    """The env's constructor options a run records in config.json (`env_options`); checked here."""
+    """The env's constructor options a run records in config.json (`env_options`); checked here.
+
+    `physics_precision` goes to the envs that take it (the MJX ones); PointMass has no physics.
+    """
+    from jaxrl_cc.envs import base
     from jaxrl_cc.envs.walker2d import check_physics_precision
 
     check_physics_precision(physics_precision, owner="--physics-precision: Walker2d")
-    return {"physics_precision": physics_precision} if env_name == "walker2d" else {}
+    return {"physics_precision": physics_precision} if base.env_accepts(env_name, "physics_precision") else {}
 
 
 def schedule(tc: Any, steps_per_iter: int) -> dict[str, Any]:
@@ -226,18 +231,13 @@ def run(
                              f"({'on' if on_policy else 'off'}-policy); allowed: {', '.join(sorted(specific))}")
     tc = tc.replace(**{k: v for k, v in {**common, **specific}.items() if v is not None})
     tc.validate()
-    if hasattr(module, "validate_config"):
-        module.validate_config(config)
-    elif hasattr(config, "validate"):
-        config.validate()
+    config.validate()
     device_list = sharding.resolve_devices(devices)
     if shard_envs and not on_policy:
         raise ValueError(f"--shard-envs applies to the on-policy algorithms ({', '.join(presets.ON_POLICY)}), "
                          f"not {algo}; off-policy runs shard seeds with --devices alone")
     env_name = presets.preset_env(preset)
     env_opts = env_options(env_name, physics_precision)
-    from jaxrl_cc.policy_io import make_env
-
     env = make_env(env_name, **env_opts)
 
     # --- the batch of programs: sweep values x seeds
@@ -481,9 +481,7 @@ def state_axes(ts: Any) -> Any:
     (a batched predicate would turn it into a select that computes both branches).
     """
     axes = jax.tree.map(lambda _: 0, ts)
-    if hasattr(ts.agent, "step"):
-        axes = axes.replace(agent=axes.agent.replace(step=None))
-    return axes
+    return axes.replace(agent=axes.agent.replace(step=None))
 
 
 def _read_run_config(run_dir: str) -> dict:

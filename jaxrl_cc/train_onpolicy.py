@@ -14,10 +14,10 @@ with the current stochastic policy, then one `algo.update` on it (which computes
 its epochs of minibatch steps). `jax.vmap(train, in_axes=(0, None, None))` trains independent
 seeds; `in_axes=(0, 0, None)` also sweeps numeric fields of `config`.
 
-The algorithm module must provide (as `jaxrl_cc.algos.ppo` does): `init`, `update`, `act`,
-`sample(actor_params, obs, key, config) -> (raw_action, log_prob)`, `value(state, obs, config)`,
-`Rollout`, and a State with `actor_params` (everything `act` needs, observation statistics
-included). The environment receives clip(raw_action, -1, 1); the rollout keeps the raw action.
+The algorithm module implements `jaxrl_cc.algos.base.OnPolicyModule` (as `jaxrl_cc.algos.ppo`
+does): `init`, `update`, `act`, `sample(actor_params, obs, key, config) -> (raw_action, log_prob)`,
+`value(state, obs, config)`, `check_batch_size`, `Rollout`, and a State with `actor_params`
+(everything `act` needs, observation statistics included). The environment receives clip(raw_action, -1, 1); the rollout keeps the raw action.
 
 Nothing here names a device: with the environment axis B of `TrainState.env_state` sharded
 over several devices (`jaxrl_cc.sharding.Placement.envs`, `--shard-envs`), the same functions
@@ -123,8 +123,7 @@ def make_train(algo: ModuleType, env: Any) -> OnPolicyTrainer:
 
     def init(key: jax.Array, config: Any, tc: TrainConfig) -> TrainState:
         tc.validate()
-        if hasattr(algo, "check_batch_size"):
-            algo.check_batch_size(tc.steps_per_iter, config)
+        algo.check_batch_size(tc.steps_per_iter, config)
         k_agent, k_env, key = jax.random.split(key, 3)
         agent = algo.init(k_agent, config, obs_dim, act_dim)
         env_state = jax.vmap(wrapped.reset)(jax.random.split(k_env, tc.num_envs))

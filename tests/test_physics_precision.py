@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import pytest
 
 from jaxrl_cc import policy_io, runner
+from jaxrl_cc.envs import make_env
 from jaxrl_cc.envs.walker2d import PHYSICS_PRECISIONS, Walker2d
 
 DOT = re.compile(r"stablehlo\.dot_general[^\n]*?: \((tensor<[^>]*>), (tensor<[^>]*>)\)")
@@ -89,8 +90,8 @@ def test_run_folders_record_the_precision_and_are_rebuilt_with_it():
     assert policy_io.run_env_options(json.loads(json.dumps(cfg))) == {"physics_precision": "default"}
     # a run folder written before the option existed ran the backend's default (TF32 on a tensor-core GPU)
     assert policy_io.run_env_options({"env": "walker2d"}) == {"physics_precision": "default"}
-    assert policy_io.make_env("walker2d", physics_precision="default").physics_precision == "default"
-    assert policy_io.make_env("walker2d").physics_precision == "highest"
+    assert make_env("walker2d", physics_precision="default").physics_precision == "default"
+    assert make_env("walker2d").physics_precision == "highest"
 
 
 def test_every_committed_result_says_which_physics_precision_it_used():

@@ -19,6 +19,7 @@ import pytest
 
 from jaxrl_cc import checkpoint, policy_io, presets, render, runner
 from jaxrl_cc.algos import sac
+from jaxrl_cc.envs import make_env
 from jaxrl_cc.envs.walker2d import Walker2d
 from jaxrl_cc.train import make_train
 
@@ -140,7 +141,7 @@ def test_render_run_writes_readable_video_and_filmstrip(run_dir, gl, tmp_path):
 def test_perturbed_rollout_differs_and_severity_zero_is_nominal(run_dir):
     path, ts = run_dir
     policy, _ = policy_io.load_policy(path, program=0)
-    env = policy_io.make_env("walker2d")  # the instance render_run used: its compiled rollout is reused
+    env = make_env("walker2d")  # the instance render_run used: its compiled rollout is reused
     nominal = render.run_episode(env, policy, NUM_STEPS, seed=0)
     zero = render.run_episode(env, policy, NUM_STEPS, seed=0, perturbation=render.make_perturbation("mass", 0.0))
     heavy = render.run_episode(env, policy, NUM_STEPS, seed=0, perturbation=render.make_perturbation("mass", 1.0))

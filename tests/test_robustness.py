@@ -17,8 +17,9 @@ import pytest
 
 from jaxrl_cc import checkpoint, evaluate, presets, render, robustness, runner, train_onpolicy
 from jaxrl_cc.algos import td3
-from jaxrl_cc.envs.point_mass import PointMass
-from jaxrl_cc.envs.walker2d import INFO_KEYS, EnvState, Walker2d
+from jaxrl_cc.envs.base import EnvState
+from jaxrl_cc.envs.point_mass import INFO_KEYS, PointMass
+from jaxrl_cc.envs.walker2d import Walker2d
 from jaxrl_cc.perturb import Perturbation, neutral
 from jaxrl_cc.train import make_train
 

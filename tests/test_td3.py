@@ -29,7 +29,7 @@ def target_and_losses(state, batch, key, config):
     return (
         td3.critic_target(state, batch, key, config),
         td3.critic_loss(state.critic_params, state, batch, key, config),
-        td3.actor_loss(state.actor_params, state, batch, config),
+        td3.actor_loss(state.actor_params, state, batch, key, config),
     )
 
 
@@ -249,13 +249,13 @@ def test_act():
 def test_validation_errors_name_the_field(field, value):
     config = td3.Config(**{**TINY, field: value})
     with pytest.raises(ValueError, match=rf"Config\.{field}={value!r}.*must be"):
-        td3.validate_config(config)
+        config.validate()
     with pytest.raises(ValueError, match=rf"Config\.{field}"):
         td3.init(jax.random.key(0), config, OBS_DIM, ACT_DIM)
 
 
 def test_validation_skips_traced_values():
-    jax.jit(td3.validate_config)(td3.Config(actor_lr=-1.0, **TINY))  # traced leaf: not checked
-    td3.validate_config(td3.Config(actor_lr=np.float32([1e-3, 3e-4]), **TINY))
+    jax.jit(lambda c: c.validate())(td3.Config(actor_lr=-1.0, **TINY))  # traced leaf: not checked
+    td3.Config(actor_lr=np.float32([1e-3, 3e-4]), **TINY).validate()
     with pytest.raises(ValueError, match="actor_lr"):
-        td3.validate_config(td3.Config(actor_lr=np.float32([1e-3, -1.0]), **TINY))
+        td3.Config(actor_lr=np.float32([1e-3, -1.0]), **TINY).validate()

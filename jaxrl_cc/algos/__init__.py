@@ -1,10 +1,9 @@
-"""Agents. Each module exposes the same contract of pure functions over typed pytrees:
+"""Agents: SAC, TD3/DDPG, PPO/A2C. The contract each implements and the registry are in `jaxrl_cc.algos.base`.
 
-    Config                      flax.struct.dataclass; numeric hyperparameters are pytree leaves
-                                (vmappable), sizes and switches that change shapes are static fields
-    State                       flax.struct.dataclass of params, target params, optimizer states, counters
-    init(key, config, obs_dim, act_dim) -> State
-    critic_loss / actor_loss / (alpha_loss)   importable, differentiable on their own
-    update(state, batch, key, config) -> (State, metrics: dict[str, scalar])
-    act(actor_params, obs, key, config, deterministic) -> action in [-1, 1]
+    from jaxrl_cc import algos
+    algo = algos.get("sac")                 # Algorithm(name, module_name, on_policy, config_factory)
+    config = algo.make_config(gamma=0.98)   # the module's Config, validated
+    state = algo.module.init(key, config, obs_dim, act_dim)
 """
+
+from jaxrl_cc.algos.base import Algorithm, get, module_of_config, names, register  # noqa: F401

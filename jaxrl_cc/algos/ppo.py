@@ -43,7 +43,6 @@ from jaxrl_cc import normalize
 from jaxrl_cc.algos._validate import check_numeric, is_int, is_sizes
 
 Metrics = dict[str, jax.Array]
-ON_POLICY = True  # trained by `jaxrl_cc.train_onpolicy.make_train`, not `jaxrl_cc.train.make_train`
 _HALF_LOG_2PI_E = 0.5 * math.log(2.0 * math.pi * math.e)
 _ACTIVATIONS = ("tanh", "relu", "swish", "silu", "elu", "gelu")
 
@@ -125,11 +124,6 @@ class Config:
         return self
 
 
-def validate_config(config: Config) -> None:
-    """Module-level hook the runner calls; same checks as `Config.validate`."""
-    config.validate()
-
-
 def a2c_config(**overrides: Any) -> Config:
     """A2C ([A3C] Algorithm S3, synchronous) as a PPO `Config`; `overrides` win.
 
@@ -187,6 +181,11 @@ class GaussianPolicy(nn.Module):
         mean = MLP(self.hidden_sizes, self.act_dim, self.activation, out_scale=0.01)(obs)
         log_std = self.param("log_std", nn.initializers.zeros, (self.act_dim,))
         return mean, log_std
+
+    @staticmethod
+    def action_size(params: dict) -> int:
+        """`act_dim` of a GaussianPolicy from its parameters: the length of its free `log_std`."""
+        return int(params["params"]["log_std"].shape[-1])
 
 
 class ValueNet(nn.Module):
@@ -286,14 +285,10 @@ def _maybe_normalize(obs_norm: normalize.RunningStats, obs: jax.Array, config: C
     return normalize.normalize(obs_norm, obs) if config.normalize_observations else obs
 
 
-def _act_dim(actor_net: Any) -> int:
-    return actor_net["params"]["log_std"].shape[-1]
-
-
 def distribution(actor_params: ActorParams, obs: jax.Array, config: Config) -> tuple[jax.Array, jax.Array]:
     """Gaussian of the policy at raw `obs [..., obs_dim]`: `(mean [..., act_dim], log_std [act_dim])`."""
     x = _maybe_normalize(actor_params.obs_norm, obs, config)
-    return _policy_net(config, _act_dim(actor_params.net)).apply(actor_params.net, x)
+    return _policy_net(config, GaussianPolicy.action_size(actor_params.net)).apply(actor_params.net, x)
 
 
 def sample(actor_params: ActorParams, obs: jax.Array, key: jax.Array, config: Config) -> tuple[jax.Array, jax.Array]:

@@ -88,12 +88,6 @@ def _critic(config: Config) -> networks.QEnsemble:
     return networks.QEnsemble(config.hidden_sizes, config.num_critics)
 
 
-def _act_dim(actor_params: Any, config: Config) -> int:
-    """act_dim read off the actor's output layer (it emits mean and log_std, 2 * act_dim)."""
-    out_layer = actor_params["params"]["MLP_0"][f"Dense_{len(config.hidden_sizes)}"]
-    return out_layer["bias"].shape[-1] // 2
-
-
 def target_entropy(config: Config, act_dim: int) -> jax.Array | float:
     """H_bar = -target_entropy_scale * act_dim ([SAC2] Sec. 5 uses -dim(A))."""
     return -config.target_entropy_scale * act_dim
@@ -237,7 +231,7 @@ def act(
     Otherwise a sample tanh(mean + std * eps) drawn with `key` (unused when deterministic).
     `deterministic` is a Python bool: mark it static under `jit`.
     """
-    mean, log_std = _actor(config, _act_dim(actor_params, config)).apply(actor_params, obs)
+    mean, log_std = _actor(config, networks.GaussianActor.action_size(actor_params)).apply(actor_params, obs)
     if deterministic:
         return jnp.tanh(mean)
     return networks.tanh_gaussian_sample(mean, log_std, key)[0]

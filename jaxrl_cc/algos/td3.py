@@ -47,6 +47,23 @@ class Config:
     twin_critics: bool = struct.field(pytree_node=False, default=True)  # fix 1: clipped double-Q
     policy_delay: int = struct.field(pytree_node=False, default=2)  # fix 2: 1 = update actor every step
 
+    def validate(self) -> Config:
+        """Raise `ValueError` naming the field, its value and what is allowed; return `self` if all are valid.
+
+        Numeric fields are checked only when concrete (a traced, e.g. vmapped, value is skipped);
+        a concrete array (a sweep over seeds) must be valid in every entry.
+        """
+        check_numeric(self, _ALLOWED)
+        sizes = self.hidden_sizes
+        if not is_sizes(sizes):
+            raise ValueError(f"Config.hidden_sizes={sizes!r} is not allowed: must be a non-empty tuple of positive ints")
+        if not isinstance(self.twin_critics, bool):
+            raise ValueError(f"Config.twin_critics={self.twin_critics!r} is not allowed: must be a bool")
+        delay = self.policy_delay
+        if not (is_int(delay) and delay >= 1):
+            raise ValueError(f"Config.policy_delay={delay!r} is not allowed: must be an int >= 1")
+        return self
+
 
 def ddpg_config(**overrides: Any) -> Config:
     """DDPG: TD3 with one critic, no policy delay and no target smoothing; `overrides` win."""
@@ -63,23 +80,6 @@ _ALLOWED = {
     "target_noise_clip": (lambda v: v >= 0, ">= 0"),
     "reward_scale": (lambda v: v > 0, "> 0"),
 }
-
-
-def validate_config(config: Config) -> None:
-    """Raise `ValueError` naming the field, its value and what is allowed.
-
-    Numeric fields are checked only when concrete (a traced, e.g. vmapped, value is skipped);
-    a concrete array (a sweep over seeds) must be valid in every entry.
-    """
-    check_numeric(config, _ALLOWED)
-    sizes = config.hidden_sizes
-    if not is_sizes(sizes):
-        raise ValueError(f"Config.hidden_sizes={sizes!r} is not allowed: must be a non-empty tuple of positive ints")
-    if not isinstance(config.twin_critics, bool):
-        raise ValueError(f"Config.twin_critics={config.twin_critics!r} is not allowed: must be a bool")
-    delay = config.policy_delay
-    if not (is_int(delay) and delay >= 1):
-        raise ValueError(f"Config.policy_delay={delay!r} is not allowed: must be an int >= 1")
 
 
 @struct.dataclass
@@ -103,7 +103,7 @@ def _critic(config: Config) -> QEnsemble:
 
 def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
     """Fresh actor and critics, targets equal to them, Adam states and `step = 0`."""
-    validate_config(config)
+    config.validate()
     actor_key, critic_key = jax.random.split(key)
     obs, action = jnp.zeros((obs_dim,)), jnp.zeros((act_dim,))
     actor_params = _actor(config, act_dim).init(actor_key, obs)
@@ -151,17 +151,23 @@ def critic_loss(
     return loss, {"critic_loss": loss, "q": jnp.mean(q), "target_q": jnp.mean(y)}
 
 
-def actor_loss(actor_params: Params, state: State, batch: Transition, config: Config) -> tuple[jax.Array, Metrics]:
-    """Deterministic policy gradient loss `-mean_B Q_1(s, mu(s))` through the FIRST critic (Eq. 1)."""
+def actor_loss(
+    actor_params: Params, state: State, batch: Transition, key: jax.Array, config: Config
+) -> tuple[jax.Array, Metrics]:
+    """Deterministic policy gradient loss `-mean_B Q_1(s, mu(s))` through the FIRST critic (Eq. 1).
+
+    The policy is deterministic, so `key` is not used: it is there so that every algorithm's
+    losses take `(params, state, batch, key, config)` in the same order.
+    """
     action = _actor(config, batch.action.shape[-1]).apply(actor_params, batch.obs)
     q1 = _critic(config).apply(state.critic_params, batch.obs, action)[0]
     loss = -jnp.mean(q1)
     return loss, {"actor_loss": loss}
 
 
-def _actor_and_target_step(state: State, batch: Transition, config: Config) -> tuple[State, Metrics]:
+def _actor_and_target_step(state: State, batch: Transition, key: jax.Array, config: Config) -> tuple[State, Metrics]:
     """One actor Adam step on `actor_loss`, then Polyak updates of both target networks."""
-    grads, metrics = jax.grad(actor_loss, has_aux=True)(state.actor_params, state, batch, config)
+    grads, metrics = jax.grad(actor_loss, has_aux=True)(state.actor_params, state, batch, key, config)
     updates, actor_opt_state = optax.adam(config.actor_lr).update(grads, state.actor_opt_state)
     actor_params = optax.apply_updates(state.actor_params, updates)
     state = state.replace(
@@ -191,7 +197,10 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
 
     `key` is consumed by the target policy smoothing noise. Metrics are float scalars.
     """
-    validate_config(config)
+    config.validate()
+    # the critic's smoothing noise uses `key` itself; the actor's key is derived apart (its loss
+    # draws nothing), so the noise stream is the same as with a critic-only key
+    k_actor = jax.random.fold_in(key, 1)
     grads, critic_metrics = jax.grad(critic_loss, has_aux=True)(state.critic_params, state, batch, key, config)
     updates, critic_opt_state = optax.adam(config.critic_lr).update(grads, state.critic_opt_state)
     state = state.replace(
@@ -201,20 +210,19 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
     )
 
     def skip(state: State) -> tuple[State, Metrics]:
-        shapes = jax.eval_shape(_actor_and_target_step, state, batch, config)[1]
+        shapes = jax.eval_shape(_actor_and_target_step, state, batch, k_actor, config)[1]
         return state, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
 
     apply_actor = state.step % config.policy_delay == 0
     state, actor_metrics = jax.lax.cond(
-        apply_actor, lambda s: _actor_and_target_step(s, batch, config), skip, state
+        apply_actor, lambda s: _actor_and_target_step(s, batch, k_actor, config), skip, state
     )
     return state, {**critic_metrics, **actor_metrics, "actor_updated": apply_actor.astype(jnp.float32)}
 
 
 def act(actor_params: Params, obs: jax.Array, key: jax.Array, config: Config, deterministic: bool) -> jax.Array:
     """`obs [..., obs_dim] -> action [..., act_dim]`: mu(s), or clip(mu(s) + N(0, exploration_noise^2), -1, 1)."""
-    act_dim = actor_params["params"]["MLP_0"][f"Dense_{len(config.hidden_sizes)}"]["bias"].shape[-1]  # output layer
-    action = _actor(config, act_dim).apply(actor_params, obs)
+    action = _actor(config, DeterministicActor.action_size(actor_params)).apply(actor_params, obs)
     if deterministic:
         return action
     noise = config.exploration_noise * jax.random.normal(key, action.shape, action.dtype)

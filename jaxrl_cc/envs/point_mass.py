@@ -12,11 +12,16 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxrl_cc.envs.walker2d import INFO_KEYS, EnvState
+from jaxrl_cc.envs.base import EnvState
 from jaxrl_cc.perturb import Perturbation
 
 
+INFO_KEYS = ("nonfinite",)
+
+
 class PointMass:
+    """The `Env` contract on a point in the plane (see the module docstring); `data` is its position [2]."""
+
     observation_size = 2
     action_size = 2
 
@@ -33,8 +38,17 @@ class PointMass:
     def reset(self, key: jax.Array, perturbation: Perturbation | None = None) -> EnvState:
         k_pos, rng = jax.random.split(key)
         pos = jax.random.uniform(k_pos, (2,), minval=-1.0, maxval=1.0)
+        return self.reset_to(pos, jnp.zeros(0), perturbation, rng=rng)
+
+    def reset_to(self, qpos: jax.Array, qvel: jax.Array, perturbation: Perturbation | None = None,
+                 rng: jax.Array | None = None, obs_key: jax.Array | None = None) -> EnvState:
+        """Start at position `qpos` [2]; a point has no velocity state (`qvel` must be empty)."""
+        if jnp.shape(qpos) != (2,) or jnp.size(qvel) != 0:
+            raise ValueError(f"PointMass.reset_to needs qpos of shape (2,) and an empty qvel, "
+                             f"got {jnp.shape(qpos)} and {jnp.shape(qvel)}")
+        rng = jax.random.PRNGKey(0) if rng is None else rng
         zero = jnp.float32(0.0)
-        return self._state(pos, zero, zero, zero, jnp.int32(0), perturbation, rng)
+        return self._state(jnp.asarray(qpos, jnp.float32), zero, zero, zero, jnp.int32(0), perturbation, rng)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         if jnp.shape(action) != (2,):

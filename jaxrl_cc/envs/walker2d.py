@@ -44,9 +44,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from flax import struct
 from mujoco import mjx
 
+from jaxrl_cc.envs.base import EnvState
 from jaxrl_cc.perturb import Perturbation, apply_to_model
 
 INFO_KEYS = (
@@ -87,32 +87,6 @@ def gymnasium_xml_path() -> str:
             f"walker2d_v5.xml not found at {path}; install gymnasium[mujoco]>=1.0 (pip install -e '.[dev]')"
         )
     return path
-
-
-@struct.dataclass
-class EnvState:
-    """State of one environment (add leading axes with `jax.vmap`).
-
-    data:        the MJX data (qpos [9], qvel [9], ...).
-    obs:         [17] (or [18] with x position) observation the agent sees (noise included).
-    reward:      [] float32 reward of the last step.
-    terminated:  [] float32 in {0, 1}: unhealthy (or non-finite) after the last step.
-    truncated:   [] float32 in {0, 1}: the step counter reached `max_episode_steps`.
-    step_count:  [] int32 steps taken in this episode.
-    info:        dict of [] float32: see `INFO_KEYS`.
-    perturbation: the `Perturbation` this environment runs under.
-    rng:         key for observation/action noise, split on every step.
-    """
-
-    data: mjx.Data
-    obs: jax.Array
-    reward: jax.Array
-    terminated: jax.Array
-    truncated: jax.Array
-    step_count: jax.Array
-    info: dict[str, jax.Array]
-    perturbation: Perturbation
-    rng: jax.Array
 
 
 def _check_range(name: str, value: Any, lo: float, hi: float, lo_open: bool = False) -> float:

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxrl_cc.envs.walker2d import EnvState, Walker2d
+from jaxrl_cc.envs.base import Env, EnvState
 from jaxrl_cc.perturb import Perturbation
 
 
@@ -40,9 +40,9 @@ class AutoResetState:
 
 
 class AutoReset:
-    """Wrap a `Walker2d` so that ended episodes restart inside `step` (see module docstring)."""
+    """Wrap an `Env` so that ended episodes restart inside `step` (see module docstring)."""
 
-    def __init__(self, env: Walker2d):
+    def __init__(self, env: Env):
         self.env = env
         self.observation_size = env.observation_size
         self.action_size = env.action_size
