@@ -100,7 +100,7 @@ def default_total_env_steps(algo: str, preset: str, eval_every: int | None = Non
 
 def measure(args: Args, algo: str, num_seeds: int) -> dict:
     """One size in this process: a short run of `num_seeds` vmapped seeds; status ok / oom / error."""
-    from jaxrl_cc import presets, runner
+    from jaxrl_cc import presets, runner, runs
 
     total = args.total_env_steps or default_total_env_steps(algo, args.preset)
     entry = {"algo": algo, "num_seeds": num_seeds, "total_env_steps_per_seed": total}
@@ -116,7 +116,7 @@ def measure(args: Args, algo: str, num_seeds: int) -> dict:
                      error=f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"[:500],
                      memory=device_memory())
         return entry
-    rows = runner._read_csv(os.path.join(run_dir, "metrics.csv"))
+    rows = runs.read_metrics(run_dir)
     last = None
     if len(rows) >= 2 * num_seeds:  # the last chunk alone: steady state, no first-call effects
         a, b = rows[-2 * num_seeds], rows[-num_seeds]

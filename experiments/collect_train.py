@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxrl_cc import policy_io
+from jaxrl_cc import runs
 from jaxrl_cc.stats import iqm, mean_ci
 
 GOALS = {"sac": 4500.0, "td3": 4500.0, "ppo": 4000.0, "ddpg": 4500.0, "a2c": 4000.0}
@@ -77,7 +77,7 @@ def collect(files: Path, algo: str, dest: str, command: str, device_note: str, r
         "device": f"{summary['device']} ({device_note})",
         "gpu_txt": gpu,
         "packages": config.get("packages"),
-        "physics_precision": policy_io.run_env_options(config).get("physics_precision"),
+        "physics_precision": runs.env_options(config).get("physics_precision"),
         "git_commit": git_commit,
         "config": config,
         "goal": {"mean_deterministic_eval_return": goal, "within_s_with_compile": GOAL_WITHIN_S,

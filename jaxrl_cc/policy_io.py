@@ -1,8 +1,8 @@
 """Load a finished run back from its folder: configs, the whole TrainState, and a policy.
 
-A run folder written by `jaxrl_cc.runner.run` holds `config.json` (algo, preset, env,
+A run folder (its format: `jaxrl_cc.runs`) holds `config.json` (algo, preset, env, env_options,
 labels, algo_config, train_config as plain values) and `checkpoint/` (orbax, the TrainState
-of every program with a leading program axis, see `runner.state_axes`). Restoring needs
+of every program with a leading program axis, see `train.state_axes`). Restoring needs
 the exact pytree structure, so it is rebuilt abstractly with `jax.eval_shape` over the same
 vmapped `init` the runner used (nothing is computed or allocated):
 
@@ -19,8 +19,6 @@ hyperparameters, so the policy is the same either way.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
 from collections.abc import Callable
 from types import ModuleType
@@ -30,51 +28,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import algos, presets
+from jaxrl_cc import algos, presets, runs, train_onpolicy
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc.envs import make_env
-from jaxrl_cc import train_onpolicy
-from jaxrl_cc.train import TrainConfig, TrainState, make_train
+from jaxrl_cc.runs import from_dict as _from_dict
+from jaxrl_cc.runs import has_checkpoint as _has_checkpoint
+from jaxrl_cc.runs import read_config  # noqa: F401  (policy_io.read_config: the run folder's config.json)
+from jaxrl_cc.train import TrainConfig, TrainState, make_train, state_axes
 
 Policy = Callable[[jax.Array], jax.Array]
 
 
-def read_config(run_dir: str) -> dict[str, Any]:
-    """`RUN_DIR/config.json` as a dict; a clear error when `run_dir` is not a run folder."""
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.isdir(run_dir):
-        raise FileNotFoundError(f"run folder {run_dir!r} does not exist")
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"{run_dir!r} is not a run folder: no config.json (written by experiments/run.py)")
-    with open(path) as f:
-        cfg = json.load(f)
-    missing = [k for k in ("algo", "env", "labels", "algo_config", "train_config") if k not in cfg]
-    if missing:
-        raise ValueError(f"{path} lacks {', '.join(missing)}: not written by jaxrl_cc.runner")
-    return cfg
-
-
-def run_env_options(cfg: dict[str, Any]) -> dict[str, Any]:
-    """config.json's `env_options`; a walker2d run saved before they were recorded ran the physics at
-    the backend's default precision (`physics_precision="default"`), and is rebuilt so."""
-    if "env_options" in cfg:
-        return dict(cfg["env_options"])
-    return {"physics_precision": "default"} if cfg.get("env", "walker2d") == "walker2d" else {}
-
-
-def _from_dict(cls: type, values: dict[str, Any]) -> Any:
-    """`cls(**values)` with JSON lists turned back into tuples; unknown fields named in the error."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise ValueError(f"config.json has fields {unknown} that {cls.__module__}.{cls.__name__} does not know")
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
-
-
 def state_template(algo: ModuleType, config: Any, tc: TrainConfig, env: Any, num_programs: int) -> TrainState:
     """Abstract (ShapeDtypeStruct) TrainState of `num_programs` vmapped programs, as `runner.run` builds it."""
-    from jaxrl_cc.runner import state_axes
-
     # the train config's type says which loop trains the algorithm
     on_policy = isinstance(tc, train_onpolicy.TrainConfig)
     tr = (train_onpolicy.make_train if on_policy else make_train)(algo, env)
@@ -90,13 +56,7 @@ def _setup(run_dir: str) -> tuple[dict[str, Any], ModuleType, Any, Any, Any]:
     algo = presets.algo_module(cfg["algo"])
     config = _from_dict(algo.Config, cfg["algo_config"])
     tc_cls = train_onpolicy.TrainConfig if cfg["algo"] in presets.ON_POLICY else TrainConfig
-    return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"], **run_env_options(cfg))
-
-
-def _has_checkpoint(run_dir: str) -> bool:
-    """RUN_DIR/checkpoint holds a state, or the previous one a killed save left as checkpoint.old."""
-    directory = os.path.join(run_dir, "checkpoint")
-    return os.path.isdir(os.path.join(directory, "state")) or os.path.isdir(directory + ".old")
+    return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"], **runs.env_options(cfg))
 
 
 def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainState]:
@@ -115,7 +75,7 @@ def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainStat
     return algo, config, tc, env, ckpt.restore_train_state(directory, target)[0]
 
 
-POLICY_FILE = "policy.msgpack"
+POLICY_FILE = runs.POLICY
 
 
 def export_policy(run_dir: str) -> str:

@@ -100,6 +100,17 @@ class Trainer(NamedTuple):
     train: Any
 
 
+def state_axes(ts: Any) -> Any:
+    """vmap axes of a TrainState (off- or on-policy) over programs: 0 everywhere except `agent.step`.
+
+    Every program takes the same number of updates, so the agent's update counter is one shared
+    scalar. Keeping it unbatched keeps TD3's delayed actor update a real `lax.cond` under vmap
+    (a batched predicate would turn it into a select that computes both branches).
+    """
+    axes = jax.tree.map(lambda _: 0, ts)
+    return axes.replace(agent=axes.agent.replace(step=None))
+
+
 def example_transition(obs_dim: int, act_dim: int) -> rb.Transition:
     z = jnp.float32(0.0)
     return rb.Transition(jnp.zeros(obs_dim), jnp.zeros(act_dim), z, jnp.zeros(obs_dim), z, z)

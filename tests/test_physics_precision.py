@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import pytest
 
 from jaxrl_cc import policy_io, runner
+from jaxrl_cc import runs
 from jaxrl_cc.envs import make_env
 from jaxrl_cc.envs.walker2d import PHYSICS_PRECISIONS, Walker2d
 
@@ -87,9 +88,9 @@ def test_run_folders_record_the_precision_and_are_rebuilt_with_it():
     assert runner.env_options("walker2d", "default") == {"physics_precision": "default"}
     assert runner.env_options("point_mass", "highest") == {}
     cfg = {"env": "walker2d", "env_options": {"physics_precision": "default"}}
-    assert policy_io.run_env_options(json.loads(json.dumps(cfg))) == {"physics_precision": "default"}
+    assert runs.env_options(json.loads(json.dumps(cfg))) == {"physics_precision": "default"}
     # a run folder written before the option existed ran the backend's default (TF32 on a tensor-core GPU)
-    assert policy_io.run_env_options({"env": "walker2d"}) == {"physics_precision": "default"}
+    assert runs.env_options({"env": "walker2d"}) == {"physics_precision": "default"}
     assert make_env("walker2d", physics_precision="default").physics_precision == "default"
     assert make_env("walker2d").physics_precision == "highest"
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from jaxrl_cc import checkpoint, policy_io, runner
+from jaxrl_cc import runs
 from jaxrl_cc.algos import sac
 
 # cheap presets: one evaluation period is 1000 steps off-policy (after 256 warm-up), 4096 for PPO
@@ -34,8 +35,8 @@ def test_resume_equals_uninterrupted_run(tmp_path, algo):
     paths = jax.tree_util.tree_flatten_with_path(ts_full)[0]
     for (path, a), b in zip(paths, jax.tree.leaves(ts_part)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=jax.tree_util.keystr(path))
-    rows_full = runner._read_csv(os.path.join(full, "metrics.csv"))
-    rows_part = runner._read_csv(os.path.join(part, "metrics.csv"))
+    rows_full = runs.read_metrics(full)
+    rows_part = runs.read_metrics(part)
     assert [r["eval_return"] for r in rows_full] == [r["eval_return"] for r in rows_part]
     assert len(rows_full) == 2 * 2
     assert summary["stopped_by"] == "total_env_steps"

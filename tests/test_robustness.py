@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from jaxrl_cc import checkpoint, evaluate, presets, render, robustness, runner, train_onpolicy
+from jaxrl_cc import runs
 from jaxrl_cc.algos import td3
 from jaxrl_cc.envs.base import EnvState
 from jaxrl_cc.envs.point_mass import INFO_KEYS, PointMass
@@ -323,8 +324,8 @@ def _fake_run(run_dir, algo, num_seeds, preset="cheap"):
     labels = [f"seed={s}" for s in range(num_seeds)]
     os.makedirs(run_dir, exist_ok=True)
     resolved = {"args": {"algo": algo, "preset": preset, "num_seeds": num_seeds}, "algo": algo, "preset": preset, "env": "point_mass", "labels": labels, "sweep_field": None,
-                "sweep_values": [None], "algo_config": runner._config_dict(config),
-                "train_config": runner._config_dict(tc), "device": "cpu", "packages": checkpoint.package_versions()}
+                "sweep_values": [None], "algo_config": runs.config_dict(config),
+                "train_config": runs.config_dict(tc), "device": "cpu", "packages": checkpoint.package_versions()}
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(resolved, f, default=str)
     checkpoint.save(os.path.join(run_dir, "checkpoint"), {"ts": ts, "eval_key": jax.random.PRNGKey(10_000)},

@@ -131,7 +131,7 @@ def _cli_check(out_dir: str) -> dict:
     sys.path.insert(0, os.path.join(ROOT, "experiments"))
     import run  # noqa: F401 (experiments/run.py)
 
-    from jaxrl_cc import runner
+    from jaxrl_cc import runner, runs
 
     common = ["--algo", "sac", "--preset", "cheap", "--num-seeds", "4", "--total-env-steps", "384", "--num-envs", "4",
               "--updates-per-step", "1", "--batch-size", "32", "--buffer-size", "512", "--eval-every", "64",
@@ -139,7 +139,7 @@ def _cli_check(out_dir: str) -> dict:
     out = {}
     for devices in ("1", "all"):
         summary = run.main([*common, "--devices", devices, "--run-dir", os.path.join(out_dir, f"sac-{devices}")])
-        rows = runner._read_csv(os.path.join(out_dir, f"sac-{devices}", "metrics.csv"))
+        rows = runs.read_metrics(os.path.join(out_dir, f"sac-{devices}"))
         out[devices] = {k: summary[k] for k in ("num_devices", "sharded_axis", "state_devices", "final_eval_return")}
         out[devices]["rows"] = rows
     errors = {}

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from jaxrl_cc import checkpoint, gym_eval, policy_io, presets, runner
+from jaxrl_cc import runs
 from jaxrl_cc.algos import td3
 from tests.test_robustness import _fake_run, _fake_study
 
@@ -93,7 +94,7 @@ def _fake_walker_run(run_dir, walker, num_seeds=2):
     labels = [f"seed={s}" for s in range(num_seeds)]
     resolved = {"args": {"algo": "td3", "sweep": None}, "algo": "td3", "preset": "tiny", "env": "walker2d",
                 "labels": labels, "sweep_field": None, "sweep_values": [None],
-                "algo_config": runner._config_dict(config), "train_config": runner._config_dict(tc)}
+                "algo_config": runs.config_dict(config), "train_config": runs.config_dict(tc)}
     os.makedirs(run_dir)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump(resolved, f, default=str)
@@ -177,7 +178,7 @@ def _fake_sweep_run(run_dir, algo, num_seeds, seed, sweep, preset="cheap"):
     with open(os.path.join(run_dir, "config.json"), "w") as f:
         json.dump({"args": {"algo": algo, "sweep": sweep}, "algo": algo, "preset": preset, "env": "point_mass",
                    "labels": labels, "sweep_field": fields, "sweep_values": values,
-                   "algo_config": runner._config_dict(config), "train_config": {}}, f, default=str)
+                   "algo_config": runs.config_dict(config), "train_config": {}}, f, default=str)
     with open(os.path.join(run_dir, "metrics.csv"), "w") as f:
         f.write("program,env_steps,eval_return\n")
     with open(os.path.join(run_dir, "summary.json"), "w") as f:

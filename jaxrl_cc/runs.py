@@ -1,0 +1,160 @@
+"""The run folder, the one module that knows its format.
+
+    RUN_DIR/config.json          the spec (`args`) and what it resolved to: algo, preset, env, env_options,
+                                 labels (one per program), sweep, algo_config, train_config, schedule,
+                                 device, packages, placement
+    RUN_DIR/metrics.csv          one row per program and evaluation (env_steps, wall_s, train_s, losses,
+                                 eval_return, eval_return_std, eval_length, ...), rewritten after each one
+    RUN_DIR/summary.json         the final returns, the curve, throughput, traces, what stopped the run
+    RUN_DIR/learning_curve.png   eval return against env steps, per program and mean with a 95% CI
+    RUN_DIR/checkpoint/          the whole training state (orbax) and meta.json (see jaxrl_cc.checkpoint)
+    RUN_DIR/policy.msgpack       every program's actor parameters alone (`policy_io.export_policy`)
+    RUN_DIR/tb/                  TensorBoard events (when tensorboardX is installed)
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+CONFIG, METRICS, SUMMARY, CURVE = "config.json", "metrics.csv", "summary.json", "learning_curve.png"
+CHECKPOINT, POLICY, TENSORBOARD = "checkpoint", "policy.msgpack", "tb"
+REQUIRED = ("algo", "env", "labels", "algo_config", "train_config")
+
+
+def path(run_dir: str, name: str) -> str:
+    return os.path.join(run_dir, name)
+
+
+def config_dict(config: Any) -> dict[str, Any]:
+    """A config dataclass as plain values (what config.json stores)."""
+    return {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+
+
+def from_dict(cls: type, values: dict[str, Any]) -> Any:
+    """`cls(**values)` with JSON lists turned back into tuples; unknown fields named in the error."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"config.json has fields {unknown} that {cls.__module__}.{cls.__name__} does not know")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+def write_config(run_dir: str, resolved: dict[str, Any]) -> None:
+    os.makedirs(run_dir, exist_ok=True)
+    with open(path(run_dir, CONFIG), "w") as f:
+        json.dump(resolved, f, indent=2, default=str)
+
+
+def read_config(run_dir: str) -> dict[str, Any]:
+    """`RUN_DIR/config.json` as a dict; a clear error when `run_dir` is not a run folder."""
+    if not os.path.isdir(run_dir):
+        raise FileNotFoundError(f"run folder {run_dir!r} does not exist")
+    if not os.path.isfile(path(run_dir, CONFIG)):
+        raise FileNotFoundError(f"{run_dir!r} is not a run folder: no config.json (written by experiments/run.py)")
+    try:
+        with open(path(run_dir, CONFIG)) as f:
+            cfg = json.load(f)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path(run_dir, CONFIG)} is not valid JSON: {err}") from None
+    missing = [k for k in REQUIRED if k not in cfg]
+    if missing:
+        raise ValueError(f"{path(run_dir, CONFIG)} lacks {', '.join(missing)}: not written by jaxrl_cc.runner")
+    return cfg
+
+
+def read_resume_config(run_dir: str) -> dict[str, Any]:
+    """config.json of a run to resume; it must hold the spec (`args`) and a checkpoint must exist."""
+    cfg = read_config(run_dir)
+    if "args" not in cfg:
+        raise ValueError(f"--resume {run_dir}: config.json was written by an older jaxrl_cc (no 'args')")
+    if not has_checkpoint(run_dir):
+        raise FileNotFoundError(f"--resume {run_dir}: the run has no checkpoint/ (trained with --no-checkpoint?)")
+    return cfg
+
+
+def has_checkpoint(run_dir: str) -> bool:
+    """RUN_DIR/checkpoint holds a state, or the previous one a killed save left as checkpoint.old."""
+    directory = path(run_dir, CHECKPOINT)
+    return os.path.isdir(os.path.join(directory, "state")) or os.path.isdir(directory + ".old")
+
+
+def env_options(cfg: dict[str, Any]) -> dict[str, Any]:
+    """config.json's `env_options`; a walker2d run saved before they were recorded ran the physics at
+    the backend's default precision (`physics_precision="default"`), and is rebuilt so."""
+    if "env_options" in cfg:
+        return dict(cfg["env_options"])
+    return {"physics_precision": "default"} if cfg.get("env", "walker2d") == "walker2d" else {}
+
+
+def check_same_run(saved: dict[str, Any], resolved: dict[str, Any]) -> None:
+    """A resumed run must be the saved one: same algo, env and options, programs and configs (the
+    total number of env steps may grow)."""
+    saved = {**saved, "env_options": env_options(saved)}
+    for key in ("algo", "env", "env_options", "labels", "algo_config"):
+        if json.loads(json.dumps(saved[key], default=str)) != json.loads(json.dumps(resolved[key], default=str)):
+            raise ValueError(f"--resume: {key} differs from the saved run ({saved[key]!r} vs {resolved[key]!r})")
+    a = {k: v for k, v in saved["train_config"].items() if k != "total_env_steps"}
+    b = {k: v for k, v in resolved["train_config"].items() if k != "total_env_steps"}
+    if a != b:
+        raise ValueError(f"--resume: only total_env_steps may change; train_config differs: {a} vs {b}")
+
+
+def write_metrics(run_dir: str, rows: list[dict[str, Any]]) -> None:
+    """metrics.csv, written whole (a run cut off keeps its curve so far)."""
+    if not rows:
+        return
+    with open(path(run_dir, METRICS), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def read_metrics(run_dir: str) -> list[dict[str, Any]]:
+    """metrics.csv's rows, numbers as floats (`program` and `sweep_value` kept as text); [] if absent."""
+    if not os.path.isfile(path(run_dir, METRICS)):
+        return []
+    with open(path(run_dir, METRICS), newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        for k, v in row.items():
+            if k not in ("program", "sweep_value"):
+                row[k] = float(v)
+    return rows
+
+
+def write_summary(run_dir: str, summary: dict[str, Any]) -> None:
+    with open(path(run_dir, SUMMARY), "w") as f:
+        json.dump(summary, f, indent=2)
+
+
+def plot_curve(run_dir: str, curve: list[tuple[int, np.ndarray]], labels: list[str], title: str) -> None:
+    """learning_curve.png: eval return [programs] at each evaluation's env steps, with the mean and its 95% CI."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([c[0] for c in curve])
+    rets = np.stack([c[1] for c in curve])  # [evals, programs]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for j, label in enumerate(labels):
+        ax.plot(steps, rets[:, j], alpha=0.35, lw=1, label=label if len(labels) <= 8 else None)
+    mean = rets.mean(axis=1)
+    ax.plot(steps, mean, color="k", lw=2, label="mean")
+    if rets.shape[1] > 1:
+        half = 1.96 * rets.std(axis=1, ddof=1) / math.sqrt(rets.shape[1])
+        ax.fill_between(steps, mean - half, mean + half, color="k", alpha=0.15, label="95% CI of mean")
+    ax.set_xlabel("environment steps per seed")
+    ax.set_ylabel("deterministic eval return")
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path(run_dir, CURVE), dpi=120)
+    plt.close(fig)
