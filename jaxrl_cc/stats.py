@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 
@@ -55,6 +57,30 @@ def iqm_rows(x) -> np.ndarray:
         return np.full(x.shape[0], np.nan)
     lo, hi = int(np.floor(0.25 * n)), int(np.ceil(0.75 * n))
     return np.sort(x, axis=1)[:, lo:hi].mean(axis=1)
+
+
+def bootstrap_ci(x, stat: Callable[[np.ndarray], float] = np.mean, confidence: float = 0.95, num_boot: int = 10_000,
+                 seed: int = 0) -> tuple[float, float, float]:
+    """`(stat(x), low, high)`: `stat` of the finite entries of `x [n]` and their percentile-bootstrap CI.
+
+    Non-finite entries (a seed without a value, e.g. no evaluation before an env-step budget) are
+    dropped first; with none left every value is nan, and with one the interval is (nan, nan).
+    `stat=np.mean` is `mean_ci`, `stat=iqm` resamples through the vectorized `iqm_rows` (the same
+    values as `iqm` on each resample); any other `stat` is called on each resample.
+    """
+    check_confidence(confidence)
+    x = np.asarray(x, np.float64).reshape(-1)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    if stat is np.mean:
+        return mean_ci(x, confidence, num_boot, seed)
+    value = float(stat(x))
+    if x.size < 2:
+        return value, float("nan"), float("nan")
+    idx = np.random.default_rng(seed).integers(0, x.size, (num_boot, x.size))
+    boots = iqm_rows(x[idx]) if stat is iqm else np.array([stat(x[i]) for i in idx])
+    return (value, *percentile_interval(boots, confidence))
 
 
 def difference_ci(x, y, confidence: float = 0.95, num_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:

@@ -188,22 +188,19 @@ def test_render_a_real_tiny_run(tmp_path, gl):
 
 def test_study_filmstrips_render_the_median_seed_nominal_and_pushed(run_dir, gl, tmp_path):
     """The comparative study's report embeds the median seed's filmstrips, nominal and under pushes."""
-    import sys
-
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments"))
-    import compare
+    from jaxrl_cc.study import filmstrips, markdown
 
     # returns [S, P, E]: cell 0 is nominal; the median of 3 seeds (5, 1, 3) is seed 2, of 2 seeds the lower one
-    assert compare.median_program(np.array([[[5.0, 5.0], [0, 0]], [[1.0, 1.0], [9, 9]], [[3.0, 3.0], [0, 0]]])) == 2
+    assert filmstrips.median_program(np.array([[[5.0, 5.0], [0, 0]], [[1.0, 1.0], [9, 9]], [[3.0, 3.0], [0, 0]]])) == 2
     two = np.array([[[5.0, 5.0]], [[1.0, 1.0]]])
-    assert compare.median_program(two) == 1
+    assert filmstrips.median_program(two) == 1
     path, _ = run_dir
     out = str(tmp_path / "report")
-    f = compare.render_filmstrips(path, out, two, push=10.0, num_steps=NUM_STEPS, width=32, height=24)
+    f = filmstrips.render_filmstrips(path, out, two, push=10.0, num_steps=NUM_STEPS, width=32, height=24)
     assert f["program"] == 1 and f["label"] == "seed=1"
     for key, tag in (("nominal", "nominal"), ("push", "push10")):
         strip = os.path.join(out, f[key]["filmstrip"])
         assert os.path.isfile(strip) and f"sac_seed1_{tag}_return" in strip
         assert os.path.isfile(os.path.join(out, f[key]["video"]))
-    text = "\n".join(compare.render_filmstrip_section({"sac": {"filmstrips": f}}))
+    text = "\n".join(markdown.render_filmstrip_section({"sac": {"filmstrips": f}}))
     assert f"![sac push]({f['push']['filmstrip']})" in text and f"![sac nominal]({f['nominal']['filmstrip']})" in text

@@ -8,22 +8,21 @@ CPU, most of it tracing and compiling); everything else runs on pure-JAX toy tas
 import csv
 import json
 import os
-import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, evaluate, presets, render, robustness, runner, train_onpolicy
+from jaxrl_cc import checkpoint, evaluate, presets, render, robustness, runner, stats, train_onpolicy
 from jaxrl_cc.algos import td3
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.envs.walker2d import INFO_KEYS, EnvState, Walker2d
 from jaxrl_cc.perturb import Perturbation, neutral
+from jaxrl_cc.study import evaluation, metrics, report, runs
+from jaxrl_cc.study.config import StudyConfig
+from jaxrl_cc.study.pipeline import run_study
 from jaxrl_cc.train import make_train
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-import compare  # noqa: E402
 
 
 def outward(params, obs):
@@ -126,7 +125,7 @@ def test_grid_equals_python_loop_over_seeds_perturbations_and_episodes():
     summary = evaluate.summarize(grid)
     np.testing.assert_allclose(summary["mean_return"], grid.returns.mean(-1), rtol=1e-6)
     assert summary["fall_rate"].shape == (2, len(cells))
-    # compiled ahead of time (as compare.py does in threads), the same program gives the same arrays
+    # compiled ahead of time (as the study does in threads), the same program gives the same arrays
     compiled = evaluate.lower_grid(env, outward, params, key, perts, E, T).compile()
     ahead = evaluate.run_grid(env, outward, params, key, perts, E, T, compiled=compiled)
     for a, b in zip(ahead, grid):
@@ -243,25 +242,25 @@ def test_grid_and_curves():
 # ------------------------------------------------------------------ the study's metrics and report
 def test_metric_functions_against_hand_computed_values():
     curve = np.array([[1.0, 0.0], [3.0, 2.0], [2.0, 5.0], [4.0, 1.0]])  # [K=4, S=2]
-    np.testing.assert_array_equal(compare.max_drop(curve), [1.0, 4.0])
-    at = compare.return_at_budgets([10, 20, 30, 40], curve, [5, 20, 35, 100])
+    np.testing.assert_array_equal(metrics.max_drop(curve), [1.0, 4.0])
+    at = metrics.return_at_budgets([10, 20, 30, 40], curve, [5, 20, 35, 100])
     np.testing.assert_array_equal(at[0], [np.nan, np.nan])
     np.testing.assert_array_equal(at[1:], curve[[1, 2, 3]])
-    assert compare.probability_of_improvement([1, 2], [0, 2]) == pytest.approx((1 + 0 + 1 + 0.5) / 4)
+    assert stats.probability_of_improvement([1, 2], [0, 2]) == pytest.approx((1 + 0 + 1 + 0.5) / 4)
     returns = np.array([[[1.0, 3.0], [0.0, 2.0], [4.0, 4.0]]])  # [S=1, P=3 (nominal first), E=2]
-    m = compare.per_seed_metrics(returns, [("none", 0.0), ("mass", 0.5), ("push", 5.0)], curve[:, :1],
+    m = metrics.per_seed_metrics(returns, [("none", 0.0), ("mass", 0.5), ("push", 5.0)], curve[:, :1],
                                  early_fraction=0.25, late_fraction=0.5)
     assert m["average_return"][0] == 2.0 and m["std_return"][0] == 1.0 and m["variance_return"][0] == 1.0
     assert m["return_under_perturbation"][0] == 2.5
     assert m["std_under_perturbation"][0] == pytest.approx(np.std([0, 2, 4, 4]))
     assert m["early_performance"][0] == 1.0 and m["late_variance"][0] == pytest.approx(1.0)  # var(2, 4)
-    v, lo, hi = compare.bootstrap_ci([1.0, 2.0, 3.0, 10.0], compare.iqm)
+    v, lo, hi = stats.bootstrap_ci([1.0, 2.0, 3.0, 10.0], stats.iqm)
     assert v == 2.5 and lo <= v <= hi
     # the vectorized IQM path gives the interval of a per-resample loop over stats.iqm
-    assert compare.bootstrap_ci([1.0, 2.0, 3.0, 10.0, 4.0], compare.iqm, num_boot=300) == \
-        compare.bootstrap_ci([1.0, 2.0, 3.0, 10.0, 4.0], lambda r: compare.iqm(r), num_boot=300)
+    assert stats.bootstrap_ci([1.0, 2.0, 3.0, 10.0, 4.0], stats.iqm, num_boot=300) == \
+        stats.bootstrap_ci([1.0, 2.0, 3.0, 10.0, 4.0], lambda r: stats.iqm(r), num_boot=300)
     with pytest.raises(ValueError, match="confidence must be in"):  # checked for every statistic, not just the mean
-        compare.bootstrap_ci([1.0, 2.0, 3.0], compare.iqm, confidence=95)
+        stats.bootstrap_ci([1.0, 2.0, 3.0], stats.iqm, confidence=95)
 
 
 def _fake_study(num_seeds=3):
@@ -289,7 +288,7 @@ def test_report_writer_on_fake_inputs(tmp_path):
     from PIL import Image
 
     study = _fake_study()
-    paths = compare.write_report(str(tmp_path / "report"), study)
+    paths = report.write_report(str(tmp_path / "report"), study)
     assert sorted(os.listdir(tmp_path / "report")) == ["learning_curves.png", "report.json", "report.md", "robustness.png"]
     for png in ("learning_curves", "robustness"):
         with Image.open(paths[png]) as im:
@@ -356,8 +355,8 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
 
     monkeypatch.setattr(runner, "run", fake_run)
     root = tmp_path / "runs"
-    args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass", "push"))
-    paths = compare.main(args, argv=["--quick"])
+    args = StudyConfig(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass", "push"))
+    paths = run_study(args, argv=["--quick"])
     assert calls == ["td3", "ppo"]
     printed = capsys.readouterr().out
     assert "[td3] evaluating 2 seeds x 9 cells x 4 episodes x 50 steps" in printed and "[ppo] evaluating" in printed
@@ -371,32 +370,32 @@ def test_study_end_to_end_resumes_from_finished_and_interrupted_runs(tmp_path, m
     assert "| evaluated on (robustness grid) | cpu:cpu | cpu:cpu |" in open(paths["md"]).read()
     # the same command again: nothing trained, the evaluation cached, the same numbers
     os.replace(root / "td3" / "summary.json", root / "td3" / "summary.json.bak")  # td3 was cut off
-    compare.main(compare.Args(**{**args.__dict__, "budget_s": 10.0}), argv=["--quick"])
+    run_study(StudyConfig(**{**args.__dict__, "budget_s": 10.0}), argv=["--quick"])
     assert calls == ["td3", "ppo", ("resume", "td3", 4.0)]  # 10 s budget - 6 s already spent
     np.testing.assert_array_equal(np.asarray(json.load(open(paths["json"]))["raw"]["td3"]["returns"]), returns)
     # as on an accelerator: both grids compiled ahead of time in threads give the cached numbers
     dirs, cells = [str(root / a) for a in ("td3", "ppo")], ("mass", "push")
-    assert compare.precompile_evaluations(dirs, cells, 4, 50, 0, reevaluate=True) == {}  # CPU: compiled as used
+    assert evaluation.precompile_evaluations(dirs, cells, 4, 50, 0, reevaluate=True) == {}  # CPU: compiled as used
     with monkeypatch.context() as m:
         m.setattr(jax, "default_backend", lambda: "gpu")
-        assert compare.precompile_evaluations(dirs, cells, 4, 50, 0) == {}  # everything is cached already
-        compiled = compare.precompile_evaluations(dirs, cells, 4, 50, 0, reevaluate=True)
+        assert evaluation.precompile_evaluations(dirs, cells, 4, 50, 0) == {}  # everything is cached already
+        compiled = evaluation.precompile_evaluations(dirs, cells, 4, 50, 0, reevaluate=True)
     assert sorted(compiled) == sorted(dirs) and "evaluation grids of 2 runs at once" in capsys.readouterr().out
-    again = compare.evaluate_run(dirs[0], cells, 4, 50, 0, reevaluate=True, inputs=compiled[dirs[0]])
+    again = evaluation.evaluate_run(dirs[0], cells, 4, 50, 0, reevaluate=True, inputs=compiled[dirs[0]])
     np.testing.assert_array_equal(again["returns"], returns)
     # finished runs given explicitly
-    out = compare.main(compare.Args(runs=[str(root / "ppo")], out=str(tmp_path / "r2"), eval_episodes=4,
-                                    eval_steps=50, perturbations=("mass", "push")), argv=[])
+    out = run_study(StudyConfig(runs=[str(root / "ppo")], out=str(tmp_path / "r2"), eval_episodes=4,
+                                eval_steps=50, perturbations=("mass", "push")), argv=[])
     js = json.load(open(out["json"]))
     assert list(js["results"]["algos"]) == ["ppo"] and np.asarray(js["raw"]["ppo"]["returns"]).shape == (2, 9, 4)
     # a DDPG run is named as such, though it runs td3's module
     _fake_run(str(tmp_path / "d"), "ddpg", 2)
     capsys.readouterr()
-    compare.main(compare.Args(runs=[str(tmp_path / "d")], out=str(tmp_path / "r3"), eval_episodes=2, eval_steps=20,
-                              perturbations=("mass",)), argv=[])
+    run_study(StudyConfig(runs=[str(tmp_path / "d")], out=str(tmp_path / "r3"), eval_episodes=2, eval_steps=20,
+                          perturbations=("mass",)), argv=[])
     assert "[ddpg] evaluating 2 seeds" in capsys.readouterr().out
     with pytest.raises(FileNotFoundError, match="is not a finished run"):
-        compare.main(compare.Args(runs=[str(tmp_path)]), argv=[])
+        run_study(StudyConfig(runs=[str(tmp_path)]), argv=[])
 
 
 def _record_runs(monkeypatch, option: str) -> list[tuple]:
@@ -416,33 +415,33 @@ def test_study_train_only_then_evaluate_with_per_algorithm_targets(tmp_path, mon
     report; the same study without it then reuses the finished runs and only evaluates them."""
     calls = _record_runs(monkeypatch, "stop_at_return")
     root = tmp_path / "runs"
-    args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
+    args = StudyConfig(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
                         stop_at_return=["td3=-5.5"], train_only=True)
-    assert compare.main(args, argv=[]) == {}
+    assert run_study(args, argv=[]) == {}
     assert calls == [("td3", -5.5), ("ppo", None)]
-    assert compare.finished(str(root / "td3")) and not os.path.exists(root / "report")
-    paths = compare.main(compare.Args(**{**args.__dict__, "train_only": False}), argv=[])
+    assert runs.finished(str(root / "td3")) and not os.path.exists(root / "report")
+    paths = run_study(StudyConfig(**{**args.__dict__, "train_only": False}), argv=[])
     assert len(calls) == 2 and os.path.exists(paths["json"])  # nothing trained again
     for bad, match in ((dict(stop_at_return=["sac=4500"]), "--stop-at-return: sac not among --algos"),
                        (dict(stop_at_return=["td3=nan"]), "must be finite"),
                        (dict(stop_at_return=["td3=high"]), "N must be a number"),
                        (dict(runs=[str(root / "td3")]), "--train-only trains RUN_ROOT/ALGO")):
         with pytest.raises(ValueError, match=match):
-            compare.main(compare.Args(**{**args.__dict__, **bad}), argv=[])
+            run_study(StudyConfig(**{**args.__dict__, **bad}), argv=[])
 
 
 def test_study_buffer_size_per_algorithm_reaches_the_runner_and_is_never_silently_dropped(tmp_path, monkeypatch):
     calls = _record_runs(monkeypatch, "buffer_size")
     root = tmp_path / "runs"
     kept = presets.train_config("td3", "cheap").buffer_size  # what _fake_run records as trained
-    args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
+    args = StudyConfig(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
                         buffer_size=[f"td3={kept}"], train_only=True)
-    assert compare.main(args, argv=[]) == {}
+    assert run_study(args, argv=[]) == {}
     assert calls == [("td3", kept), ("ppo", None)]
-    assert compare.main(args, argv=[]) == {} and len(calls) == 2  # same capacity: reused
+    assert run_study(args, argv=[]) == {} and len(calls) == 2  # same capacity: reused
     with pytest.raises(ValueError, match=rf"trained with buffer_size={kept}, not 123: pass --retrain"):
-        compare.main(compare.Args(**{**args.__dict__, "buffer_size": ["td3=123"]}), argv=[])
+        run_study(StudyConfig(**{**args.__dict__, "buffer_size": ["td3=123"]}), argv=[])
     with pytest.raises(ValueError, match="--buffer-size: ppo has no replay buffer"):
-        compare.main(compare.Args(**{**args.__dict__, "buffer_size": ["ppo=1000"]}), argv=[])
+        run_study(StudyConfig(**{**args.__dict__, "buffer_size": ["ppo=1000"]}), argv=[])
     with pytest.raises(ValueError, match="--buffer-size: sac not among --algos"):
-        compare.main(compare.Args(**{**args.__dict__, "buffer_size": ["sac=1000"]}), argv=[])
+        run_study(StudyConfig(**{**args.__dict__, "buffer_size": ["sac=1000"]}), argv=[])

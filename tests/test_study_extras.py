@@ -3,7 +3,7 @@
 Cost (~45 s on one CPU core): one compiled MJX Walker2d step (unbatched, ~20 s), Gymnasium
 episodes of at most 30 steps, PointMass evaluations of fake run folders; the sweep's training
 is faked (and stopped before compiling where the runner's tied sweep is checked). A real
-tied-learning-rate TD3 sweep through `compare.main --quick` is marked slow (`-m slow`).
+tied-learning-rate TD3 sweep through `run_study` with `--quick` is marked slow (`-m slow`).
 """
 
 import json
@@ -17,10 +17,12 @@ import pytest
 
 from jaxrl_cc import checkpoint, gym_eval, policy_io, presets, runner
 from jaxrl_cc.algos import td3
+from jaxrl_cc.study import evaluation, report, runs, sweeps
+from jaxrl_cc.study.config import StudyConfig
+from jaxrl_cc.study.pipeline import run_study
 from tests.test_robustness import _fake_run, _fake_study
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-import compare  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))  # policy_health
 
 E, T = 8, 20  # episodes and steps of the MJX-vs-Gymnasium rollouts
 
@@ -115,7 +117,7 @@ def test_study_gym_check_on_a_walker_run_reuses_the_mjx_initial_states(tmp_path,
         return real(policy, params, episodes, seed, max_steps, initial_states)
 
     monkeypatch.setattr(gym_eval, "evaluate_on_gymnasium", spy)
-    out = compare.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)
+    out = evaluation.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)
     assert out["returns"].shape == out["lengths"].shape == (2, 2) and np.isfinite(out["returns"]).all()
     assert not out["cached"] and len(seen) == 2
     # program 1's parameters, and the initial states of the MJX evaluation's first 2 of 4 episodes
@@ -123,7 +125,7 @@ def test_study_gym_check_on_a_walker_run_reuses_the_mjx_initial_states(tmp_path,
         np.testing.assert_array_equal(got, want[1])
     keys = jax.random.split(jax.random.PRNGKey(20_000), 4)[:2]
     np.testing.assert_allclose(seen[0][1][0], np.asarray(jax.vmap(walker.reset)(keys).data.qpos), atol=1e-7)
-    again = compare.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)
+    again = evaluation.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)
     assert again["cached"] and len(seen) == 2
     np.testing.assert_array_equal(again["returns"], out["returns"])
 
@@ -136,7 +138,7 @@ def test_report_shows_mjx_and_gymnasium_side_by_side(tmp_path):
         a["gym"] = {"returns": (mjx - 10.0 + rng.normal(0, 1, mjx.shape)).tolist(),
                     "lengths": np.full(mjx.shape, 1000).tolist(), "terminated": np.zeros(mjx.shape).tolist(),
                     "gym_s": 1.0}
-    paths = compare.write_report(str(tmp_path), study)
+    paths = report.write_report(str(tmp_path), study)
     g = json.load(open(paths["json"]))["results"]["algos"]["td3"]["gymnasium"]
     mjx = np.asarray(study["algos"]["td3"]["returns"])[:, 0, :2].mean(1)
     assert g["episodes"] == 2 and g["mjx_return"]["mean"] == pytest.approx(mjx.mean())
@@ -149,21 +151,21 @@ def test_report_shows_mjx_and_gymnasium_side_by_side(tmp_path):
 
 # ------------------------------------------------------------------ the sweep
 def test_sweep_resolution():
-    fields, values = compare.resolve_sweep("lr", "sac", "default")
+    fields, values = sweeps.resolve_sweep("lr", "sac", "default")
     assert fields == ("actor_lr", "critic_lr", "alpha_lr") and values == [3e-5, 9.5e-5, 3e-4, 9.5e-4, 3e-3]
-    assert compare.resolve_sweep("lr", "td3", "cheap", quick=True) == (("actor_lr", "critic_lr"), [3.2e-4, 1e-3, 3.2e-3])
-    assert compare.resolve_sweep("lr", "ppo", "cheap", quick=True) == (("lr",), [9.5e-4, 3e-3, 9.5e-3])
-    assert compare.resolve_sweep("lr=1e-4,1e-3", "ppo", "default") == (("lr",), [1e-4, 1e-3])
-    assert compare.resolve_sweep("actor_lr=1e-4,1e-3", "ppo", "default") is None  # PPO has one lr: skipped
-    assert compare.resolve_sweep("tau+gamma=0.5,0.9", "td3", "default") == (("tau", "gamma"), [0.5, 0.9])
+    assert sweeps.resolve_sweep("lr", "td3", "cheap", quick=True) == (("actor_lr", "critic_lr"), [3.2e-4, 1e-3, 3.2e-3])
+    assert sweeps.resolve_sweep("lr", "ppo", "cheap", quick=True) == (("lr",), [9.5e-4, 3e-3, 9.5e-3])
+    assert sweeps.resolve_sweep("lr=1e-4,1e-3", "ppo", "default") == (("lr",), [1e-4, 1e-3])
+    assert sweeps.resolve_sweep("actor_lr=1e-4,1e-3", "ppo", "default") is None  # PPO has one lr: skipped
+    assert sweeps.resolve_sweep("tau+gamma=0.5,0.9", "td3", "default") == (("tau", "gamma"), [0.5, 0.9])
     for spec, pattern in (("gamma", "give the values"), ("lr=1e-3", "at least two distinct"),
                           ("lr=-1e-3,1e-3", "must be > 0"), ("=1,2", "expected lr")):
         with pytest.raises(ValueError, match=pattern):
-            compare.resolve_sweep(spec, "td3", "default")
+            sweeps.resolve_sweep(spec, "td3", "default")
     with pytest.raises(ValueError, match="none of ppo has that field"):
-        compare.main(compare.Args(algos=("ppo",), quick=True, sweep="actor_lr=1e-3,3e-3"), argv=[])
+        run_study(StudyConfig(algos=("ppo",), quick=True, sweep="actor_lr=1e-3,3e-3"), argv=[])
     with pytest.raises(ValueError, match="cannot be combined with --runs"):
-        compare.main(compare.Args(runs=["x"], sweep="lr"), argv=[])
+        run_study(StudyConfig(runs=["x"], sweep="lr"), argv=[])
 
 
 def _fake_sweep_run(run_dir, algo, num_seeds, seed, sweep, preset="cheap"):
@@ -200,8 +202,8 @@ def test_quick_study_sweep_writes_plot_table_and_json(tmp_path, monkeypatch):
 
     monkeypatch.setattr(runner, "run", run)
     root = tmp_path / "runs"
-    args = compare.Args(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",), sweep="lr")
-    paths = compare.main(args, argv=["--quick", "--sweep", "lr"])
+    args = StudyConfig(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",), sweep="lr")
+    paths = run_study(args, argv=["--quick", "--sweep", "lr"])
     assert calls == [("td3", None, 2), ("ppo", None, 2), ("td3", "actor_lr+critic_lr=0.00032,0.001,0.0032", 2),
                      ("ppo", "lr=0.00095,0.003,0.0095", 2)]
     js = json.load(open(paths["json"]))
@@ -222,9 +224,9 @@ def test_quick_study_sweep_writes_plot_table_and_json(tmp_path, monkeypatch):
     # run again: the sweep run is reused; another grid in the same folder is refused
     again = dict(algo="ppo", run_dir=str(root / "sweep-lr" / "ppo"), preset="cheap", num_seeds=2, seed=0,
                  budget_s=None, total_env_steps=None, eval_every=None, checkpoint_every=5, retrain=False)
-    assert compare.train(**again, sweep="lr=0.00095,0.003,0.0095") == "reused" and len(calls) == 4
+    assert runs.train(**again, sweep="lr=0.00095,0.003,0.0095") == "reused" and len(calls) == 4
     with pytest.raises(ValueError, match="was trained with sweep='lr=0.00095,0.003,0.0095', not 'lr=0.001,0.01'"):
-        compare.train(**again, sweep="lr=0.001,0.01")
+        runs.train(**again, sweep="lr=0.001,0.01")
 
 
 def test_runner_sets_tied_sweep_fields_together(tmp_path, monkeypatch):
@@ -275,9 +277,9 @@ def test_quick_study_real_sweep_trains_one_program(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "run", run)
     monkeypatch.setattr(td3.Config, "replace", replace)
     root = tmp_path / "runs"
-    args = compare.Args(algos=("td3",), quick=True, num_seeds=1, run_root=str(root), perturbations=("mass",),
+    args = StudyConfig(algos=("td3",), quick=True, num_seeds=1, run_root=str(root), perturbations=("mass",),
                         sweep="lr=1e-3,3e-4", total_env_steps=["td3=1300"])
-    paths = compare.main(args, argv=["--quick", "--sweep", "lr=1e-3,3e-4"])
+    paths = run_study(args, argv=["--quick", "--sweep", "lr=1e-3,3e-4"])
     assert calls == [None, "actor_lr+critic_lr=0.001,0.0003"]
     # both learning rates of each program were set to the value (runner's tied sweep)
     assert {"actor_lr": 1e-3, "critic_lr": 1e-3} in replaced and {"actor_lr": 3e-4, "critic_lr": 3e-4} in replaced
@@ -298,23 +300,23 @@ def test_quick_study_real_sweep_trains_one_program(tmp_path, monkeypatch):
     sweep_dir = str(root / "sweep-lr" / "td3")
     again = dict(algo="td3", run_dir=sweep_dir, preset="cheap", num_seeds=1, seed=0, budget_s=None,
                  total_env_steps=1300, eval_every=None, checkpoint_every=5, retrain=False)
-    assert compare.train(**again, sweep="actor_lr+critic_lr=0.001,0.0003") == "reused" and len(calls) == 2
+    assert runs.train(**again, sweep="actor_lr+critic_lr=0.001,0.0003") == "reused" and len(calls) == 2
     with pytest.raises(ValueError, match="was trained with sweep='actor_lr\\+critic_lr=0.001,0.0003'"):
-        compare.train(**again, sweep="actor_lr+critic_lr=0.001,0.01")
+        runs.train(**again, sweep="actor_lr+critic_lr=0.001,0.01")
 
 
 def test_slimmed_run_evaluates_from_its_exported_policy(tmp_path, walker):
-    """`compare.slim` keeps the actor parameters (policy.msgpack) and drops the checkpoint; loading agrees."""
+    """`runs.slim` keeps the actor parameters (policy.msgpack) and drops the checkpoint; loading agrees."""
     run_dir = str(tmp_path / "td3")
     ts = _fake_walker_run(run_dir, walker)
     with pytest.raises(FileNotFoundError, match="not a finished run"):  # no metrics.csv yet
-        compare.slim(run_dir)
+        runs.slim(run_dir)
     with open(os.path.join(run_dir, "metrics.csv"), "w") as f:
         f.write("program,env_steps,wall_s,train_s,eval_return\nseed=0,1024,1.0,1.0,0.0\nseed=1,1024,1.0,1.0,0.0\n")
-    assert compare.finished(run_dir)
-    freed = compare.slim(run_dir)
+    assert runs.finished(run_dir)
+    freed = runs.slim(run_dir)
     assert freed > 0 and not os.path.exists(os.path.join(run_dir, "checkpoint"))
-    assert compare.finished(run_dir) and not compare.resumable(run_dir)
+    assert runs.finished(run_dir) and not runs.resumable(run_dir)
     algo, config, env, params = policy_io.load_actor_params(run_dir)
     assert algo is td3 and env.observation_size == walker.observation_size
     for got, want in zip(jax.tree.leaves(params), jax.tree.leaves(ts.agent.actor_params), strict=True):

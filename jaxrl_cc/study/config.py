@@ -1,0 +1,84 @@
+"""The options of the comparative study: `StudyConfig`, `experiments/compare.py`'s command line.
+
+Kept apart from the pipeline (this module imports nothing of jax), so that the command line is
+parsed, and `--help` answers, before jax and MuJoCo load.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class StudyConfig:
+    """Every option of the study (`experiments/compare.py`'s command line, one flag per field)."""
+
+    algos: tuple[str, ...] = ("td3", "sac", "ppo")
+    """algorithms to train and compare (any of sac, td3, ddpg, ppo, a2c)"""
+    num_seeds: int = 5
+    """seeds per algorithm, trained together in one vmapped program"""
+    seed: int = 0
+    """first seed; seeds are seed, seed+1, ..."""
+    preset: str = "default"
+    """training preset of jaxrl_cc.presets: default (Walker2d, GPU), tiny, cheap (PointMass)"""
+    quick: bool = False
+    """the whole pipeline on a CPU in minutes: preset cheap (PointMass), <= 2 seeds, short evaluation"""
+    budget_s: float | None = None
+    """training wall-clock budget per algorithm, after compilation (the run stops before an evaluation
+    period that would end past it)"""
+    total_env_steps: list[str] = field(default_factory=list)
+    """per-algorithm env-step caps, ALGO=N ..., e.g. --total-env-steps ppo=20000000 td3=500000"""
+    eval_every: list[str] = field(default_factory=list)
+    """per-algorithm evaluation periods in env steps, ALGO=N ..., e.g. --eval-every ppo=1000000"""
+    stop_at_return: list[str] = field(default_factory=list)
+    """per-algorithm target returns, ALGO=R ...: training stops after the first evaluation whose mean over
+    seeds reaches R (e.g. --stop-at-return sac=4500 td3=4500 ppo=4000, the goals of their issues)"""
+    buffer_size: list[str] = field(default_factory=list)
+    """per-algorithm replay capacities (transitions per seed) of off-policy algorithms, ALGO=N ...,
+    e.g. --buffer-size sac=5000000 (default: the preset's; a run already in RUN_ROOT with another
+    capacity is an error, not silently reused)"""
+    physics_precision: str = "highest"
+    """precision of the matrix products in Walker2d's physics: highest (true float32, Gymnasium's error on
+    every backend) or default (the backend's, TF32 on tensor-core GPUs); runs found in RUN_ROOT must match"""
+    train_only: bool = False
+    """train (and --slim) the runs, then stop: no evaluation, no report (a later command without it
+    reuses the finished runs and evaluates them)"""
+    runs: list[str] = field(default_factory=list)
+    """finished run folders to compare instead of training (the algorithm is read from config.json)"""
+    run_root: str = "runs/compare"
+    """where the runs are trained (RUN_ROOT/ALGO) and found again on a rerun"""
+    out: str | None = None
+    """report folder (default RUN_ROOT/report)"""
+    eval_episodes: int = 10
+    """evaluation episodes per seed and perturbation cell"""
+    eval_steps: int = 1000
+    """maximum steps of an evaluation episode"""
+    perturbations: tuple[str, ...] = ("mass", "friction", "actuator", "obs_noise", "action_noise", "push", "init_noise")
+    """perturbations of the grid (each at its default severities, jaxrl_cc.robustness.SUITE)"""
+    step_budgets: tuple[int, ...] = ()
+    """env-step budgets for sample efficiency (default: 10, 25, 50, 100% of the shortest run)"""
+    early_fraction: float = 0.1
+    """early performance: the first this fraction of the training-time evaluations"""
+    late_fraction: float = 0.25
+    """variance of late performance: the last this fraction of the training-time evaluations"""
+    checkpoint_every: int = 5
+    """save the whole training state every this many evaluations (what a rerun resumes from)"""
+    retrain: bool = False
+    """train again from scratch even where RUN_ROOT/ALGO holds a finished or interrupted run"""
+    reevaluate: bool = False
+    """evaluate again even where RUN_DIR/robustness.npz or gymnasium.npz matches the evaluation settings"""
+    gym_episodes: int = 3
+    """cross-simulator check: episodes per seed in Gymnasium's CPU Walker2d-v5 (0 disables; at most eval_episodes)"""
+    filmstrips: bool = True
+    """Walker2d runs: render each algorithm's median seed, nominal and under a push, into OUT/filmstrips"""
+    filmstrip_push: float = 10.0
+    """push impulse (N s, one shove per second) of the perturbed filmstrip"""
+    slim: bool = False
+    """after training, keep only the policy of each run (policy.msgpack) and delete its checkpoint (see `slim`):
+    the run folder shrinks to a few MB, to carry the study to another machine; it can no longer be resumed"""
+    sweep: str | None = None
+    """hyperparameter sensitivity: 'lr' (every learning rate of each algorithm, 5 values around its default;
+    3 with --quick), 'lr=V1,V2,...', or 'FIELD=V1,V2,...' / 'FIELD1+FIELD2=V1,...' (algorithms without the field
+    are skipped); trained into RUN_ROOT/sweep-NAME/ALGO"""
+    sweep_seeds: int | None = None
+    """seeds per value of the sweep (default: num_seeds); seeds x values train in one vmapped program"""

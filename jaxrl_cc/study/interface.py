@@ -1,0 +1,107 @@
+"""The study's only contact with `jaxrl_cc.runner`, `jaxrl_cc.policy_io` and `jaxrl_cc.presets`.
+
+Every other module of `jaxrl_cc.study` reaches training, run folders and presets through the
+functions here, one per call it makes, so a change of those modules' signatures is adapted in
+this file alone. The calls are the ones `experiments/compare.py` made before the study moved into
+the library, with the same arguments.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any
+
+import jax
+
+from jaxrl_cc import policy_io, presets, runner
+
+NonFiniteError = runner.NonFiniteError
+"""What `train_run` raises when a program's training produced a non-finite value."""
+POLICY_FILE = policy_io.POLICY_FILE
+"""The exported policy of a run folder (`export_policy`), which a slimmed run keeps."""
+
+
+# ------------------------------------------------------------------ presets
+def preset_names() -> tuple[str, ...]:
+    """The training presets of `jaxrl_cc.presets`."""
+    return tuple(presets.PRESETS)
+
+
+def all_algos() -> tuple[str, ...]:
+    """Every algorithm `jaxrl_cc.presets` trains."""
+    return tuple(presets.ALGOS)
+
+
+def on_policy_algos() -> tuple[str, ...]:
+    """The algorithms without a replay buffer."""
+    return tuple(presets.ON_POLICY)
+
+
+def check_algo(algo: str) -> None:
+    """Raise ValueError unless `algo` names an algorithm of `jaxrl_cc.presets`."""
+    presets.algo_module(algo)
+
+
+def algo_config(algo: str, preset: str) -> Any:
+    """The algorithm's config (a struct dataclass) under `preset`."""
+    return presets.algo_config(algo, preset)
+
+
+# ------------------------------------------------------------------ training
+def numeric_fields(config: Any) -> list[str]:
+    """The config fields a sweep can vary."""
+    return runner.numeric_fields(config)
+
+
+def parse_value(text: str) -> float:
+    """One value of a sweep's `FIELD=V1,V2,...`, as the runner parses it."""
+    return runner.parse_value(text)
+
+
+def train_run(algo: str, preset: str, num_seeds: int, seed: int, run_dir: str, time_budget_s: float | None,
+              eval_every: int | None, sweep: str | None, buffer_size: int | None, physics_precision: str,
+              total_env_steps: int | None, checkpoint_every: int, stop_at_return: float | None) -> None:
+    """Train a new run into `run_dir` (`runner.run`): N seeds (x the sweep's values) in one vmapped program."""
+    runner.run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir, time_budget_s=time_budget_s,
+               eval_every=eval_every, sweep=sweep, buffer_size=buffer_size, physics_precision=physics_precision,
+               total_env_steps=total_env_steps, checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
+
+
+def resume_run(run_dir: str, time_budget_s: float | None, total_env_steps: int | None, checkpoint_every: int,
+               stop_at_return: float | None) -> None:
+    """Finish the interrupted run in `run_dir` from its last checkpoint (`runner.run(resume=...)`)."""
+    runner.run(resume=run_dir, time_budget_s=time_budget_s, total_env_steps=total_env_steps,
+               checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
+
+
+# ------------------------------------------------------------------ run folders and policies
+def read_config(run_dir: str) -> dict[str, Any]:
+    """The resolved config.json of a run folder (algo, env, labels, configs, sweep, ...)."""
+    return policy_io.read_config(run_dir)
+
+
+def env_options(config: dict[str, Any]) -> dict[str, Any]:
+    """The environment options a run was trained with (physics_precision, ...), from its config.json."""
+    return policy_io.run_env_options(config)
+
+
+def export_policy(run_dir: str) -> str:
+    """Write the run's actor parameters to RUN_DIR/`POLICY_FILE`; returns its path."""
+    return policy_io.export_policy(run_dir)
+
+
+def load_actor_params(run_dir: str) -> tuple[ModuleType, Any, Any, Any]:
+    """`(algo module, algo config, env, actor parameters with leaves [S, ...])` of a finished run."""
+    return policy_io.load_actor_params(run_dir)
+
+
+def deterministic_policy(config: Any) -> jax.tree_util.Partial:
+    """The deterministic policy `(params, obs) -> action` of an algorithm config, as a jittable `Partial`."""
+    return jax.tree_util.Partial(policy_io.deterministic_act, config)
+
+
+def program_policy(algo: ModuleType, config: Any, actor_params: Any, program: int) -> Callable[..., Any]:
+    """The deterministic policy of one program (seed) of the run, with its parameters bound."""
+    policy, _ = policy_io.policy_from_params(algo, config, actor_params, program)
+    return policy

@@ -1,0 +1,272 @@
+"""The whole study, one call: `run_study(StudyConfig(...))` trains, evaluates and reports.
+
+1. Train (`runs.train`): each algorithm's N seeds in one vmapped program into RUN_ROOT/ALGO,
+   reused when finished, resumed when interrupted.
+2. Evaluate (`evaluation.evaluate_run`, and `gym_evaluate_run` for Walker2d): the perturbation
+   grid, and the Gymnasium cross-check; cached in the run folders.
+3. Report (`report.write_report`): rewritten after each algorithm, so a cut-off study still
+   leaves one; with `--sweep`, each algorithm's sweep run (`sweeps`) adds its section.
+
+`plan_study` checks every option before anything is trained and resolves what the options
+imply (the `--quick` sizes, the sweeps, the per-algorithm options).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from jaxrl_cc import checkpoint, robustness
+from jaxrl_cc.study import interface
+from jaxrl_cc.study.config import StudyConfig
+from jaxrl_cc.study.evaluation import GridInputs, evaluate_run, gym_evaluate_run, precompile_evaluations
+from jaxrl_cc.study.filmstrips import render_filmstrips
+from jaxrl_cc.study.report import write_report
+from jaxrl_cc.study.runs import collect, finished, slim, train
+from jaxrl_cc.study.sweeps import collect_sweep, resolve_sweep, sweep_name, sweep_spec
+
+COMMAND = "python experiments/compare.py"
+"""The study's command line, as report.json and report.md record it (followed by its arguments)."""
+
+
+class StudyPlan(NamedTuple):
+    """What a `StudyConfig` resolves to (`plan_study`): sizes after `--quick`, sweeps, per-algorithm options."""
+    preset: str
+    num_seeds: int
+    eval_episodes: int
+    eval_steps: int
+    gym_episodes: int  # at most eval_episodes
+    sweeps: dict[str, tuple[tuple[str, ...], list[float]]]  # {algo: (fields, values)} of the algorithms swept
+    skipped: dict[str, str]  # {algo: why it is not swept}
+    sweep_seeds: int
+    steps_cap: dict[str, int]  # --total-env-steps
+    eval_cap: dict[str, int]  # --eval-every
+    stop_at: dict[str, float]  # --stop-at-return
+    buffer_cap: dict[str, int]  # --buffer-size
+    out: str  # the report folder
+
+
+def parse_per_algo(items: list[str], what: str, cast: Callable[[str], Any] = lambda v: int(float(v))) -> dict[str, Any]:
+    """`["ALGO=N", ...]` of option `--what` as `{ALGO: cast(N)}`; ValueError for a malformed or non-finite N."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--{what} expects ALGO=N, got {item!r}")
+        algo, value = item.split("=", 1)
+        try:
+            out[algo] = cast(value)
+        except ValueError:
+            raise ValueError(f"--{what} {item!r}: N must be a number") from None
+        if not math.isfinite(out[algo]):
+            raise ValueError(f"--{what} {item!r}: N must be finite")
+    return out
+
+
+def _plan_sweeps(config: StudyConfig, preset: str) -> tuple[dict[str, tuple[tuple[str, ...], list[float]]], dict[str, str]]:
+    """`(sweeps, skipped)` of `--sweep`: each algorithm's resolved fields and values, or why it has none."""
+    sweeps: dict[str, tuple[tuple[str, ...], list[float]]] = {}
+    skipped: dict[str, str] = {}
+    if not config.sweep:
+        return sweeps, skipped
+    if config.runs:
+        raise ValueError("--sweep trains its own runs: it cannot be combined with --runs")
+    for a in config.algos:
+        r = resolve_sweep(config.sweep, a, preset, config.quick)
+        if r is None:
+            skipped[a] = f"its config has no field {sweep_name(config.sweep)!r}"
+        else:
+            sweeps[a] = r
+    if not sweeps:
+        raise ValueError(f"--sweep {config.sweep!r}: none of {', '.join(config.algos)} has that field")
+    return sweeps, skipped
+
+
+def _plan_per_algo(config: StudyConfig) -> tuple[dict, dict, dict, dict]:
+    """`(steps_cap, eval_cap, stop_at, buffer_cap)`, each checked against --algos (unless --runs)."""
+    steps_cap = parse_per_algo(config.total_env_steps, "total-env-steps")
+    eval_cap = parse_per_algo(config.eval_every, "eval-every")
+    stop_at = parse_per_algo(config.stop_at_return, "stop-at-return", float)
+    buffer_cap = parse_per_algo(config.buffer_size, "buffer-size")
+    on_policy = sorted(a for a in buffer_cap if a in interface.on_policy_algos())
+    if on_policy:
+        off_policy = [a for a in interface.all_algos() if a not in interface.on_policy_algos()]
+        raise ValueError(f"--buffer-size: {', '.join(on_policy)} has no replay buffer (off-policy algorithms: "
+                         f"{', '.join(off_policy)})")
+    for what, per_algo in (("total-env-steps", steps_cap), ("eval-every", eval_cap), ("stop-at-return", stop_at),
+                           ("buffer-size", buffer_cap)):
+        unknown = sorted(set(per_algo) - set(config.algos))
+        if unknown and not config.runs:
+            raise ValueError(f"--{what}: {', '.join(unknown)} not among --algos ({', '.join(config.algos)})")
+    return steps_cap, eval_cap, stop_at, buffer_cap
+
+
+def _check_count(value: Any, what: str, minimum: int) -> None:
+    """Raise ValueError unless `value` is an int (not a bool) >= `minimum`."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        adjective = "a positive int" if minimum == 1 else f"an int >= {minimum}"
+        raise ValueError(f"--{what} must be {adjective}, got {value!r}")
+
+
+def plan_study(config: StudyConfig) -> StudyPlan:
+    """Check every option of `config` (ValueError naming the flag) and resolve what they imply.
+
+    `--quick`: preset cheap, at most 2 seeds (also per sweep value), 4 evaluation episodes of at
+    most 50 steps.
+    """
+    preset, num_seeds, eval_episodes, eval_steps = config.preset, config.num_seeds, config.eval_episodes, config.eval_steps
+    if config.quick:
+        preset, num_seeds = "cheap", min(num_seeds, 2)
+        eval_episodes, eval_steps = min(eval_episodes, 4), min(eval_steps, 50)
+    if preset not in interface.preset_names():
+        raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(interface.preset_names())}")
+    for a in config.algos:
+        interface.check_algo(a)
+    for p in config.perturbations:
+        robustness.spec(p)
+    _check_count(config.gym_episodes, "gym-episodes", 0)
+    sweeps, skipped = _plan_sweeps(config, preset)
+    sweep_seeds = config.sweep_seeds if config.sweep_seeds is not None else num_seeds
+    _check_count(sweep_seeds, "sweep-seeds", 1)
+    if config.quick:
+        sweep_seeds = min(sweep_seeds, 2)
+    steps_cap, eval_cap, stop_at, buffer_cap = _plan_per_algo(config)
+    if config.train_only and (config.runs or config.sweep):
+        raise ValueError("--train-only trains RUN_ROOT/ALGO: it cannot be combined with --runs (already trained) "
+                         "or --sweep")
+    return StudyPlan(preset, num_seeds, eval_episodes, eval_steps, min(config.gym_episodes, eval_episodes), sweeps,
+                     skipped, sweep_seeds, steps_cap, eval_cap, stop_at, buffer_cap,
+                     config.out or os.path.join(config.run_root, "report"))
+
+
+def study_meta(config: StudyConfig, plan: StudyPlan, argv: list[str] | None) -> dict[str, Any]:
+    """The report's `meta`: the command (`argv`, default `sys.argv[1:]`), device, versions, options, sizes."""
+    return {"command": COMMAND + " " + " ".join(sys.argv[1:] if argv is None else argv),
+            "device": checkpoint.device_label(), "physics_precision": config.physics_precision,
+            "packages": checkpoint.package_versions(), "args": asdict(config), "preset": plan.preset,
+            "num_seeds": plan.num_seeds, "eval_episodes": plan.eval_episodes, "eval_steps": plan.eval_steps,
+            "early_fraction": config.early_fraction, "late_fraction": config.late_fraction,
+            "time": time.strftime("%Y-%m-%d %H:%M:%S"), "notes": [], "gym_episodes": plan.gym_episodes}
+
+
+def _write(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> dict[str, str]:
+    """Rewrite the report in `plan.out` from the study so far."""
+    return write_report(plan.out, study, config.early_fraction, config.late_fraction, tuple(config.step_budgets))
+
+
+def _train_one(config: StudyConfig, plan: StudyPlan, algo: str, run_dir: str) -> None:
+    """Train (or reuse, or resume) RUN_ROOT/ALGO, then slim it with --slim."""
+    how = train(algo, run_dir, plan.preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
+                plan.eval_cap.get(algo), config.checkpoint_every, config.retrain, stop_at_return=plan.stop_at.get(algo),
+                buffer_size=plan.buffer_cap.get(algo), physics_precision=config.physics_precision)
+    print(f"[{algo}] {how}: {run_dir}", flush=True)
+    if config.slim:
+        freed = slim(run_dir)
+        print(f"[{algo}] " + (f"slimmed: {freed / 2**20:.1f} MiB of checkpoint deleted" if freed
+                              else "already slim"), flush=True)
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    """`d` with its numpy arrays as nested lists."""
+    return {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
+
+
+def _gym_check(config: StudyConfig, plan: StudyPlan, meta: dict[str, Any], data: dict[str, Any], run_dir: str) -> None:
+    """Add the Gymnasium cross-check to a Walker2d run's `data` (`data["gym"]`); say in `meta` why not, or its cap."""
+    if data["env"] == "walker2d" and plan.gym_episodes > 0:
+        data["gym"] = _plain(gym_evaluate_run(run_dir, plan.gym_episodes, plan.eval_steps, config.seed,
+                                              plan.eval_episodes, config.reevaluate))
+        if plan.gym_episodes < config.gym_episodes:
+            meta["gym_note"] = (f"--gym-episodes {config.gym_episodes} capped at the {plan.eval_episodes} MJX "
+                                "evaluation episodes whose initial states it reuses.")
+    elif plan.gym_episodes == 0:
+        meta["gym_note"] = "disabled (--gym-episodes 0)."
+    else:
+        meta["gym_note"] = (f"the {data['env']} task (the --quick preset) has no Gymnasium equivalent; the "
+                            "check runs only for Walker2d runs.")
+
+
+def _evaluate_one(config: StudyConfig, plan: StudyPlan, study: dict[str, Any], run_dir: str,
+                  inputs: GridInputs | None) -> dict[str, str]:
+    """Evaluate a finished run (grid, Gymnasium, filmstrips), add it to `study`, and rewrite the report."""
+    meta = study["meta"]
+    evaluation = evaluate_run(run_dir, tuple(config.perturbations), plan.eval_episodes, plan.eval_steps, config.seed,
+                              config.reevaluate, inputs=inputs)
+    data = collect(run_dir, evaluation)
+    _gym_check(config, plan, meta, data, run_dir)
+    if data["env"] == "walker2d" and config.filmstrips:
+        data["filmstrips"] = render_filmstrips(run_dir, plan.out, data["returns"], config.filmstrip_push,
+                                               plan.eval_steps)
+    name = data["algo"] if data["algo"] not in study["algos"] else f"{data['algo']}:{os.path.basename(run_dir)}"
+    study["algos"][name] = data
+    meta["env"] = data["env"]
+    meta["num_cells"] = len(data["cells"])
+    if data["env"] == "point_mass" and not meta["notes"]:
+        meta["notes"].append("PointMass ignores every perturbation (it has no physics to perturb), so its "
+                             "robustness curves are flat: the quick preset checks the pipeline, not robustness.")
+    paths = _write(config, plan, study)
+    print(f"[{name}] report updated in {plan.out} (evaluation {data['eval_s']:.1f} s"
+          f"{', cached' if evaluation['cached'] else ''})", flush=True)
+    return paths
+
+
+def run_sweeps(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> dict[str, str]:
+    """Train (or reuse) each algorithm's sweep run into RUN_ROOT/sweep-NAME/ALGO, then rewrite the report.
+
+    A sweep whose training stops on a non-finite value (one diverging value stops the whole
+    vmapped program) is reported as skipped, with the reason.
+    """
+    name = sweep_name(config.sweep)
+    study["sweep"] = {"spec": config.sweep, "name": name, "algos": {}, "skipped": dict(plan.skipped)}
+    paths: dict[str, str] = {}
+    for algo, (fields, values) in plan.sweeps.items():
+        run_dir = os.path.join(config.run_root, f"sweep-{name}", algo)
+        spec = sweep_spec(fields, values)
+        try:
+            how = train(algo, run_dir, plan.preset, plan.sweep_seeds, config.seed, config.budget_s,
+                        plan.steps_cap.get(algo), plan.eval_cap.get(algo), config.checkpoint_every, config.retrain,
+                        sweep=spec, physics_precision=config.physics_precision)
+        except interface.NonFiniteError as err:
+            study["sweep"]["skipped"][algo] = f"training stopped: {err}"
+            print(f"[{algo}] sweep {spec}: {err}", flush=True)
+        else:
+            print(f"[{algo}] sweep {spec} {how}: {run_dir}", flush=True)
+            study["sweep"]["algos"][algo] = collect_sweep(run_dir)
+        paths = _write(config, plan, study)
+    return paths
+
+
+def run_study(config: StudyConfig, argv: list[str] | None = None) -> dict[str, str]:
+    """Train, evaluate and report the study of `config`; returns the report's paths ({} with --train-only).
+
+    `argv` is the command line recorded in the report (default `sys.argv[1:]`). Raises ValueError
+    for a bad option, FileNotFoundError for a `--runs` folder that is not a finished run.
+    """
+    plan = plan_study(config)
+    study: dict[str, Any] = {"meta": study_meta(config, plan, argv), "algos": {}}
+    run_dirs = list(config.runs) if config.runs else [os.path.join(config.run_root, a) for a in config.algos]
+    paths: dict[str, str] = {}
+    precompiled: dict[str, GridInputs] = {}
+    if not config.train_only and (config.runs or (not config.retrain and all(finished(d) for d in run_dirs))):
+        # nothing to train: compile every grid still to evaluate at once (accelerators only)
+        precompiled = precompile_evaluations(run_dirs, tuple(config.perturbations), plan.eval_episodes,
+                                             plan.eval_steps, config.seed, config.reevaluate)
+    for i, run_dir in enumerate(run_dirs):
+        if config.runs:
+            if not finished(run_dir):
+                raise FileNotFoundError(f"{run_dir!r} is not a finished run (needs summary.json, metrics.csv, and "
+                                        "checkpoint/ or policy.msgpack)")
+        else:
+            _train_one(config, plan, config.algos[i], run_dir)
+            if config.train_only:
+                continue
+        paths = _evaluate_one(config, plan, study, run_dir, precompiled.get(run_dir))
+    if config.sweep:  # (refused with --train-only, which has written no report: paths is {})
+        paths = run_sweeps(config, plan, study)
+    return paths

@@ -1,0 +1,155 @@
+"""The study's run folders: reading them, and finding, training, reusing, resuming and slimming them.
+
+A run folder is what `jaxrl_cc.runner.run` writes: config.json, metrics.csv (one row per program and
+evaluation), summary.json once finished, checkpoint/ (the whole training state, every few
+evaluations) or, once slimmed, only policy.msgpack. `train` makes a folder a finished run: it reuses
+a finished one, resumes an interrupted one from its checkpoint (the budget counting the time already
+spent), and trains anything else from scratch, so a study longer than one device command is finished
+by repeating the command.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+from typing import Any
+
+import numpy as np
+
+from jaxrl_cc import checkpoint
+from jaxrl_cc.study import interface
+
+
+def read_summary(run_dir: str) -> dict[str, Any]:
+    """The summary.json of a finished run (train_s, env_steps_per_program, final_eval_return, ...)."""
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        return json.load(f)
+
+
+def read_curves(run_dir: str) -> dict[str, Any]:
+    """Learning curves of a run from metrics.csv: env_steps [K], train_s [K], wall_s [K], eval_return [K, S].
+
+    Only evaluations that every program (label of config.json) reached are kept.
+    """
+    labels = interface.read_config(run_dir)["labels"]
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        rows = list(csv.DictReader(f))
+    by_step: dict[int, dict[str, dict]] = {}
+    for row in rows:
+        by_step.setdefault(int(float(row["env_steps"])), {})[row["program"]] = row
+    steps = sorted(by_step)
+    complete = [s for s in steps if all(lab in by_step[s] for lab in labels)]
+    return {
+        "env_steps": complete,
+        "train_s": [float(by_step[s][labels[0]]["train_s"]) for s in complete],
+        "wall_s": [float(by_step[s][labels[0]]["wall_s"]) for s in complete],
+        "eval_return": [[float(by_step[s][lab]["eval_return"]) for lab in labels] for s in complete],
+    }
+
+
+def finished(run_dir: str) -> bool:
+    """summary.json, metrics.csv, and the policy: the checkpoint, or policy.msgpack of a slimmed run."""
+    return (all(os.path.exists(os.path.join(run_dir, p)) for p in ("summary.json", "metrics.csv"))
+            and any(os.path.exists(os.path.join(run_dir, p)) for p in ("checkpoint", "policy.msgpack")))
+
+
+def resumable(run_dir: str) -> bool:
+    """An interrupted run: config.json and a complete checkpoint, but no summary.json."""
+    if finished(run_dir) or not os.path.isfile(os.path.join(run_dir, "config.json")):
+        return False
+    try:
+        checkpoint.load_meta(os.path.join(run_dir, "checkpoint"))
+    except (checkpoint.CheckpointError, FileNotFoundError):
+        return False
+    return True
+
+
+def slim(run_dir: str) -> int:
+    """Export the policy of a finished run (policy.msgpack), then delete its checkpoint; returns bytes freed.
+
+    A slimmed run keeps everything the study reads (config, metrics, summary, evaluation
+    caches, the actor parameters) in a few megabytes, so a study can be carried between
+    machines run by run; it can no longer be resumed or extended.
+    """
+    if not finished(run_dir):
+        raise FileNotFoundError(f"{run_dir!r} is not a finished run: nothing to slim")
+    if not os.path.exists(os.path.join(run_dir, interface.POLICY_FILE)):
+        interface.export_policy(run_dir)
+    freed = 0
+    for name in ("checkpoint", "checkpoint.old"):
+        path = os.path.join(run_dir, name)
+        if os.path.isdir(path):
+            freed += sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(path) for f in fs)
+            shutil.rmtree(path)
+    return freed
+
+
+def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, physics_precision: str) -> None:
+    """Raise ValueError unless the run found in RUN_DIR was trained with this sweep, capacity and precision.
+
+    `buffer_size=None` accepts any capacity (the preset's); a run recorded before physics_precision
+    existed is taken to match.
+    """
+    saved_config = interface.read_config(run_dir)
+    saved = saved_config.get("args", {}).get("sweep")
+    if (saved or None) != (sweep or None):
+        raise ValueError(f"{run_dir!r} was trained with sweep={saved!r}, not {sweep!r}: pass --retrain or "
+                         "another --run-root")
+    kept = saved_config.get("train_config", {}).get("buffer_size")
+    if buffer_size is not None and kept != buffer_size:
+        raise ValueError(f"{run_dir!r} was trained with buffer_size={kept!r}, not {buffer_size!r}: pass "
+                         "--retrain or another --run-root")
+    kept = interface.env_options(saved_config).get("physics_precision", physics_precision)
+    if kept != physics_precision:
+        raise ValueError(f"{run_dir!r} was trained with physics_precision={kept!r}, not {physics_precision!r}: "
+                         "pass --retrain, --physics-precision " + kept + " or another --run-root")
+
+
+def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budget_s: float | None,
+          total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool,
+          sweep: str | None = None, stop_at_return: float | None = None, buffer_size: int | None = None,
+          physics_precision: str = "highest") -> str:
+    """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
+
+    `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
+    a run found in RUN_DIR must have been trained with the same sweep (else a ValueError), and with
+    the same `buffer_size` (if given) and `physics_precision` (`check_trained_as`). `retrain`
+    deletes RUN_DIR first. A resumed run gets what is left of `budget_s` (at least 1 s).
+    """
+    if retrain:
+        shutil.rmtree(run_dir, ignore_errors=True)
+    if os.path.isfile(os.path.join(run_dir, "config.json")) and (finished(run_dir) or resumable(run_dir)):
+        check_trained_as(run_dir, sweep, buffer_size, physics_precision)
+    if finished(run_dir):
+        return "reused"
+    if resumable(run_dir):
+        spent = checkpoint.load_meta(os.path.join(run_dir, "checkpoint")).get("wall_s", 0.0)
+        left = None if budget_s is None else max(1.0, budget_s - spent)
+        interface.resume_run(run_dir, left, total_env_steps, checkpoint_every, stop_at_return)
+        return "resumed"
+    interface.train_run(algo, preset, num_seeds, seed, run_dir, budget_s, eval_every, sweep, buffer_size,
+                        physics_precision, total_env_steps, checkpoint_every, stop_at_return)
+    return "trained"
+
+
+def collect(run_dir: str, evaluation: dict[str, Any]) -> dict[str, Any]:
+    """The raw inputs of the report for one algorithm: evaluation arrays, curves, timings, configs.
+
+    `evaluation` is `evaluation.evaluate_run`'s result (returns/lengths/terminated `[S, P, E]`,
+    cells, eval_s, device); the arrays become nested lists (the study is written as JSON).
+    """
+    cfg = interface.read_config(run_dir)
+    summary = read_summary(run_dir)
+    return {"algo": cfg["algo"], "run_dir": run_dir, "labels": cfg["labels"], "env": cfg["env"],
+            "preset": cfg["preset"], "device": cfg.get("device"), "algo_config": cfg["algo_config"],
+            "train_config": cfg["train_config"], "curves": read_curves(run_dir),
+            "train_s": summary["train_s"], "compile_s": summary["compile_and_warmup_s"],
+            "env_steps_per_seed": summary["env_steps_per_program"],
+            "env_steps_per_s_total": summary.get("env_steps_per_s_total"),
+            "returns": np.asarray(evaluation["returns"]).tolist(),
+            "lengths": np.asarray(evaluation["lengths"]).tolist(),
+            "terminated": np.asarray(evaluation["terminated"]).tolist(),
+            "cells": [list(c) for c in evaluation["cells"]], "eval_s": evaluation["eval_s"],
+            "eval_device": evaluation.get("device")}
