@@ -252,7 +252,7 @@ for stage in "$@"; do
       gl_setup
       lim=$(tlimit 560)
       if [ "$lim" -lt 60 ]; then echo "$stage skipped: ${lim} s left"; continue; fi
-      # the evaluation grids of all runs compile at once (compare.py precompile_evaluations); filmstrips
+      # the evaluation grids of all runs compile at once (jaxrl_cc.study.evaluation.precompile_evaluations); filmstrips
       # are off by default (STUDY_ARGS, default --no-filmstrips, passes other options): each rendering rollout
       # is another MJX program of ~a minute's compile, device time better spent elsewhere; render.py
       # makes them from the committed policies on any CPU

@@ -146,8 +146,8 @@ def lower_grid(
     """Trace `evaluate_grid` for these arguments: `.compile()` it, then pass it to `run_grid(compiled=...)`.
 
     XLA compiles outside the GIL, so several runs' grids lowered here (in one thread) and compiled
-    in threads overlap (`experiments/compare.py` does, on an accelerator: an MJX grid compiles
-    for about a minute).
+    in threads overlap (`jaxrl_cc.study.evaluation.precompile_evaluations` does, on an accelerator:
+    an MJX grid compiles for about a minute).
     """
     policy = _checked(policy, perturbations, num_episodes, num_steps)
     return _grid_jit.lower(env, policy, params, key, perturbations, num_episodes, num_steps, stochastic)

@@ -416,7 +416,7 @@ def test_study_train_only_then_evaluate_with_per_algorithm_targets(tmp_path, mon
     calls = _record_runs(monkeypatch, "stop_at_return")
     root = tmp_path / "runs"
     args = StudyConfig(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
-                        stop_at_return=["td3=-5.5"], train_only=True)
+                       stop_at_return=["td3=-5.5"], train_only=True)
     assert run_study(args, argv=[]) == {}
     assert calls == [("td3", -5.5), ("ppo", None)]
     assert runs.finished(str(root / "td3")) and not os.path.exists(root / "report")
@@ -435,7 +435,7 @@ def test_study_buffer_size_per_algorithm_reaches_the_runner_and_is_never_silentl
     root = tmp_path / "runs"
     kept = presets.train_config("td3", "cheap").buffer_size  # what _fake_run records as trained
     args = StudyConfig(algos=("td3", "ppo"), quick=True, run_root=str(root), perturbations=("mass",),
-                        buffer_size=[f"td3={kept}"], train_only=True)
+                       buffer_size=[f"td3={kept}"], train_only=True)
     assert run_study(args, argv=[]) == {}
     assert calls == [("td3", kept), ("ppo", None)]
     assert run_study(args, argv=[]) == {} and len(calls) == 2  # same capacity: reused

@@ -58,3 +58,12 @@ def test_probability_of_improvement_ci_narrows_with_a_lower_confidence():
     assert lo95 <= lo50 <= p <= hi50 <= hi95 and lo95 < lo50 and hi50 < hi95
     with pytest.raises(ValueError, match="confidence"):
         stats.probability_of_improvement_ci(x, y, confidence=0.0)
+
+
+def test_bootstrap_ci_drops_non_finite_values_and_is_mean_ci_for_the_mean():
+    assert stats.bootstrap_ci([1.0, np.nan, 2.0, np.inf, 4.0]) == stats.mean_ci([1.0, 2.0, 4.0])
+    assert all(np.isnan(stats.bootstrap_ci([np.nan, np.nan])))  # nothing left: every value nan
+    v, lo, hi = stats.bootstrap_ci([3.0, np.nan], stats.iqm)  # one value: no interval
+    assert v == 3.0 and np.isnan(lo) and np.isnan(hi)
+    m, lo, hi = stats.bootstrap_ci([1.0, 5.0, 2.0, 8.0], np.median, num_boot=500)
+    assert m == 3.5 and lo <= m <= hi

@@ -278,7 +278,7 @@ def test_quick_study_real_sweep_trains_one_program(tmp_path, monkeypatch):
     monkeypatch.setattr(td3.Config, "replace", replace)
     root = tmp_path / "runs"
     args = StudyConfig(algos=("td3",), quick=True, num_seeds=1, run_root=str(root), perturbations=("mass",),
-                        sweep="lr=1e-3,3e-4", total_env_steps=["td3=1300"])
+                       sweep="lr=1e-3,3e-4", total_env_steps=["td3=1300"])
     paths = run_study(args, argv=["--quick", "--sweep", "lr=1e-3,3e-4"])
     assert calls == [None, "actor_lr+critic_lr=0.001,0.0003"]
     # both learning rates of each program were set to the value (runner's tied sweep)

@@ -127,10 +127,13 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
     if resumable(run_dir):
         spent = checkpoint.load_meta(os.path.join(run_dir, "checkpoint")).get("wall_s", 0.0)
         left = None if budget_s is None else max(1.0, budget_s - spent)
-        interface.resume_run(run_dir, left, total_env_steps, checkpoint_every, stop_at_return)
+        interface.resume_run(run_dir, time_budget_s=left, total_env_steps=total_env_steps,
+                             checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
         return "resumed"
-    interface.train_run(algo, preset, num_seeds, seed, run_dir, budget_s, eval_every, sweep, buffer_size,
-                        physics_precision, total_env_steps, checkpoint_every, stop_at_return)
+    interface.train_run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir,
+                        time_budget_s=budget_s, eval_every=eval_every, sweep=sweep, buffer_size=buffer_size,
+                        physics_precision=physics_precision, total_env_steps=total_env_steps,
+                        checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
     return "trained"
 
 
