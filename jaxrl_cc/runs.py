@@ -158,3 +158,49 @@ def plot_curve(run_dir: str, curve: list[tuple[int, np.ndarray]], labels: list[s
     fig.tight_layout()
     fig.savefig(path(run_dir, CURVE), dpi=120)
     plt.close(fig)
+
+
+def read_summary(run_dir: str) -> dict[str, Any]:
+    """The summary.json of a finished run (train_s, env_steps_per_program, final_eval_return, ...)."""
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        return json.load(f)
+
+
+def read_curves(run_dir: str) -> dict[str, Any]:
+    """Learning curves of a run from metrics.csv: env_steps [K], train_s [K], wall_s [K], eval_return [K, S].
+
+    Only evaluations that every program (label of config.json) reached are kept.
+    """
+    labels = read_config(run_dir)["labels"]
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        rows = list(csv.DictReader(f))
+    by_step: dict[int, dict[str, dict]] = {}
+    for row in rows:
+        by_step.setdefault(int(float(row["env_steps"])), {})[row["program"]] = row
+    steps = sorted(by_step)
+    complete = [s for s in steps if all(lab in by_step[s] for lab in labels)]
+    return {
+        "env_steps": complete,
+        "train_s": [float(by_step[s][labels[0]]["train_s"]) for s in complete],
+        "wall_s": [float(by_step[s][labels[0]]["wall_s"]) for s in complete],
+        "eval_return": [[float(by_step[s][lab]["eval_return"]) for lab in labels] for s in complete],
+    }
+
+
+def finished(run_dir: str) -> bool:
+    """summary.json, metrics.csv, and the policy: the checkpoint, or policy.msgpack of a slimmed run."""
+    return (all(os.path.exists(os.path.join(run_dir, p)) for p in ("summary.json", "metrics.csv"))
+            and any(os.path.exists(os.path.join(run_dir, p)) for p in ("checkpoint", "policy.msgpack")))
+
+
+def resumable(run_dir: str) -> bool:
+    """An interrupted run: config.json and a complete checkpoint, but no summary.json."""
+    if finished(run_dir) or not os.path.isfile(os.path.join(run_dir, "config.json")):
+        return False
+    from jaxrl_cc import checkpoint  # orbax: loaded only when asked
+
+    try:
+        checkpoint.load_meta(os.path.join(run_dir, "checkpoint"))
+    except (checkpoint.CheckpointError, FileNotFoundError):
+        return False
+    return True
