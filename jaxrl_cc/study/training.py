@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxrl_cc import checkpoint
 from jaxrl_cc.runs import finished, read_curves, read_summary, resumable
 from jaxrl_cc.study import interface
 
