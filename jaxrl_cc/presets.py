@@ -17,6 +17,7 @@ from jaxrl_cc.train import TrainConfig
 
 ALGOS = algos.names()
 ON_POLICY = algos.names(on_policy=True)
+_TUNED = ("sac", "td3", "ddpg", "ppo", "a2c")  # the algorithms whose configs are tuned per preset below
 PRESETS = ("default", "tiny", "cheap")
 ENVS = env_names()
 
@@ -27,9 +28,13 @@ def algo_module(name: str):
 
 
 def algo_config(name: str, preset: str) -> Any:
-    algo_module(name)
+    """The algorithm's Config under `preset`; an algorithm without presets of its own here gets its
+    module's defaults (`Algorithm.make_config()`)."""
+    entry = algos.get(name)
+    if name not in _TUNED:
+        return entry.make_config()
     small = preset in ("tiny", "cheap")
-    if name in ON_POLICY:
+    if entry.on_policy:
         return _on_policy_config(name, preset)
     hidden = (64, 64) if small else (256, 256)
     if name == "sac":
@@ -63,11 +68,13 @@ def _on_policy_train_config(name: str, preset: str) -> train_onpolicy.TrainConfi
 
 
 def train_config(name: str, preset: str):
-    algo_module(name)
+    """The train config (sizes and schedule) of algorithm `name` under `preset`; the loop's (off- or
+    on-policy) defaults for an algorithm without presets of its own."""
+    entry = algos.get(name)
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
-    if name in ON_POLICY:
-        return _on_policy_train_config(name, preset)
+    if entry.on_policy:
+        return _on_policy_train_config(name if name in _TUNED else "ppo", preset)
     if preset == "tiny":
         return TrainConfig(total_env_steps=1024, num_envs=8, updates_per_step=2, batch_size=64, buffer_size=4096,
                            learning_starts=256, eval_every=384, num_eval_episodes=2, eval_steps=50)

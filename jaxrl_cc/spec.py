@@ -27,8 +27,8 @@ def check_seconds(name: str, value: Any) -> None:
 class RunSpec:
     """What to train, on what, how many, when to stop and what to write."""
 
-    algo: Literal["sac", "td3", "ddpg", "ppo", "a2c"] = "sac"
-    """algorithm (jaxrl_cc.algos registry)"""
+    algo: str = "sac"
+    """algorithm, a name of the jaxrl_cc.algos registry: sac, td3, ddpg, ppo, a2c, or one registered"""
     preset: Literal["default", "tiny", "cheap"] = "default"
     """default: Walker2d on one GPU; tiny: a CPU smoke run; cheap: PointMass learning check"""
     env: str | None = None
