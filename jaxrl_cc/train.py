@@ -18,7 +18,6 @@ of `num_envs` environments (num_envs transitions into the buffer) followed by
 
 from __future__ import annotations
 
-import dataclasses
 from types import ModuleType
 from typing import Any, NamedTuple
 
@@ -28,7 +27,7 @@ from flax import struct
 
 from jaxrl_cc import buffer as rb
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.evaluate import EvalResult, evaluate
+from jaxrl_cc.loops import check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
 
 
 @struct.dataclass
@@ -64,10 +63,7 @@ class TrainConfig:
         return max(1, (self.total_env_steps - self.warmup_iters * self.num_envs) // (self.iters_per_eval * self.num_envs))
 
     def validate(self) -> "TrainConfig":
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-                raise ValueError(f"TrainConfig.{f.name} must be a positive int, got {v!r}")
+        check_positive_ints(self)
         if self.batch_size > self.buffer_size:
             raise ValueError(f"TrainConfig.batch_size={self.batch_size} exceeds buffer_size={self.buffer_size}")
         if self.learning_starts < self.batch_size:
@@ -114,12 +110,6 @@ def state_axes(ts: Any) -> Any:
 def example_transition(obs_dim: int, act_dim: int) -> rb.Transition:
     z = jnp.float32(0.0)
     return rb.Transition(jnp.zeros(obs_dim), jnp.zeros(act_dim), z, jnp.zeros(obs_dim), z, z)
-
-
-def nanmean(x: jax.Array) -> jax.Array:
-    """Mean of the finite entries of `x` (NaN if none): e.g. returns of the episodes that ended."""
-    ok = jnp.isfinite(x)
-    return jnp.where(ok.any(), jnp.sum(jnp.where(ok, x, 0.0)) / jnp.maximum(ok.sum(), 1), jnp.nan)
 
 
 def make_train(algo: ModuleType, env: Any) -> Trainer:
@@ -172,34 +162,12 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
             (agent, _, _), metrics = jax.lax.scan(
                 update_body, (ts.agent, k_upd, ts.buffer), None, length=tc.updates_per_step
             )
-            metrics = jax.tree.map(jnp.mean, metrics)
-            metrics["train_episode_return"] = nanmean(jnp.where(es.episode_done > 0, es.last_return, jnp.nan))
-            metrics["nonfinite_env_steps"] = jnp.sum(es.nonfinite)
+            metrics = {**jax.tree.map(jnp.mean, metrics), **episode_metrics(es.episode_done, es.last_return, es.nonfinite)}
             return ts.replace(agent=agent), metrics
 
         ts, metrics = jax.lax.scan(body, ts, None, length=num_iters)
-        out = {k: jnp.mean(v) for k, v in metrics.items() if k not in ("train_episode_return", "nonfinite_env_steps")}
-        out["train_episode_return"] = nanmean(metrics["train_episode_return"])
-        out["nonfinite_env_steps"] = jnp.sum(metrics["nonfinite_env_steps"])
-        return ts, out
+        return ts, chunk_metrics(metrics)
 
-    def evaluate_policy(ts: TrainState, key: jax.Array, config: Any, tc: TrainConfig) -> EvalResult:
-        def policy(params, obs):
-            return algo.act(params, obs, jax.random.PRNGKey(0), config, True)
-
-        return evaluate(env, policy, ts.agent.actor_params, key, tc.num_eval_episodes, tc.eval_steps, early_exit=True)
-
-    def train(key: jax.Array, config: Any, tc: TrainConfig) -> tuple[TrainState, dict]:
-        k_init, k_eval = jax.random.split(key)
-        ts = warmup(init(k_init, config, tc), config, tc)
-
-        def body(ts, k):
-            ts, metrics = run_chunk(ts, config, tc, tc.iters_per_eval)
-            result = evaluate_policy(ts, k, config, tc)
-            metrics["eval_return"] = jnp.mean(result.returns)
-            metrics["env_steps"] = ts.env_steps
-            return ts, metrics
-
-        return jax.lax.scan(body, ts, jax.random.split(k_eval, tc.num_evals))
-
+    evaluate_policy = make_evaluate(algo, env)
+    train = compose_train(init, warmup, run_chunk, evaluate_policy)
     return Trainer(init, warmup, run_chunk, evaluate_policy, train)

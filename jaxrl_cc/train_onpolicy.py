@@ -26,7 +26,6 @@ run data-parallel, the minibatch means of `algo.update` becoming means over the 
 
 from __future__ import annotations
 
-import dataclasses
 from types import ModuleType
 from typing import Any, NamedTuple
 
@@ -35,8 +34,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.evaluate import EvalResult, evaluate
-from jaxrl_cc.train import nanmean
+from jaxrl_cc.loops import check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
 
 
 @struct.dataclass
@@ -74,10 +72,7 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         """Raise `ValueError` naming the field; return `self` if the schedule is consistent."""
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-                raise ValueError(f"TrainConfig.{f.name} must be a positive int, got {v!r}")
+        check_positive_ints(self)
         if self.eval_every < self.steps_per_iter:
             raise ValueError(
                 f"TrainConfig.eval_every={self.eval_every} is less than one iteration, "
@@ -160,34 +155,13 @@ def make_train(algo: ModuleType, env: Any) -> OnPolicyTrainer:
             key, k_update = jax.random.split(ts.key)
             ts, ro, stats = rollout(ts.replace(key=key), config, tc)
             agent, metrics = algo.update(ts.agent, ro, k_update, config)
-            metrics["train_episode_return"] = nanmean(jnp.where(stats.episode_done > 0, stats.last_return, jnp.nan))
-            metrics["nonfinite_env_steps"] = jnp.sum(stats.nonfinite)
+            metrics = {**metrics, **episode_metrics(stats.episode_done, stats.last_return, stats.nonfinite)}
             return ts.replace(agent=agent), metrics
 
         ts, metrics = jax.lax.scan(body, ts, None, length=num_iters)
-        out = {k: jnp.mean(v) for k, v in metrics.items() if k not in ("train_episode_return", "nonfinite_env_steps")}
-        out["train_episode_return"] = nanmean(metrics["train_episode_return"])
-        out["nonfinite_env_steps"] = jnp.sum(metrics["nonfinite_env_steps"])
-        return ts, out
+        return ts, chunk_metrics(metrics)
 
-    def evaluate_policy(ts: TrainState, key: jax.Array, config: Any, tc: TrainConfig) -> EvalResult:
-        def policy(params, obs):
-            return algo.act(params, obs, jax.random.PRNGKey(0), config, True)
-
-        return evaluate(env, policy, ts.agent.actor_params, key, tc.num_eval_episodes, tc.eval_steps,
-                        early_exit=True)
-
-    def train(key: jax.Array, config: Any, tc: TrainConfig) -> tuple[TrainState, dict]:
-        k_init, k_eval = jax.random.split(key)
-        ts = init(k_init, config, tc)
-
-        def body(ts, k):
-            ts, metrics = run_chunk(ts, config, tc, tc.iters_per_eval)
-            result = evaluate_policy(ts, k, config, tc)
-            metrics["eval_return"] = jnp.mean(result.returns)
-            metrics["env_steps"] = ts.env_steps
-            return ts, metrics
-
-        return jax.lax.scan(body, ts, jax.random.split(k_eval, tc.num_evals))
+    evaluate_policy = make_evaluate(algo, env)
+    train = compose_train(init, warmup, run_chunk, evaluate_policy)
 
     return OnPolicyTrainer(init, warmup, rollout, run_chunk, evaluate_policy, train)

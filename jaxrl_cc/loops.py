@@ -1,0 +1,83 @@
+"""What the off-policy (`jaxrl_cc.train`) and on-policy (`jaxrl_cc.train_onpolicy`) loops share.
+
+Both loops are `make_train(algo, env) -> Trainer` with pure functions `init`, `warmup`,
+`run_chunk`, `evaluate`, `train`; this module holds the pieces written once: the train configs'
+field check, the per-step and per-chunk training metrics, the deterministic evaluation, and the
+composition of a whole run into one function of a key (`compose_train`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxrl_cc.evaluate import EvalResult, evaluate
+
+# metrics that are not averaged over a chunk: episode returns (NaN where no episode ended) and a count
+EPISODE_RETURN, NONFINITE = "train_episode_return", "nonfinite_env_steps"
+
+
+def check_positive_ints(config: Any) -> None:
+    """Every field of a train config must be a positive int (sizes and schedule are static)."""
+    for f in dataclasses.fields(config):
+        v = getattr(config, f.name)
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            raise ValueError(f"TrainConfig.{f.name} must be a positive int, got {v!r}")
+
+
+def nanmean(x: jax.Array) -> jax.Array:
+    """Mean of the finite entries of `x` (NaN if none): e.g. returns of the episodes that ended."""
+    ok = jnp.isfinite(x)
+    return jnp.where(ok.any(), jnp.sum(jnp.where(ok, x, 0.0)) / jnp.maximum(ok.sum(), 1), jnp.nan)
+
+
+def episode_metrics(episode_done: jax.Array, last_return: jax.Array, nonfinite: jax.Array) -> dict[str, jax.Array]:
+    """One iteration's episode statistics (leaves `[B]` or `[T, B]`): the mean return of the episodes
+    that ended (NaN if none) and the number of steps that hit a non-finite physics state."""
+    return {EPISODE_RETURN: nanmean(jnp.where(episode_done > 0, last_return, jnp.nan)), NONFINITE: jnp.sum(nonfinite)}
+
+
+def chunk_metrics(metrics: dict[str, jax.Array]) -> dict[str, jax.Array]:
+    """Per-iteration metrics `[num_iters]` of a chunk reduced to scalars: means, except the episode
+    return (mean over the iterations where an episode ended) and the non-finite count (a sum)."""
+    out = {k: jnp.mean(v) for k, v in metrics.items() if k not in (EPISODE_RETURN, NONFINITE)}
+    out[EPISODE_RETURN] = nanmean(metrics[EPISODE_RETURN])
+    out[NONFINITE] = jnp.sum(metrics[NONFINITE])
+    return out
+
+
+def make_evaluate(algo: Any, env: Any) -> Callable[..., EvalResult]:
+    """`evaluate(ts, key, config, tc) -> EvalResult`: the deterministic policy of `ts.agent` on
+    `tc.num_eval_episodes` fresh episodes of at most `tc.eval_steps` steps (separate envs)."""
+
+    def evaluate_policy(ts: Any, key: jax.Array, config: Any, tc: Any) -> EvalResult:
+        def policy(params, obs):
+            return algo.act(params, obs, jax.random.PRNGKey(0), config, True)  # the key is unused: deterministic
+
+        return evaluate(env, policy, ts.agent.actor_params, key, tc.num_eval_episodes, tc.eval_steps, early_exit=True)
+
+    return evaluate_policy
+
+
+def compose_train(init: Callable, warmup: Callable, run_chunk: Callable, evaluate_policy: Callable) -> Callable:
+    """`train(key, config, tc) -> (TrainState, metrics [num_evals])`: init, warm-up, then `num_evals`
+    chunks each followed by an evaluation, all in one `lax.scan` (so `jax.vmap(train)` trains seeds)."""
+
+    def train(key: jax.Array, config: Any, tc: Any) -> tuple[Any, dict]:
+        k_init, k_eval = jax.random.split(key)
+        ts = warmup(init(k_init, config, tc), config, tc)
+
+        def body(ts, k):
+            ts, metrics = run_chunk(ts, config, tc, tc.iters_per_eval)
+            result = evaluate_policy(ts, k, config, tc)
+            metrics["eval_return"] = jnp.mean(result.returns)
+            metrics["env_steps"] = ts.env_steps
+            return ts, metrics
+
+        return jax.lax.scan(body, ts, jax.random.split(k_eval, tc.num_evals))
+
+    return train
