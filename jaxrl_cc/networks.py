@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -105,6 +106,16 @@ class DeterministicActor(nn.Module):
     def action_size(params: dict) -> int:
         """`act_dim` of a DeterministicActor from its parameters."""
         return MLP.output_size(params["params"]["MLP_0"])
+
+
+def init_actor_critic(actor: nn.Module, critic: nn.Module, key: jax.Array, obs_dim: int, act_dim: int) -> tuple[Any, Any]:
+    """Fresh `(actor_params, critic_params)` of an actor `obs -> ...` and a critic `(obs, action) -> q`.
+
+    `key` is split once, the first half for the actor; the parameters depend only on the sizes.
+    """
+    actor_key, critic_key = jax.random.split(key)
+    obs, action = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
+    return actor.init(actor_key, obs), critic.init(critic_key, obs, action)
 
 
 def tanh_log_det_jacobian(u: jax.Array) -> jax.Array:

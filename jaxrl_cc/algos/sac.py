@@ -96,10 +96,7 @@ def target_entropy(config: Config, act_dim: int) -> jax.Array | float:
 def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
     """Fresh networks (target critics = online critics), log_alpha = log(init_alpha), step 0."""
     config.validate()
-    actor_key, critic_key = jax.random.split(key)
-    obs, action = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
-    actor_params = _actor(config, act_dim).init(actor_key, obs)
-    critic_params = _critic(config).init(critic_key, obs, action)
+    actor_params, critic_params = networks.init_actor_critic(_actor(config, act_dim), _critic(config), key, obs_dim, act_dim)
     log_alpha = jnp.log(jnp.asarray(config.init_alpha, jnp.float32))
     # Adam's state does not depend on the learning rate, so it may be a traced leaf here.
     return State(

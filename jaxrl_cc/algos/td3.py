@@ -25,7 +25,7 @@ from flax import struct
 
 from jaxrl_cc.algos._validate import check_numeric, is_int, is_sizes
 from jaxrl_cc.buffer import Transition
-from jaxrl_cc.networks import DeterministicActor, QEnsemble
+from jaxrl_cc.networks import DeterministicActor, QEnsemble, init_actor_critic
 
 Params = Any
 Metrics = dict[str, jax.Array]
@@ -104,10 +104,7 @@ def _critic(config: Config) -> QEnsemble:
 def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
     """Fresh actor and critics, targets equal to them, Adam states and `step = 0`."""
     config.validate()
-    actor_key, critic_key = jax.random.split(key)
-    obs, action = jnp.zeros((obs_dim,)), jnp.zeros((act_dim,))
-    actor_params = _actor(config, act_dim).init(actor_key, obs)
-    critic_params = _critic(config).init(critic_key, obs, action)
+    actor_params, critic_params = init_actor_critic(_actor(config, act_dim), _critic(config), key, obs_dim, act_dim)
     return State(
         actor_params=actor_params,
         critic_params=critic_params,
