@@ -39,7 +39,8 @@ def run_dir(tmp_path_factory):
     axes = runner.state_axes(jax.eval_shape(lambda k: tr.init(k, config, tc), jax.random.PRNGKey(0)))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     ts = jax.jit(jax.vmap(lambda k: tr.init(k, config, tc), out_axes=axes))(keys)
-    resolved = {"algo": "sac", "preset": "tiny", "env": "walker2d", "labels": ["seed=0", "seed=1"],
+    resolved = {"algo": "sac", "preset": "tiny", "env": "walker2d", "env_options": {"physics_precision": "highest"},
+                "labels": ["seed=0", "seed=1"],
                 "sweep_field": None, "sweep_values": [None], "algo_config": _plain(config),
                 "train_config": _plain(tc), "device": "cpu", "packages": checkpoint.package_versions()}
     with open(os.path.join(path, "config.json"), "w") as f:

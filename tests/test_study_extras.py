@@ -95,7 +95,7 @@ def _fake_walker_run(run_dir, walker, num_seeds=2):
                       if jnp.issubdtype(s.dtype, jnp.floating) else np.zeros(s.shape, s.dtype), template)
     labels = [f"seed={s}" for s in range(num_seeds)]
     resolved = {"args": {"algo": "td3", "sweep": None}, "algo": "td3", "preset": "tiny", "env": "walker2d",
-                "labels": labels, "sweep_field": None, "sweep_values": [None],
+                "env_options": {"physics_precision": walker.physics_precision}, "labels": labels, "sweep_field": None, "sweep_values": [None],
                 "algo_config": run_folder.config_dict(config), "train_config": run_folder.config_dict(tc)}
     os.makedirs(run_dir)
     with open(os.path.join(run_dir, "config.json"), "w") as f:
