@@ -2,84 +2,12 @@
 
     python experiments/ab_step_jit.py --batch 4096 --steps 100 --out benchmarks/step_jit_ab.json
 
-Before 51d7866, `step` traced its body inline into every program that called it; since then it calls
-one `jax.jit` per instance, which traces MJX's step once per input signature (much less CPU tracing
-time) and which XLA inlines into the enclosing program. This checks that the compiled program is
-no slower: both forms step `batch` envs for `steps` steps in one `lax.scan` (`bench_env.env_program`,
-random actions drawn inside), are compiled one after the other (`bench_env.compile_all`), then timed
-alternately, `repeats` calls each. It reports every call's seconds, env steps per second at the
-median, the ratio of median times jit/inline, and whether the final observations are bitwise equal.
+See `jaxrl_cc.bench.step_jit_ab` for what is compared.
 """
 
-from __future__ import annotations
-
-import json
-import os
-import platform
-import sys
-import time
-from dataclasses import dataclass
-
-import jax
-import numpy as np
 import tyro
 
-from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION  # noqa: E402
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_env import compile_all, env_program  # noqa: E402
-
-from jaxrl_cc import checkpoint  # noqa: E402
-from jaxrl_cc.envs.walker2d import Walker2d  # noqa: E402
-
-
-class InlineStepWalker2d(Walker2d):
-    """`Walker2d` with the step of commit 4557055: the body traced inline, no per-instance jit."""
-
-    def step(self, state, action):
-        return self._step(state, self.check_action(action))
-
-
-@dataclass
-class Args:
-    batch: int = 4096
-    steps: int = 100
-    repeats: int = 7
-    out: str = "benchmarks/step_jit_ab.json"
-
-
-def main(args: Args) -> dict:
-    for name in ("batch", "steps", "repeats"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {getattr(args, name)}")
-    key = jax.random.PRNGKey(0)
-    res = {"command": "python " + " ".join(sys.argv), "device": jax.devices()[0].device_kind,
-           "platform": platform.platform(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "versions": checkpoint.package_versions(),
-           "batch": args.batch, "steps": args.steps}
-    envs = {"inline": InlineStepWalker2d(), "jit": Walker2d()}
-    states = {n: jax.jit(jax.vmap(env.reset))(jax.random.split(key, args.batch)) for n, env in envs.items()}
-    compiled = compile_all({n: (env_program(env, args.steps, env.action_size), (states[n], key)) for n, env in envs.items()},
-                           workers=1)
-    exes = {n: exe for n, (exe, _) in compiled.items()}
-    res.update({f"compile_s_{n}": compile_s for n, (_, compile_s) in compiled.items()})
-    outs = {n: np.asarray(jax.block_until_ready(exes[n](states[n], key))) for n in exes}
-    res["bitwise_equal"] = bool(np.array_equal(outs["inline"], outs["jit"]))
-    times = {n: [] for n in exes}
-    for i in range(args.repeats):
-        for n in ("inline", "jit") if i % 2 == 0 else ("jit", "inline"):
-            t0 = time.perf_counter()
-            jax.block_until_ready(exes[n](states[n], key))
-            times[n].append(time.perf_counter() - t0)
-    for n, ts in times.items():
-        res[f"run_s_{n}"] = ts
-        res[f"env_steps_per_s_{n}"] = args.batch * args.steps / float(np.median(ts))
-    res["time_ratio_jit_over_inline"] = float(np.median(times["jit"]) / np.median(times["inline"]))
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(res, f, indent=1)
-    print(json.dumps(res, indent=1))
-    return res
-
+from jaxrl_cc.bench import step_jit_ab
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    step_jit_ab.main(tyro.cli(step_jit_ab.Args))

@@ -33,13 +33,16 @@ def git_commit() -> str:
         return "unknown"
 
 
-def record(argv: list[str] | None = None) -> dict[str, Any]:
-    """Command line, commit, device, Python and package versions of this process."""
+def record(argv: list[str] | None = None, device: bool = True) -> dict[str, Any]:
+    """Command line, commit, device, Python and package versions of this process.
+
+    `device=False` leaves the device None and starts no jax backend (a parent that only launches
+    workers, whose device it reads from them)."""
     argv = sys.argv if argv is None else argv
     return {
         "command": "python " + " ".join(argv),
         "git_commit": git_commit(),
-        "device": checkpoint.device_label(),
+        "device": checkpoint.device_label() if device else None,
         "python": platform.python_version(),
         "packages": checkpoint.package_versions(),
     }

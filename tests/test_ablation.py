@@ -1,4 +1,4 @@
-"""experiments/ablation_td3.py: the variants' configs, the common-step comparison, the report, the deadline."""
+"""jaxrl_cc.bench.ablation (experiments/ablation_td3.py): the variants' configs, the common-step comparison, the report, the deadline."""
 
 import json
 import os
@@ -9,8 +9,7 @@ import time
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-import ablation_td3  # noqa: E402
+from jaxrl_cc.bench import ablation as ablation_td3
 
 
 def _variant(steps, returns, final_steps=None):
@@ -73,9 +72,9 @@ def test_wait_all_stops_what_runs_past_the_deadline_and_keeps_the_rest():
 
 def test_turns_order_processes_by_index_whatever_order_they_start_in(tmp_path):
     turns, log = ablation_td3.Turns(str(tmp_path / "turns"), poll_s=0.05), tmp_path / "order.txt"
-    code = ("import sys; sys.path.insert(0, {exp!r}); import ablation_td3 as a; k = int(sys.argv[1]); "
+    code = ("import sys; from jaxrl_cc.bench import ablation as a; k = int(sys.argv[1]); "
             "t = a.Turns({path!r}, poll_s=0.05); t.wait('train', k); open({log!r}, 'a').write(str(k)); "
-            "t.done('train', k)").format(exp=os.path.dirname(ablation_td3.__file__), path=turns.path, log=str(log))
+            "t.done('train', k)").format(path=turns.path, log=str(log))
     procs = [subprocess.Popen([sys.executable, "-c", code, str(k)]) for k in (2, 1, 0)]
     assert [p.wait(timeout=60) for p in procs] == [0, 0, 0]
     assert log.read_text() == "012"

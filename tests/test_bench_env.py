@@ -1,11 +1,6 @@
-"""experiments/bench_env.py's per-batch step count (pure bookkeeping, nothing compiled)."""
+"""jaxrl_cc.bench.env_throughput (experiments/bench_env.py)'s per-batch step count (pure bookkeeping, nothing compiled)."""
 
-import os
-import sys
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "experiments"))
-import bench_env  # noqa: E402
+from jaxrl_cc.bench import env_throughput as bench_env
 
 
 def test_steps_per_call_cap_batch_times_steps():

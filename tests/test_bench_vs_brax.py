@@ -1,13 +1,10 @@
 """The vs-Brax comparison arithmetic (time to a common return, its bracket) and plot, on made-up curves."""
 
-import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-import bench_vs_brax  # noqa: E402
+from jaxrl_cc.bench import vs_brax as bench_vs_brax
 
 
 def _result():

@@ -1,6 +1,7 @@
 """experiments/run.py end to end: the tiny Walker2d preset, the cheap task, and clear errors."""
 
 import csv
+import importlib.util
 import json
 import os
 import subprocess
@@ -9,8 +10,10 @@ import sys
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "experiments"))
-import run  # noqa: E402
+# experiments/run.py, imported from its file (experiments/ is no package)
+_spec = importlib.util.spec_from_file_location("experiments_run", os.path.join(ROOT, "experiments", "run.py"))
+run = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(run)
 
 
 def test_tiny_preset_sac_on_walker2d(tmp_path):

@@ -1,15 +1,12 @@
-"""experiments/collect_train.py: a train_* command's files become one benchmark record (host only)."""
+"""jaxrl_cc.bench.collect_train (experiments/collect_train.py): a train_* command's files become one benchmark record (host only)."""
 
 import json
-import os
-import sys
 import tarfile
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-import collect_train  # noqa: E402
+from jaxrl_cc.bench import collect_train
 
 
 def _fake_files(tmp_path, rets):

@@ -1,15 +1,12 @@
-"""experiments/determinism.py on the CPU: three runs of one seed in fresh processes (default flags;
+"""jaxrl_cc.bench.determinism (experiments/determinism.py) on the CPU: three runs of one seed in fresh processes (default flags;
 deterministic ops twice) agree bit for bit, and the comparison reports a real difference when there is one."""
 
 import json
-import os
 import shutil
-import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
-import determinism  # noqa: E402
+from jaxrl_cc.bench import determinism
 
 
 def test_three_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):

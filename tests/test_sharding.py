@@ -27,6 +27,16 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _load_script(name: str):
+    """experiments/NAME.py as a module (imported from its file: experiments/ is no package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"experiments_{name}", os.path.join(ROOT, "experiments", f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 CHILD_FLAGS = ("--xla_force_host_platform_device_count=4 --xla_cpu_use_fusion_emitters=false "
                "--xla_cpu_parallel_codegen_split_count=1")
 
@@ -128,10 +138,9 @@ def _envs_check() -> dict:
 
 def _cli_check(out_dir: str) -> dict:
     """experiments/run.py --devices all (SAC, 4 seeds) against --devices 1, and the clear errors."""
-    sys.path.insert(0, os.path.join(ROOT, "experiments"))
-    import run  # noqa: F401 (experiments/run.py)
-
     from jaxrl_cc import runner, runs
+
+    run = _load_script("run")
 
     common = ["--algo", "sac", "--preset", "cheap", "--num-seeds", "4", "--total-env-steps", "384", "--num-envs", "4",
               "--updates-per-step", "1", "--batch-size", "32", "--buffer-size", "512", "--eval-every", "64",
@@ -160,9 +169,8 @@ def _cli_check(out_dir: str) -> dict:
 
 
 def _multi_gpu_check(out_dir: str) -> dict:
-    """experiments/bench_multi_gpu.py on 1 and 4 devices: same seeds, the scaling record."""
-    sys.path.insert(0, os.path.join(ROOT, "experiments"))
-    import bench_multi_gpu
+    """jaxrl_cc.bench.multi_gpu (experiments/bench_multi_gpu.py) on 1 and 4 devices: same seeds, the scaling record."""
+    from jaxrl_cc.bench import multi_gpu as bench_multi_gpu
 
     args = bench_multi_gpu.Args(preset="cheap", num_seeds=4, device_counts=[1, 4], total_env_steps=384,
                                 eval_every=64, run_root=os.path.join(out_dir, "multi"),
@@ -171,7 +179,6 @@ def _multi_gpu_check(out_dir: str) -> dict:
 
 
 def _child(out_dir: str) -> None:
-    sys.path.insert(0, ROOT)
     import jax
 
     result = {"num_devices": len(jax.devices()), "seconds": {}}
@@ -284,10 +291,9 @@ def test_one_device_places_nothing():
 
 
 def _bench_seeds():
-    sys.path.insert(0, os.path.join(ROOT, "experiments"))
-    import bench_seeds
+    from jaxrl_cc.bench import seeds
 
-    return bench_seeds
+    return seeds
 
 
 def test_bench_seeds_records_oom_and_stops_the_sweep(tmp_path, monkeypatch):
@@ -324,6 +330,7 @@ def test_bench_seeds_isolated_parent_reads_the_device_from_its_children(tmp_path
 
     bench = _bench_seeds()
     seen = []
+    monkeypatch.setenv("JAXRL_CC_GIT_COMMIT", "test")  # the record's commit without `git`: subprocess.run is faked
 
     def fake_child(argv, **kwargs):
         out, n = argv[argv.index("--out") + 1], int(argv[argv.index("--num-seeds") + 1])
@@ -370,8 +377,7 @@ def test_bench_multi_gpu_on_four_devices_matches_one_device(result):
 
 
 def test_bench_multi_gpu_device_counts_and_scaling_by_hand():
-    sys.path.insert(0, os.path.join(ROOT, "experiments"))
-    import bench_multi_gpu as b
+    from jaxrl_cc.bench import multi_gpu as b
 
     assert b.device_counts(None, 8, 8) == [1, 2, 4, 8] and b.device_counts(None, 3, 4) == [1, 2]
     with pytest.raises(ValueError, match="--num-seeds 6 is not a multiple of the device count 4"):

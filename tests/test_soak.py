@@ -1,13 +1,9 @@
-"""experiments/soak.py's throughput bookkeeping against hand-computed values."""
+"""jaxrl_cc.bench.soak (experiments/soak.py)'s throughput bookkeeping against hand-computed values."""
 
 import os
-import sys
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "experiments"))
-import soak  # noqa: E402
-
-from jaxrl_cc import checkpoint  # noqa: E402
+from jaxrl_cc import checkpoint
+from jaxrl_cc.bench import soak
 
 
 def _rows(steps, train_s, n):

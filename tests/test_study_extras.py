@@ -8,7 +8,6 @@ tied-learning-rate TD3 sweep through `run_study` with `--quick` is marked slow (
 
 import json
 import os
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -23,7 +22,6 @@ from jaxrl_cc.study.config import StudyConfig
 from jaxrl_cc.study.pipeline import run_study
 from tests.test_robustness import _fake_run, _fake_study
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))  # policy_health
 
 E, T = 8, 20  # episodes and steps of the MJX-vs-Gymnasium rollouts
 
@@ -360,7 +358,7 @@ def test_gymnasium_stochastic_policy_is_keyed_and_zero_noise_is_deterministic(wa
 
 
 def test_policy_health_plays_each_program_both_ways(tmp_path, walker):
-    import policy_health
+    from jaxrl_cc.bench import policy_health
 
     run_dir = str(tmp_path / "td3")
     ts = _fake_walker_run(run_dir, walker)

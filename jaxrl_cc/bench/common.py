@@ -1,9 +1,11 @@
-"""What the benchmarks share: compiling several programs at once, timing them, a batched env loop."""
+"""What the benchmarks share: compiling several programs at once, timing them, a batched env loop,
+writing their records, the device's memory, and starting a benchmark again in a child process."""
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -59,8 +61,49 @@ def env_program(env: Any, steps: int, act_dim: int) -> Callable:
 
 
 def write_json(path: str, result: dict) -> None:
-    """`result` as indented JSON at `path` (folders made), replaced atomically."""
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    """`result` as indented JSON at `path` (folders made), replaced atomically: a cut-off run keeps
+    the previous file. Values JSON has no type for are written as their `str`."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path + ".tmp", "w") as f:
-        json.dump(result, f, indent=2)
+        json.dump(result, f, indent=2, default=str)
     os.replace(path + ".tmp", path)
+
+
+def xla_env() -> dict:
+    """The XLA settings from the environment that change how much device memory a run may take."""
+    return {k: os.environ.get(k) for k in ("XLA_PYTHON_CLIENT_PREALLOCATE", "XLA_PYTHON_CLIENT_MEM_FRACTION",
+                                           "XLA_PYTHON_CLIENT_ALLOCATOR", "XLA_FLAGS")}
+
+
+def device_memory() -> dict:
+    """The first device's bytes in use, peak and limit, where the backend reports them (not the CPU)."""
+    stats = jax.devices()[0].memory_stats() if hasattr(jax.devices()[0], "memory_stats") else None
+    stats = stats or {}
+    return {k: int(stats[k]) for k in ("peak_bytes_in_use", "bytes_in_use", "bytes_limit") if k in stats}
+
+
+def default_total_env_steps(algo: str, preset: str, eval_every: int | None = None) -> int:
+    """Warm-up (off-policy) + two evaluation periods (of `eval_every` transitions, default the
+    preset's): compile once, then two timed chunks."""
+    from jaxrl_cc import presets
+
+    tc = presets.train_config(algo, preset)
+    if eval_every is not None:
+        tc = tc.replace(eval_every=eval_every)
+    if algo in presets.ON_POLICY:
+        return 2 * tc.iters_per_eval * tc.steps_per_iter
+    return tc.warmup_iters * tc.num_envs + 2 * tc.iters_per_eval * tc.num_envs
+
+
+def bench_command(name: str) -> list[str]:
+    """The command line that runs benchmark `name` of `jaxrl_cc.bench.__main__` in a fresh process."""
+    return [sys.executable, "-m", "jaxrl_cc.bench", name]
+
+
+def child_env(base: dict | None = None, **extra: str) -> dict[str, str]:
+    """`base` (default this process's environment) and `extra`, with this copy of jaxrl_cc first on
+    PYTHONPATH: a child started by `bench_command` runs the same code as its parent."""
+    env = dict(os.environ if base is None else base, **extra)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    return env

@@ -1,0 +1,41 @@
+"""Write `benchmarks/data/gym_reference.npz`: Gymnasium Walker2d-v5 one-step transitions (CPU, float64).
+
+    python experiments/make_gym_reference.py [N]
+    python -m jaxrl_cc.bench gym_reference [N]
+
+States come from Gymnasium rollouts under varied actions (`jaxrl_cc.conformance.collect_states`); each is
+loaded with a zero solver warm start and stepped once. Used by the env benchmarks on machines
+without gymnasium.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Annotated
+
+import numpy as np
+import tyro
+
+from jaxrl_cc import conformance as ref
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@dataclass
+class Args:
+    n: tyro.conf.Positional[Annotated[int, tyro.conf.arg(metavar="N")]] = 256
+    """reference states to write"""
+
+
+def main(args: Args) -> None:
+    n = args.n
+    s = ref.collect_states(n, seed=11)
+    obs, rew, term = [], [], []
+    for i in range(n):
+        o, r, t, _ = ref.step_from(s["qpos"][i], s["qvel"][i], s["action"][i][None])
+        obs.append(o[0]), rew.append(r[0]), term.append(t[0])
+    np.savez_compressed(os.path.join(ROOT, "benchmarks", "data", "gym_reference.npz"), qpos=s["qpos"], qvel=s["qvel"],
+                        action=s["action"], obs=np.stack(obs), reward=np.asarray(rew),
+                        terminated=np.asarray(term, np.float32))
+    print("wrote", n, "states; terminated:", int(np.sum(term)))
