@@ -53,10 +53,13 @@ SHORT = dict(zip(("td3", "no_twin", "no_delay", "no_smoothing", "ddpg"), VARIANT
 @dataclass
 class Args:
     num_seeds: int = 5
+    """vmapped seeds per variant"""
     budget_s: float = 90.0
-    total_env_steps: int = 1_000_000
-    preset: str = "default"
+    """wall-clock budget of each variant after compilation"""
     eval_every: int | None = None
+    total_env_steps: int = 1_000_000
+    """env-step cap per seed"""
+    preset: str = "default"
     out: str = "benchmarks/td3_ablation"
     run_root: str = "/tmp/td3_ablation"
     variants: list[str] = field(default_factory=lambda: list(SHORT))

@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import bench_command, child_env, default_total_env_steps, write_json
+from jaxrl_cc.bench import common
+from jaxrl_cc.bench.common import bench_command, default_total_env_steps, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
@@ -40,10 +41,11 @@ PAIRS = (("A", "B", "A_vs_B_same_flags"), ("C", "D", "C_vs_D_deterministic_ops_s
 class Args:
     algo: str = "sac"
     preset: str = "default"
-    num_seeds: int = 2
-    seed: int = 0
     total_env_steps: int | None = None
     """env steps per seed (default: the warm-up + 2 evaluation periods)"""
+    num_seeds: int = 2
+    """vmapped seeds of every run"""
+    seed: int = 0
     eval_every: int | None = 102_400
     """transitions per seed between evaluations (None: the preset's)"""
     set: list[str] = field(default_factory=list)
@@ -121,7 +123,7 @@ def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -
     for name, flags in runs.items():
         run_dir = os.path.join(work, name)
         cache = os.path.join(work, "jax_cache_" + ("det" if DETERMINISTIC_FLAG in flags else "default"))
-        env = child_env(base_env, XLA_FLAGS=flags, JAX_COMPILATION_CACHE_DIR=cache)
+        env = common.child_env(base_env, XLA_FLAGS=flags, JAX_COMPILATION_CACHE_DIR=cache)
         cmd = [*bench_command("determinism"), *argv, "--child", run_dir]
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if proc.returncode != 0:

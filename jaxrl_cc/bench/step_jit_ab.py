@@ -39,8 +39,11 @@ class InlineStepWalker2d(Walker2d):
 @dataclass
 class Args:
     batch: int = 4096
+    """environments stepped in parallel"""
     steps: int = 100
+    """env steps per timed call, in one lax.scan"""
     repeats: int = 7
+    """timed calls of each form, alternating"""
     out: str = "benchmarks/step_jit_ab.json"
 
 

@@ -38,9 +38,12 @@ from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 @dataclass
 class Args:
     algo: str = "sac"
+    """our algorithm (Brax's trainer exists for sac and ppo)"""
     preset: str = "default"
     num_seeds: int = 5
+    """our vmapped seeds"""
     seed: int = 0
+    """first seed, ours and Brax's"""
     budget_s: float = 240.0
     """wall-clock budget of our run after compilation"""
     brax_budget_s: float = 0.0
@@ -49,11 +52,12 @@ class Args:
     """Brax's trainers train one seed per call: seeds run one after the other, each with the budget"""
     total_env_steps: int | None = None
     """env-step cap per seed (default: 5M off-policy, 200M on-policy; the budget stops it first)"""
+    set: list[str] = field(default_factory=list)
+    """overrides of our algorithm's settings, KEY=VALUE; and of our preset:"""
     num_envs: int | None = None
     updates_per_step: int | None = None
     batch_size: int | None = None
     eval_every: int | None = None
-    set: list[str] = field(default_factory=list)
     brax_set: list[str] = field(default_factory=list)
     """overrides of Brax's settings, KEY=VALUE (ints/floats), e.g. num_envs=8 for a CPU smoke run"""
     run_dir: str = "/tmp/bench_run"
