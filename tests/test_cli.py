@@ -16,6 +16,32 @@ run = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(run)
 
 
+def test_tiny_walker2d_run_resolves_writes_its_config_and_lowers(tmp_path):
+    """The tiny Walker2d run as the CLI parses it, without training: the plan, the config.json it
+    writes (read back), and its chunk and evaluation programs traced (lowered, not compiled)."""
+    import jax
+    import tyro
+
+    from jaxrl_cc import runner, runs
+    from jaxrl_cc.spec import RunSpec
+
+    spec = tyro.cli(RunSpec, args=["--algo", "sac", "--preset", "tiny", "--num-seeds", "2", "--run-dir", str(tmp_path)])
+    plan = runner.resolve(spec.validate())
+    runs.write_config(plan.run_dir, plan.resolved)
+    cfg = runs.read_config(str(tmp_path))
+    assert cfg["env"] == "walker2d" and cfg["env_options"] == {"physics_precision": "highest"}
+    assert cfg["labels"] == ["seed=0", "seed=1"] and cfg["train_config"]["num_envs"] == 8
+    assert cfg["args"]["algo"] == "sac" and cfg["args"]["num_seeds"] == 2 and cfg["algo_config"]["hidden_sizes"] == [64, 64]
+    assert cfg["schedule"]["total_env_steps"] == plan.schedule["total_env_steps"] > 0
+    init, _, chunk, evaluate, _, traces = runner._jitted(plan)
+    ts = jax.eval_shape(init, plan.keys, plan.configs)
+    chunk_text = chunk.lower(ts, plan.configs).as_text()
+    evaluate.lower(ts, plan.keys, plan.configs)
+    assert traces == {"chunk": 1, "eval": 1}
+    assert "precision = [HIGHEST, HIGHEST]" in chunk_text  # the physics inside the training chunk
+
+
+@pytest.mark.slow
 def test_tiny_preset_sac_on_walker2d(tmp_path):
     out = tmp_path / "sac"
     summary = run.main(["--algo", "sac", "--preset", "tiny", "--num-seeds", "2", "--run-dir", str(out)])

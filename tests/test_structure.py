@@ -1,5 +1,5 @@
 """The package's shape, checked: no import cycle inside jaxrl_cc, no function over 80 lines, no
-`sys.path` manipulation. Read from the source (AST), nothing imported or compiled."""
+manipulation of the import path. Read from the source (AST), nothing imported or compiled."""
 
 from __future__ import annotations
 
@@ -65,6 +65,14 @@ def test_no_function_is_longer_than_a_screen_or_two():
     assert not long, "functions over 80 lines: " + "; ".join(long)
 
 
-def test_no_sys_path_manipulation_in_the_package():
-    offenders = [str(p.relative_to(ROOT)) for p in sorted(PACKAGE.rglob("*.py")) if "sys.path" in p.read_text()]
+def test_no_sys_path_manipulation_anywhere():
+    files = [*PACKAGE.rglob("*.py"), *(ROOT / "experiments").glob("*.py"), *(ROOT / "tests").glob("*.py")]
+    marker = "sys." + "path"  # this file names it without using it
+    offenders = [str(p.relative_to(ROOT)) for p in sorted(files) if marker in p.read_text()]
     assert not offenders, offenders
+
+
+def test_scripts_are_thin():
+    """experiments/ holds argument parsing and one library call per script: at most 20% of the lines."""
+    lines = {d: sum(len(p.read_text().splitlines()) for p in (ROOT / d).rglob("*.py")) for d in ("jaxrl_cc", "experiments")}
+    assert lines["experiments"] <= 0.2 * (lines["experiments"] + lines["jaxrl_cc"]), lines

@@ -52,9 +52,7 @@ class Args:
     eval_every: int | None = 102_400
     """transitions per program between evaluations: one chunk each (100 steps of 1024 envs, each
     with 256 updates of batch 4096 x 8 seeds: ~46 s on an H100, plus ~15 s of evaluation), so the
-    throughput over time has several points in a 10-minute soak. (409,600, the first choice, made
-    one chunk of 203 s: a budget of 382 s then ran a single chunk and no throughput trend came out;
-    benchmarks/soak_h100_one_chunk.json)"""
+    throughput over time has several points in a 10-minute soak."""
     total_env_steps: int = 1_000_000_000
     """env-step cap per program (the time budget stops the run first)"""
     budget_s: float = 540.0
