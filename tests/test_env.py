@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from jaxrl_cc import perturb
+from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.envs.walker2d import Walker2d
 from jaxrl_cc.envs.wrappers import AutoReset
 from tests import gym_reference as ref
@@ -28,8 +29,19 @@ REWARD_ATOL = 2e-4
 HEALTH_MARGIN = 1e-3
 
 
+def _neutral(n=B):
+    """The neutral Perturbation for n envs: every batched state of this file carries one, so nominal
+    and perturbed steps are one compiled program (neutral equals no perturbation bit for bit:
+    tests/test_robustness.py::test_severity_zero_equals_nominal_exactly)."""
+    return jax.tree.map(lambda x: jnp.full((n,), x), perturb.neutral())
+
+
 def _reset_batch(env, qpos, qvel):
-    return jax.vmap(env.reset_to)(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32))
+    return jax.vmap(env.reset_to)(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32), _neutral(len(qpos)))
+
+
+def _random_batch(env, key):
+    return jax.vmap(env.reset)(jax.random.split(key, B), _neutral())
 
 
 def _near_health_limit(qpos, env):
@@ -106,7 +118,7 @@ def test_health_limits_are_strict(walker):
 
 
 def test_truncation_at_exactly_1000_steps(batched_step, walker):
-    state = jax.vmap(walker.reset)(jax.random.split(jax.random.PRNGKey(0), B))
+    state = _random_batch(walker, jax.random.PRNGKey(0))
     state = state.replace(step_count=jnp.full((B,), 998, jnp.int32))
     zeros = jnp.zeros((B, 6))
     s999 = batched_step(state, zeros)
@@ -144,7 +156,7 @@ def test_batched_step_equals_per_env_steps(walker, batched_step, states):
 def test_step_traced_once_per_shape(batched_step, walker):
     from tests.conftest import TRACES
 
-    state = jax.vmap(walker.reset)(jax.random.split(jax.random.PRNGKey(0), B))
+    state = _random_batch(walker, jax.random.PRNGKey(0))
     for _ in range(3):
         state = batched_step(state, jnp.zeros((B, 6)))
     # every test in this file steps B environments through the same compiled function
@@ -172,13 +184,11 @@ def test_every_program_that_steps_the_walker_reuses_one_trace_of_the_physics(mon
 def test_perturbations(walker, batched_step, states):
     sl = slice(0, B)
     base = _reset_batch(walker, states["qpos"][sl], states["qvel"][sl])
-    neutral = jax.tree.map(lambda x: jnp.full((B,), x), perturb.neutral())
     mass = jnp.ones(B).at[B // 2 :].set(2.0)
-    pert = neutral.replace(mass_scale=mass)
-    with_pert = base.replace(perturbation=pert)
+    with_pert = base.replace(perturbation=base.perturbation.replace(mass_scale=mass))
     out_p = batched_step(with_pert, jnp.asarray(states["action"][sl]))
     out_0 = batched_step(base, jnp.asarray(states["action"][sl]))
-    # scale 1 and noise 0 change nothing
+    # the environments left at scale 1 are the nominal ones: a perturbation is per environment
     np.testing.assert_array_equal(np.asarray(out_p.obs[: B // 2]), np.asarray(out_0.obs[: B // 2]))
     np.testing.assert_array_equal(np.asarray(out_p.reward[: B // 2]), np.asarray(out_0.reward[: B // 2]))
     # doubling the masses really changes the dynamics
@@ -234,39 +244,55 @@ def test_gymnasium_options_change_semantics():
     assert float(s.obs[0]) == float(s.data.qpos[0])
 
 
-def test_auto_reset_keeps_final_obs_and_counts_episodes(walker, batched_step):
-    wrapped = AutoReset(walker)
+def test_auto_reset_keeps_final_obs_and_counts_episodes():
+    """AutoReset is env-agnostic: checked on PointMass (a program that compiles in a second)."""
+    env = PointMass(max_episode_steps=1000, speed=0.1)
+    wrapped = AutoReset(env)
     step = jax.jit(jax.vmap(wrapped.step))
     s = jax.vmap(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), B))
     # two steps before the 1000-step limit (the counter is what the limit reads)
     s = s.replace(env_state=s.env_state.replace(step_count=jnp.full((B,), 998, jnp.int32)))
-    zeros = jnp.zeros((B, 6))
+    actions = jnp.full((B, 2), 0.5)
     rewards = []
     for _ in range(2):
         prev = s
-        s = step(s, zeros)
+        s = step(s, actions)
         rewards.append(np.asarray(s.reward))
     assert np.all(np.asarray(s.truncated) == 1.0) and np.all(np.asarray(s.terminated) == 0.0)
     assert np.all(np.asarray(s.episode_done) == 1.0)
     # the final observation is what stepping the ended episode produced, not the new episode's first
-    direct = batched_step(prev.env_state, zeros)
-    np.testing.assert_allclose(np.asarray(s.final_obs), np.asarray(direct.obs), atol=1e-6)
+    direct = jax.vmap(env.step)(prev.env_state, actions)
+    np.testing.assert_array_equal(np.asarray(s.final_obs), np.asarray(direct.obs))
     assert not np.allclose(np.asarray(s.obs), np.asarray(s.final_obs), atol=1e-3)
     assert np.all(np.asarray(s.env_state.step_count) == 0) and np.all(np.asarray(s.last_length) == 2)
     np.testing.assert_allclose(np.asarray(s.last_return), rewards[0] + rewards[1], rtol=1e-6)
     assert np.all(np.asarray(s.episode_return) == 0.0)
 
 
-def test_brax_adapter_runs_under_brax_training_wrappers():
+def test_brax_adapter_steps_as_our_env_under_brax_training_wrappers():
+    """The adapter is env-agnostic (checked on PointMass): a Brax-API step equals our step, and
+    Brax's training wrappers (episode limit, auto-reset) run on it. `BraxWalker2d` is the same
+    adapter around Walker2d."""
     from brax.envs.wrappers import training
 
-    from jaxrl_cc.envs.brax_adapter import BraxWalker2d
+    from jaxrl_cc.envs.brax_adapter import BraxEnv, BraxWalker2d
 
-    env = training.wrap(BraxWalker2d(), episode_length=2)
-    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
-    step = jax.jit(env.step)
-    state = step(state, jnp.zeros((2, 6)))
-    state = step(state, jnp.zeros((2, 6)))
-    assert state.obs.shape == (2, 17)
+    ours = PointMass(max_episode_steps=None)
+    adapter = BraxEnv(ours)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    actions = jnp.asarray([[0.3, -0.2], [1.0, 0.5]])
+    got = jax.vmap(adapter.step)(jax.vmap(adapter.reset)(keys), actions)
+    want = jax.vmap(ours.step)(jax.vmap(ours.reset)(keys), actions)
+    np.testing.assert_array_equal(np.asarray(got.obs), np.asarray(want.obs))
+    np.testing.assert_array_equal(np.asarray(got.reward), np.asarray(want.reward))
+    np.testing.assert_array_equal(np.asarray(got.done), np.asarray(want.terminated))
+    wrapped = training.wrap(adapter, episode_length=2)
+    state = jax.jit(wrapped.reset)(keys)
+    step = jax.jit(wrapped.step)
+    state = step(step(state, jnp.zeros((2, 2))), jnp.zeros((2, 2)))
+    assert state.obs.shape == (2, 2) and "nonfinite" in state.metrics
     np.testing.assert_array_equal(np.asarray(state.info["truncation"]), [1.0, 1.0])
-    assert "reward_forward" in state.metrics
+    walker = BraxWalker2d()
+    assert walker.env.max_episode_steps is None and (walker.observation_size, walker.action_size) == (17, 6)
+    with pytest.raises(ValueError, match="max_episode_steps=None"):
+        BraxEnv(PointMass(max_episode_steps=50))

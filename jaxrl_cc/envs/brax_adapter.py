@@ -1,12 +1,13 @@
-"""Adapter to Brax's `brax.envs.Env` interface, so Brax's reference trainers train on *this* env.
+"""Adapter to Brax's `brax.envs.Env` interface, so Brax's reference trainers train on *these* envs.
 
     from jaxrl_cc.envs.brax_adapter import BraxWalker2d
     from brax.training.agents.sac import train as brax_sac
     brax_sac.train(environment=BraxWalker2d(), num_timesteps=..., episode_length=1000, ...)
 
-The wrapped `Walker2d` runs without its own time limit: Brax's `EpisodeWrapper` (applied by
-its trainers) counts steps and sets `info["truncation"]`, and `done` here is `terminated`
-alone. The reward terms of `Walker2d`'s info are exposed as Brax `metrics`.
+`BraxEnv(env)` wraps any env of the `jaxrl_cc.envs.base.Env` contract; the wrapped env should run
+without its own time limit (`max_episode_steps=None`): Brax's `EpisodeWrapper` (applied by its
+trainers) counts steps and sets `info["truncation"]`, and `done` here is `terminated` alone. The
+env's `info` terms (Walker2d's reward terms, ...) are exposed as Brax `metrics`.
 """
 
 from __future__ import annotations
@@ -16,20 +17,23 @@ from typing import Any
 import jax
 from brax.envs.base import Env, State
 
-from jaxrl_cc.envs.walker2d import INFO_KEYS, Walker2d
+from jaxrl_cc.envs.base import Env as OurEnv
+from jaxrl_cc.envs.base import EnvState
+from jaxrl_cc.envs.walker2d import Walker2d
 
 
-class BraxWalker2d(Env):
-    """`Walker2d(**kwargs)` seen through `brax.envs.Env` (`reset(rng) -> State`, `step(state, a) -> State`)."""
+class BraxEnv(Env):
+    """`env` seen through `brax.envs.Env` (`reset(rng) -> State`, `step(state, a) -> State`)."""
 
-    def __init__(self, **kwargs: Any):
-        if "max_episode_steps" in kwargs:
-            raise ValueError("BraxWalker2d: pass episode_length to the Brax trainer instead of max_episode_steps")
-        self.env = Walker2d(max_episode_steps=None, **kwargs)
+    def __init__(self, env: OurEnv):
+        if getattr(env, "max_episode_steps", None) is not None:
+            raise ValueError("BraxEnv: build the env with max_episode_steps=None and pass episode_length to the "
+                             "Brax trainer instead")
+        self.env = env
 
-    def _wrap(self, es) -> State:
-        return State(pipeline_state=es, obs=es.obs, reward=es.reward, done=es.terminated,
-                     metrics={k: es.info[k] for k in INFO_KEYS}, info={})
+    @staticmethod
+    def _wrap(es: EnvState) -> State:
+        return State(pipeline_state=es, obs=es.obs, reward=es.reward, done=es.terminated, metrics=dict(es.info), info={})
 
     def reset(self, rng: jax.Array) -> State:
         return self._wrap(self.env.reset(rng))
@@ -50,3 +54,12 @@ class BraxWalker2d(Env):
     @property
     def backend(self) -> str:
         return "mjx"
+
+
+class BraxWalker2d(BraxEnv):
+    """`Walker2d(**kwargs)` (no time limit of its own) through `brax.envs.Env`."""
+
+    def __init__(self, **kwargs: Any):
+        if "max_episode_steps" in kwargs:
+            raise ValueError("BraxWalker2d: pass episode_length to the Brax trainer instead of max_episode_steps")
+        super().__init__(Walker2d(max_episode_steps=None, **kwargs))

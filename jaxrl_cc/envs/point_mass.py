@@ -25,9 +25,10 @@ class PointMass:
     observation_size = 2
     action_size = 2
 
-    def __init__(self, max_episode_steps: int = 50, speed: float = 0.1):
-        if not isinstance(max_episode_steps, int) or max_episode_steps < 1:
-            raise ValueError(f"PointMass(max_episode_steps={max_episode_steps!r}) must be an int >= 1")
+    def __init__(self, max_episode_steps: int | None = 50, speed: float = 0.1):
+        if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int)
+                                              or max_episode_steps < 1):
+            raise ValueError(f"PointMass(max_episode_steps={max_episode_steps!r}) must be an int >= 1 or None")
         self.max_episode_steps = max_episode_steps
         self.speed = float(speed)
 
@@ -57,5 +58,6 @@ class PointMass:
         reward = -jnp.linalg.norm(pos)
         terminated = (jnp.max(jnp.abs(pos)) > 2.0).astype(jnp.float32)
         step_count = state.step_count + 1
-        truncated = (step_count >= self.max_episode_steps).astype(jnp.float32)
+        limit = self.max_episode_steps
+        truncated = jnp.float32(0.0) if limit is None else (step_count >= limit).astype(jnp.float32)
         return self._state(pos, reward, terminated, truncated, step_count, state.perturbation, state.rng)
