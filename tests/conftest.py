@@ -45,4 +45,12 @@ def batched_step(walker):
         TRACES[sig] = TRACES.get(sig, 0) + 1
         return jax.vmap(walker.step)(state, action)
 
-    return jax.jit(step)
+    jitted, device = jax.jit(step), jax.devices()[0]
+
+    def committed(state, action):
+        # jit keeps apart the programs for inputs committed to a device (what a jitted call
+        # returns) and uncommitted ones (fresh arrays): committing every input makes a state that
+        # a step returned and one built by reset_to share one compiled program
+        return jitted(*jax.device_put((state, action), device))
+
+    return committed
