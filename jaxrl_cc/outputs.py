@@ -1,7 +1,7 @@
 """What the training loop does after each evaluation: outputs (files, progress) and stop rules.
 
-An output has `on_eval(ev)` and `close()`; a stop rule is `rule(ev) -> message or None`, the first
-message ends the run. `ev` is the `Evaluation` just made. The runner composes them
+An output has `on_eval(ev)` and `close()`; a stop rule is a `StopRule(reason, check)` whose
+`check(ev)` gives a message or None, the first message ends the run. `ev` is the `Evaluation` just made. The runner composes them
 (`jaxrl_cc.runner.train`); a caller can add its own.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from jaxrl_cc import runs
 
@@ -114,7 +114,11 @@ class PeriodicCheckpoint:
 
 
 # ------------------------------------------------------------------ stop rules
-StopRule = Callable[[Evaluation], "str | None"]
+class StopRule(NamedTuple):
+    """`check(ev)` returns the message that ends the run, or None; `reason` goes to summary.json's `stopped_by`."""
+
+    reason: str
+    check: Callable[[Evaluation], str | None]
 
 
 def budget_exhausted(elapsed_s: float, last_pass_s: float, budget_s: float | None) -> bool:
@@ -124,32 +128,29 @@ def budget_exhausted(elapsed_s: float, last_pass_s: float, budget_s: float | Non
 
 
 def stop_at_return(target: float) -> StopRule:
-    def rule(ev: Evaluation) -> str | None:
+    def check(ev: Evaluation) -> str | None:
         if ev.mean_return >= target:
             return (f"mean eval return {ev.mean_return:.1f} >= {target:g} (stop_at_return): stopping "
                     f"after {ev.env_steps} env steps ({ev.session_s:.0f} s after compiling)")
         return None
 
-    rule.reason = "return"  # type: ignore[attr-defined]
-    return rule
+    return StopRule("return", check)
 
 
 def stop_at_wall(seconds: float) -> StopRule:
-    def rule(ev: Evaluation) -> str | None:
+    def check(ev: Evaluation) -> str | None:
         if ev.wall_s >= seconds:
             return f"training clock {ev.wall_s:.0f} s >= {seconds:g} s (stop_at_wall_s): stopping after {ev.env_steps} env steps"
         return None
 
-    rule.reason = "wall"  # type: ignore[attr-defined]
-    return rule
+    return StopRule("wall", check)
 
 
 def time_budget(seconds: float) -> StopRule:
-    def rule(ev: Evaluation) -> str | None:
+    def check(ev: Evaluation) -> str | None:
         if budget_exhausted(ev.session_s, ev.pass_s, seconds):
             return (f"time budget of {seconds:.0f} s: stopping after {ev.env_steps} env steps "
                     f"({ev.session_s:.0f} s; one more evaluation period takes {ev.pass_s:.0f} s)")
         return None
 
-    rule.reason = "time_budget"  # type: ignore[attr-defined]
-    return rule
+    return StopRule("time_budget", check)

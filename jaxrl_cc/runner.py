@@ -136,10 +136,8 @@ class Plan:
     cfg_axis: int | None
     tc: Any  # the train config (off- or on-policy)
     env_name: str
-    env_options: dict[str, Any]
     env: Any
     labels: list[str]  # one per program: "seed=S" or "seed=S,FIELD=V"
-    sweep_field: str | None
     sweep_values: list[float | None]
     keys: jax.Array  # [programs, 2]
     placement: sharding.Placement
@@ -151,6 +149,11 @@ class Plan:
     @property
     def num_programs(self) -> int:
         return len(self.labels)
+
+    @property
+    def steps_per_iter(self) -> int:
+        """Transitions per program in one iteration: an on-policy rollout, or one step of the envs."""
+        return self.tc.steps_per_iter if self.on_policy else self.tc.num_envs
 
 
 def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
@@ -262,8 +265,8 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
                 "placement": {"devices": [str(d) for d in device_list], "sharded_axis": placement.axis}}
     if saved is not None:
         runs.check_same_run(saved, resolved)
-    return Plan(spec, module, on_policy, config, configs, cfg_axis, tc, env_name, env_opts, env, labels, sweep_field,
-                sweep_values, keys, placement, sched, run_dir, resolved, saved)
+    return Plan(spec, module, on_policy, config, configs, cfg_axis, tc, env_name, env, labels, sweep_values, keys,
+                placement, sched, run_dir, resolved, saved)
 
 
 # ------------------------------------------------------------------ Plan -> Programs
@@ -394,13 +397,13 @@ def stop_rules(spec: RunSpec) -> list[outputs.StopRule]:
 
 
 def loop(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Progress, outs: list,
-         rules: list, console: Any) -> tuple[Any, jax.Array, str, list[int]]:
+         rules: list[outputs.StopRule], console: Any, t_start: float) -> tuple[Any, jax.Array, str, list[int]]:
     """Evaluation periods until the schedule ends or a stop rule fires: `(ts, eval_key, stopped_by, compiles)`.
 
-    `compiles` counts XLA compilations during each pass (the first may compile host-side ops; any
-    later one means something retraced)."""
+    `t_start` is the `perf_counter` time at which the run's training clock reads 0 (earlier
+    processes' training counted in). `compiles` counts XLA compilations during each pass (the first
+    may compile host-side ops; any later one means something retraced)."""
     configs, stopped_by, compiles = plan.configs, "total_env_steps", []
-    t_start = time.perf_counter() - prog.wall0
     for i in range(prog.start, plan.tc.num_evals):
         compiles0, t1 = _COMPILES[0], time.perf_counter()
         ts, eval_key, metrics, env_steps, dt = _pass(plan, programs, ts, eval_key, configs, prog)
@@ -414,10 +417,10 @@ def loop(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Pro
         for out in outs:
             out.on_eval(ev)
         compiles.append(_COMPILES[0] - compiles0)
-        fired = next(((rule, msg) for rule in rules if (msg := rule(ev)) is not None), None)
+        fired = next(((rule.reason, msg) for rule in rules if (msg := rule.check(ev)) is not None), None)
         if fired is not None:
-            stopped_by = fired[0].reason
-            console.print(fired[1])
+            stopped_by, message = fired
+            console.print(message)
             break
     return ts, eval_key, stopped_by, compiles
 
@@ -427,7 +430,6 @@ def _summary(plan: Plan, programs: Programs, prog: Progress, ts: Any, compile_s:
     spec, tc, n = plan.spec, plan.tc, plan.num_programs
     final = prog.curve[-1][1]
     iters = len(prog.curve) * tc.iters_per_eval
-    steps_per_iter = tc.steps_per_iter if plan.on_policy else tc.num_envs
     updates_per_iter = plan.config.num_epochs * plan.config.num_minibatches if plan.on_policy else tc.updates_per_step
     return {
         "algo": spec.algo, "preset": spec.preset, "env": plan.env_name, "device": plan.resolved["device"],
@@ -438,7 +440,7 @@ def _summary(plan: Plan, programs: Programs, prog: Progress, ts: Any, compile_s:
         "curve_env_steps": [int(c[0]) for c in prog.curve],
         "curve_eval_return": [[float(x) for x in c[1]] for c in prog.curve],
         "curve_wall_s": [r["wall_s"] for r in prog.rows[::n]],
-        "env_steps_per_s_total": iters * steps_per_iter * n / prog.train_s,
+        "env_steps_per_s_total": iters * plan.steps_per_iter * n / prog.train_s,
         "updates_per_s_per_program": iters * updates_per_iter / prog.train_s,
         "run_dir": plan.run_dir,
         "num_devices": plan.placement.num_devices, "sharded_axis": plan.placement.axis,
@@ -506,7 +508,8 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
     outs = _outputs(plan, prog, console, save)
     t_start = time.perf_counter() - prog.wall0
     try:
-        ts, eval_key, stopped_by, compiles = loop(plan, programs, ts, eval_key, prog, outs, stop_rules(spec), console)
+        ts, eval_key, stopped_by, compiles = loop(plan, programs, ts, eval_key, prog, outs, stop_rules(spec), console,
+                                                  t_start)
     finally:
         for out in outs:
             out.close()

@@ -162,7 +162,7 @@ def plot_curve(run_dir: str, curve: list[tuple[int, np.ndarray]], labels: list[s
 
 def read_summary(run_dir: str) -> dict[str, Any]:
     """The summary.json of a finished run (train_s, env_steps_per_program, final_eval_return, ...)."""
-    with open(os.path.join(run_dir, "summary.json")) as f:
+    with open(path(run_dir, SUMMARY)) as f:
         return json.load(f)
 
 
@@ -172,35 +172,34 @@ def read_curves(run_dir: str) -> dict[str, Any]:
     Only evaluations that every program (label of config.json) reached are kept.
     """
     labels = read_config(run_dir)["labels"]
-    with open(os.path.join(run_dir, "metrics.csv")) as f:
-        rows = list(csv.DictReader(f))
+    if not os.path.isfile(path(run_dir, METRICS)):
+        raise FileNotFoundError(f"{path(run_dir, METRICS)} does not exist")
     by_step: dict[int, dict[str, dict]] = {}
-    for row in rows:
-        by_step.setdefault(int(float(row["env_steps"])), {})[row["program"]] = row
-    steps = sorted(by_step)
-    complete = [s for s in steps if all(lab in by_step[s] for lab in labels)]
+    for row in read_metrics(run_dir):
+        by_step.setdefault(int(row["env_steps"]), {})[row["program"]] = row
+    complete = [s for s in sorted(by_step) if all(lab in by_step[s] for lab in labels)]
     return {
         "env_steps": complete,
-        "train_s": [float(by_step[s][labels[0]]["train_s"]) for s in complete],
-        "wall_s": [float(by_step[s][labels[0]]["wall_s"]) for s in complete],
-        "eval_return": [[float(by_step[s][lab]["eval_return"]) for lab in labels] for s in complete],
+        "train_s": [by_step[s][labels[0]]["train_s"] for s in complete],
+        "wall_s": [by_step[s][labels[0]]["wall_s"] for s in complete],
+        "eval_return": [[by_step[s][lab]["eval_return"] for lab in labels] for s in complete],
     }
 
 
 def finished(run_dir: str) -> bool:
     """summary.json, metrics.csv, and the policy: the checkpoint, or policy.msgpack of a slimmed run."""
-    return (all(os.path.exists(os.path.join(run_dir, p)) for p in ("summary.json", "metrics.csv"))
-            and any(os.path.exists(os.path.join(run_dir, p)) for p in ("checkpoint", "policy.msgpack")))
+    return (all(os.path.exists(path(run_dir, p)) for p in (SUMMARY, METRICS))
+            and any(os.path.exists(path(run_dir, p)) for p in (CHECKPOINT, POLICY)))
 
 
 def resumable(run_dir: str) -> bool:
     """An interrupted run: config.json and a complete checkpoint, but no summary.json."""
-    if finished(run_dir) or not os.path.isfile(os.path.join(run_dir, "config.json")):
+    if finished(run_dir) or not os.path.isfile(path(run_dir, CONFIG)):
         return False
     from jaxrl_cc import checkpoint  # orbax: loaded only when asked
 
     try:
-        checkpoint.load_meta(os.path.join(run_dir, "checkpoint"))
+        checkpoint.load_meta(path(run_dir, CHECKPOINT))
     except (checkpoint.CheckpointError, FileNotFoundError):
         return False
     return True

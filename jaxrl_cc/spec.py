@@ -98,9 +98,6 @@ class RunSpec:
             raise ValueError("--video renders from the run's checkpoint; drop --no-checkpoint")
         return self
 
-    def to_dict(self) -> dict[str, Any]:
-        return {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v for f in dataclasses.fields(self)}
-
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RunSpec:
         """The spec a config.json recorded (`"args"`); fields it lacks take their defaults, unknown ones are named."""

@@ -18,6 +18,7 @@ registry entry. A new algorithm is one module plus one `register(Algorithm(...))
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 from types import ModuleType
 from typing import Any, Protocol, runtime_checkable
@@ -75,15 +76,21 @@ class Algorithm:
 
     @property
     def module(self) -> ModuleType:
-        module = importlib.import_module(self.module_name)
-        protocol = OnPolicyModule if self.on_policy else AgentModule
-        if not isinstance(module, protocol):
-            raise TypeError(f"{self.module_name} does not implement {protocol.__name__} (jaxrl_cc.algos.base)")
-        return module
+        return _load(self.module_name, self.on_policy)
 
     def make_config(self, **overrides: Any) -> Any:
         """This algorithm's default Config with `overrides` applied (checked with `validate()`)."""
         return getattr(self.module, self.config_factory)(**overrides).validate()
+
+
+@functools.lru_cache(maxsize=None)
+def _load(module_name: str, on_policy: bool) -> ModuleType:
+    """The module `module_name`, checked once against the protocol of its loop."""
+    module = importlib.import_module(module_name)
+    protocol = OnPolicyModule if on_policy else AgentModule
+    if not isinstance(module, protocol):
+        raise TypeError(f"{module_name} does not implement {protocol.__name__} (jaxrl_cc.algos.base)")
+    return module
 
 
 _REGISTRY: dict[str, Algorithm] = {}

@@ -32,6 +32,13 @@ def compile_all(jobs: dict, workers: int) -> dict:
         return dict(pool.map(one, jobs.items()))
 
 
+def steps_per_call(batch: int, transitions_per_call: int, min_steps: int, max_steps: int | None = None) -> int:
+    """Env steps per timed call at `batch`: about `transitions_per_call` transitions, at least `min_steps`
+    (and at most `max_steps`), so large batches stay within a device command."""
+    steps = max(min_steps, transitions_per_call // batch)
+    return steps if max_steps is None else min(max_steps, steps)
+
+
 def median_time(exe: Callable, *args: Any, repeats: int) -> float:
     """Median wall-clock seconds of `exe(*args)` over `repeats` calls, after one untimed call."""
     jax.block_until_ready(exe(*args))

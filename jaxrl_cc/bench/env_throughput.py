@@ -24,7 +24,7 @@ import numpy as np
 from mujoco import mjx
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import compile_all, env_program, median_time, write_json
+from jaxrl_cc.bench.common import compile_all, env_program, median_time, steps_per_call, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION, Walker2d
 from jaxrl_cc.envs.wrappers import AutoReset
 
@@ -58,7 +58,7 @@ def _time(compiled, *args, repeats: int):
 
 def steps_for(args: Args, batch: int) -> int:
     """Env steps per timed call at `batch` (see `Args.transitions_per_call`)."""
-    return min(args.steps, max(args.min_steps, args.transitions_per_call // batch))
+    return steps_per_call(batch, args.transitions_per_call, args.min_steps, args.steps)
 
 
 def bare_program(env: Walker2d, steps: int):

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrl_cc import conformance, provenance
-from jaxrl_cc.bench.common import compile_all, env_program, median_time, write_json
+from jaxrl_cc.bench.common import compile_all, env_program, median_time, steps_per_call, write_json
 from jaxrl_cc.envs.walker2d import PHYSICS_PRECISIONS, Walker2d
 
 
@@ -46,7 +46,7 @@ class Args:
 
 
 def steps_for(args: Args, batch: int) -> int:
-    return max(args.min_steps, args.transitions_per_call // batch)
+    return steps_per_call(batch, args.transitions_per_call, args.min_steps)
 
 
 def _jobs(args: Args, envs: dict[str, Walker2d], ref: dict, inputs: dict) -> dict:
