@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import algos, outputs, presets, runs, sharding
+from jaxrl_cc import algos, compile_cache, outputs, presets, runs, sharding
 from jaxrl_cc import buffer as rb
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc.envs import make_env
@@ -480,6 +480,12 @@ def _announce(plan: Plan, console: Any) -> None:
         console.print(f"schedule: {plan.schedule['text']}")
 
 
+def _cache_note(cache: compile_cache.CacheStats) -> str:
+    if cache.dir is None:
+        return " (no compilation cache)"
+    return f" ({cache.hits} of {cache.hits + cache.misses} programs from the compilation cache in {cache.dir})"
+
+
 def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None] | None = None) -> dict:
     """Train the programs of `spec`; returns the summary also written to summary.json.
 
@@ -494,8 +500,12 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
     spec, console = plan.spec, Console(quiet=plan.spec.quiet)
     _announce(plan, console)
     runs.write_config(plan.run_dir, plan.resolved)
-    programs, ts, eval_key, prog, compile_s = _start(plan, console)
-    console.print(f"compiled and warmed up in {compile_s:.1f} s")
+    cache = compile_cache.CacheStats(compile_cache.enable(spec.compile_cache)).listen()
+    try:
+        programs, ts, eval_key, prog, compile_s = _start(plan, console)
+    finally:
+        cache.stop()
+    console.print(f"compiled and warmed up in {compile_s:.1f} s{_cache_note(cache)}")
     if on_compiled is not None:
         on_compiled()
     ckpt_dir = runs.path(plan.run_dir, runs.CHECKPOINT)
@@ -516,6 +526,7 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
     wall_s = time.perf_counter() - t_start
     runs.plot_curve(plan.run_dir, prog.curve, plan.labels, f"{spec.algo} on {plan.env_name}")
     summary = _summary(plan, programs, prog, ts, compile_s, wall_s, stopped_by, compiles)
+    summary["compile_cache"] = cache.record()
     if any(compiles[1:]):
         console.print(f"[yellow]warning: XLA compiled during later training chunks {compiles}: "
                       "something in the loop retraces[/yellow]")

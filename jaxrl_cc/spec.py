@@ -77,6 +77,9 @@ class RunSpec:
     """save the whole training state with orbax (every --checkpoint-every evaluations and at the end)"""
     checkpoint_every: int = 5
     """evaluations between periodic checkpoints (one is always written at the end)"""
+    compile_cache: bool = True
+    """keep compiled programs in the persistent XLA cache (~/.cache/jaxrl_cc/xla, or $JAXRL_CC_COMPILE_CACHE;
+    jaxrl_cc.compile_cache), so that the same configuration's next run loads them instead of compiling"""
     quiet: bool = False
     """no progress bar or messages"""
     video: bool = False
