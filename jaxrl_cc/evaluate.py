@@ -133,16 +133,8 @@ def _checked(policy: Callable[..., jax.Array], perturbations: Perturbation, num_
     return policy if isinstance(policy, jax.tree_util.Partial) else jax.tree_util.Partial(policy)
 
 
-def lower_grid(
-    env: Any,
-    policy: Callable[..., jax.Array],
-    params: Any,
-    key: jax.Array,
-    perturbations: Perturbation,
-    num_episodes: int,
-    num_steps: int,
-    stochastic: bool = False,
-) -> Any:
+def lower_grid(env: Any, policy: Callable[..., jax.Array], params: Any, key: jax.Array, perturbations: Perturbation,
+               num_episodes: int, num_steps: int, stochastic: bool = False) -> Any:
     """Trace `evaluate_grid` for these arguments: `.compile()` it, then pass it to `run_grid(compiled=...)`.
 
     XLA compiles outside the GIL, so several runs' grids lowered here (in one thread) and compiled
@@ -153,17 +145,8 @@ def lower_grid(
     return _grid_jit.lower(env, policy, params, key, perturbations, num_episodes, num_steps, stochastic)
 
 
-def run_grid(
-    env: Any,
-    policy: Callable[..., jax.Array],
-    params: Any,
-    key: jax.Array,
-    perturbations: Perturbation,
-    num_episodes: int,
-    num_steps: int,
-    stochastic: bool = False,
-    compiled: Any = None,
-) -> EvalResult:
+def run_grid(env: Any, policy: Callable[..., jax.Array], params: Any, key: jax.Array, perturbations: Perturbation,
+             num_episodes: int, num_steps: int, stochastic: bool = False, compiled: Any = None) -> EvalResult:
     """Jitted `evaluate_grid` (compiled once per env object, policy function and shapes) -> numpy [S, P, E].
 
     Perturbations are validated first (a clear error instead of NaNs). `policy` may be a

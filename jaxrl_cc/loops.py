@@ -14,6 +14,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from jaxrl_cc.evaluate import EvalResult, evaluate
 
@@ -27,6 +28,42 @@ def check_positive_ints(config: Any) -> None:
         v = getattr(config, f.name)
         if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
             raise ValueError(f"TrainConfig.{f.name} must be a positive int, got {v!r}")
+
+
+@struct.dataclass(kw_only=True)
+class Schedule:
+    """What both loops' train configs share: how long and how wide a run is, and how it is evaluated.
+
+    All fields are static (they set shapes and loop lengths) and keyword-only. A subclass adds its
+    own sizes and says how many transitions one iteration of its loop collects (`steps_per_iter`)
+    and how many iterations come before the first evaluation period (`warmup_iters`)."""
+
+    total_env_steps: int = struct.field(pytree_node=False, default=1_000_000)
+    """environment transitions per seed (rounded down to whole evaluation periods)"""
+    num_envs: int = struct.field(pytree_node=False, default=128)
+    """parallel training environments per seed"""
+    eval_every: int = struct.field(pytree_node=False, default=50_000)
+    """environment transitions between deterministic evaluations (rounded down to whole iterations)"""
+    num_eval_episodes: int = struct.field(pytree_node=False, default=10)
+    eval_steps: int = struct.field(pytree_node=False, default=1000)
+    """maximum steps of each evaluation episode"""
+
+    @property
+    def steps_per_iter(self) -> int:
+        return self.num_envs
+
+    @property
+    def warmup_iters(self) -> int:
+        return 0
+
+    @property
+    def iters_per_eval(self) -> int:
+        return max(1, self.eval_every // self.steps_per_iter)
+
+    @property
+    def num_evals(self) -> int:
+        left = self.total_env_steps - self.warmup_iters * self.steps_per_iter
+        return max(1, left // (self.iters_per_eval * self.steps_per_iter))
 
 
 def nanmean(x: jax.Array) -> jax.Array:

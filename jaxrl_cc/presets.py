@@ -59,9 +59,13 @@ def _on_policy_config(name: str, preset: str):
 def _on_policy_train_config(name: str, preset: str) -> train_onpolicy.TrainConfig:
     T = train_onpolicy.TrainConfig
     if preset == "cheap":
-        return T(16_384, 16, 32, 4096, 32, 50) if name == "ppo" else T(24_576, 16, 8, 6144, 32, 50)
+        if name == "ppo":
+            return T(total_env_steps=16_384, num_envs=16, rollout_length=32, eval_every=4096, num_eval_episodes=32,
+                     eval_steps=50)
+        return T(total_env_steps=24_576, num_envs=16, rollout_length=8, eval_every=6144, num_eval_episodes=32,
+                 eval_steps=50)
     if preset == "tiny":
-        return T(1024, 8, 16, 256, 2, 50)
+        return T(total_env_steps=1024, num_envs=8, rollout_length=16, eval_every=256, num_eval_episodes=2, eval_steps=50)
     rollout = 20 if name == "ppo" else 5
     return T(total_env_steps=50_000_000, num_envs=2048, rollout_length=rollout, eval_every=2_048_000,
              num_eval_episodes=10, eval_steps=1000)

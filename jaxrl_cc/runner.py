@@ -153,7 +153,7 @@ class Plan:
     @property
     def steps_per_iter(self) -> int:
         """Transitions per program in one iteration: an on-policy rollout, or one step of the envs."""
-        return self.tc.steps_per_iter if self.on_policy else self.tc.num_envs
+        return self.tc.steps_per_iter
 
 
 def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
@@ -255,7 +255,7 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     keys = placement.put(keys, placement.batch)
     if cfg_axis == 0:
         configs = placement.put(configs, placement.batch)
-    sched = schedule(tc, tc.steps_per_iter if on_policy else tc.num_envs)
+    sched = schedule(tc, tc.steps_per_iter)
     run_dir = spec.run_dir or os.path.join("runs", f"{spec.algo}-{spec.preset}-{time.strftime('%Y%m%d-%H%M%S')}")
     args = {k: (list(v) if isinstance(v := getattr(spec, k), tuple) else v) for k in DEFINING}
     resolved = {"args": args, "algo": spec.algo, "preset": spec.preset, "env": env_name, "env_options": env_opts,

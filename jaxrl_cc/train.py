@@ -27,17 +27,14 @@ from flax import struct
 
 from jaxrl_cc import buffer as rb
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.loops import check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
+from jaxrl_cc.loops import Schedule, check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
 
 
-@struct.dataclass
-class TrainConfig:
-    """Sizes and schedule of an off-policy run (all static: they set shapes and loop lengths)."""
+@struct.dataclass(kw_only=True)
+class TrainConfig(Schedule):
+    """Sizes and schedule of an off-policy run (all static and keyword-only; `Schedule` holds the
+    length, width and evaluation fields). One iteration is one step of the `num_envs` envs."""
 
-    total_env_steps: int = struct.field(pytree_node=False, default=1_000_000)
-    """environment transitions per seed"""
-    num_envs: int = struct.field(pytree_node=False, default=128)
-    """parallel training environments per seed"""
     updates_per_step: int = struct.field(pytree_node=False, default=16)
     """gradient updates after each vectorized env step (updates per transition = this / num_envs)"""
     batch_size: int = struct.field(pytree_node=False, default=256)
@@ -45,22 +42,6 @@ class TrainConfig:
     """replay capacity per seed, in transitions"""
     learning_starts: int = struct.field(pytree_node=False, default=10_000)
     """transitions collected with uniform random actions before the first update"""
-    eval_every: int = struct.field(pytree_node=False, default=50_000)
-    """environment transitions between deterministic evaluations"""
-    num_eval_episodes: int = struct.field(pytree_node=False, default=10)
-    eval_steps: int = struct.field(pytree_node=False, default=1000)
-
-    @property
-    def iters_per_eval(self) -> int:
-        return max(1, self.eval_every // self.num_envs)
-
-    @property
-    def warmup_iters(self) -> int:
-        return -(-self.learning_starts // self.num_envs)
-
-    @property
-    def num_evals(self) -> int:
-        return max(1, (self.total_env_steps - self.warmup_iters * self.num_envs) // (self.iters_per_eval * self.num_envs))
 
     def validate(self) -> "TrainConfig":
         check_positive_ints(self)
@@ -77,6 +58,10 @@ class TrainConfig:
                 f"TrainConfig.learning_starts={self.learning_starts} must be < total_env_steps={self.total_env_steps}"
             )
         return self
+
+    @property
+    def warmup_iters(self) -> int:
+        return -(-self.learning_starts // self.num_envs)
 
 
 @struct.dataclass

@@ -34,41 +34,20 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.loops import check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
+from jaxrl_cc.loops import Schedule, check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
 
 
-@struct.dataclass
-class TrainConfig:
-    """Sizes and schedule of an on-policy run (all static: they set shapes and loop lengths)."""
+@struct.dataclass(kw_only=True)
+class TrainConfig(Schedule):
+    """Sizes and schedule of an on-policy run (all static and keyword-only; `Schedule` holds the
+    length, width and evaluation fields). One iteration is a rollout of `rollout_length` steps of
+    the `num_envs` envs (B) and one update; nothing is collected before learning."""
 
     total_env_steps: int = struct.field(pytree_node=False, default=50_000_000)
-    """environment transitions per seed (rounded down to whole evaluation periods)"""
     num_envs: int = struct.field(pytree_node=False, default=2048)
-    """parallel training environments per seed (B)"""
+    eval_every: int = struct.field(pytree_node=False, default=1_000_000)
     rollout_length: int = struct.field(pytree_node=False, default=20)
     """steps per environment per iteration (T); one update per T * B transitions"""
-    eval_every: int = struct.field(pytree_node=False, default=1_000_000)
-    """environment transitions between deterministic evaluations (rounded down to whole iterations)"""
-    num_eval_episodes: int = struct.field(pytree_node=False, default=10)
-    eval_steps: int = struct.field(pytree_node=False, default=1000)
-    """maximum steps of each evaluation episode"""
-
-    @property
-    def steps_per_iter(self) -> int:
-        return self.num_envs * self.rollout_length
-
-    @property
-    def iters_per_eval(self) -> int:
-        return max(1, self.eval_every // self.steps_per_iter)
-
-    @property
-    def num_evals(self) -> int:
-        return max(1, self.total_env_steps // (self.iters_per_eval * self.steps_per_iter))
-
-    @property
-    def warmup_iters(self) -> int:
-        """Always 0 (the off-policy runner's field; nothing is collected before learning)."""
-        return 0
 
     def validate(self) -> TrainConfig:
         """Raise `ValueError` naming the field; return `self` if the schedule is consistent."""
@@ -84,6 +63,10 @@ class TrainConfig:
                 f"({self.iters_per_eval} iterations of {self.steps_per_iter} transitions)"
             )
         return self
+
+    @property
+    def steps_per_iter(self) -> int:
+        return self.num_envs * self.rollout_length
 
 
 @struct.dataclass

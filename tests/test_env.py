@@ -14,6 +14,7 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -194,6 +195,112 @@ def test_perturbations(walker, batched_step, states):
     # doubling the masses really changes the dynamics
     diff = np.abs(np.asarray(out_p.obs[B // 2 :]) - np.asarray(out_0.obs[B // 2 :])).max(axis=-1)
     assert np.all(diff > 1e-3), diff
+
+
+# ------------------------------------------------------------------ each Perturbation field on one step
+@pytest.fixture(scope="module")
+def nominal(walker, batched_step, states):
+    """B Gymnasium states (neutral perturbation, a key per env), their actions and the nominal step."""
+    base = _reset_batch(walker, states["qpos"][:B], states["qvel"][:B])
+    base = base.replace(rng=jax.random.split(jax.random.PRNGKey(11), B))
+    action = jnp.asarray(states["action"][:B])
+    return base, action, batched_step(base, action)
+
+
+def _perturbed(state, **fields):
+    """`state` with these Perturbation fields set in every env (leaves stay `[B]` float32: one program)."""
+    return state.replace(perturbation=state.perturbation.replace(
+        **{k: jnp.full((B,), v, jnp.float32) for k, v in fields.items()}))
+
+
+def _same_physics(a, b) -> bool:
+    """The MJX data of two batched states are equal bit for bit."""
+    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a.data), jax.tree.leaves(b.data)))
+
+
+def test_neutral_perturbation_adds_no_scaling_noise_or_force(walker, nominal):
+    """Where a perturbation enters the step (the model, the control, the torso force, the
+    observation), the neutral one changes nothing; `test_robustness` checks the reset."""
+    _, action, out = nominal
+    model = perturb.apply_to_model(walker.model, perturb.neutral())
+    for name in ("body_mass", "body_inertia", "geom_friction", "actuator_gear"):
+        np.testing.assert_array_equal(getattr(model, name), getattr(walker.model, name), err_msg=name)
+    np.testing.assert_array_equal(out.data.ctrl, action)
+    assert not np.asarray(out.data.xfrc_applied).any()
+    clean = jnp.concatenate([out.data.qpos[:, 1:], jnp.clip(out.data.qvel, -10.0, 10.0)], axis=-1)
+    np.testing.assert_array_equal(out.obs, clean)
+
+
+def test_friction_acts_through_the_contacts(walker, batched_step, nominal, states):
+    base, action, out = nominal
+    slippery = batched_step(_perturbed(base, friction_scale=0.1), action)
+    change = np.abs(np.asarray(slippery.data.qvel) - np.asarray(out.data.qvel)).max(axis=-1)
+    data = mujoco.MjData(walker.mj_model)
+    touching = np.zeros(B, bool)
+    for i in range(B):
+        data.qpos[:], data.qvel[:] = states["qpos"][i], states["qvel"][i]
+        mujoco.mj_forward(walker.mj_model, data)
+        touching[i] = data.ncon > 0
+    assert change[touching].max() > 0.1, change  # a foot sliding on a floor with a tenth of the friction
+    # an env in the air for the whole step is untouched; each such env started without a contact
+    assert (change == 0).any() and not touching[change == 0].any(), (change, touching)
+
+
+def test_actuator_scale_scales_the_joint_torques(batched_step, nominal):
+    base, action, out = nominal
+    weak = batched_step(_perturbed(base, actuator_scale=0.5), action)
+    # Walker2d's motors apply gear * clip(ctrl) to their joints: half the gear, half the torque
+    np.testing.assert_allclose(weak.data.qfrc_actuator, 0.5 * np.asarray(out.data.qfrc_actuator), rtol=1e-6, atol=0)
+    np.testing.assert_array_equal(weak.data.ctrl, out.data.ctrl)
+    assert np.abs(np.asarray(weak.data.qvel) - np.asarray(out.data.qvel)).max(axis=-1).min() > 1e-2
+
+
+def test_obs_noise_changes_the_observation_only(batched_step, nominal):
+    base, action, out = nominal
+    noisy = batched_step(_perturbed(base, obs_noise=0.1), action)
+    assert _same_physics(noisy, out)
+    for a, b in ((noisy.reward, out.reward), (noisy.terminated, out.terminated), (noisy.info, out.info)):
+        chex.assert_trees_all_equal(a, b)
+    noise = np.asarray(noisy.obs) - np.asarray(out.obs)
+    assert (noise != 0).all() and 0.07 < noise.std() < 0.13, noise.std()  # N(0, 0.1^2) on each of B x 17
+
+
+def test_action_noise_changes_the_applied_control_not_the_control_cost(batched_step, nominal):
+    base, action, out = nominal
+    shaky = batched_step(_perturbed(base, action_noise=0.3), action)
+    noise = np.asarray(shaky.data.ctrl) - np.asarray(action)
+    assert (noise != 0).all() and 0.2 < noise.std() < 0.4, noise.std()  # N(0, 0.3^2) on each of B x 6
+    # the control cost is the agent's own action's
+    np.testing.assert_array_equal(shaky.info["reward_ctrl"], out.info["reward_ctrl"])
+    assert np.abs(np.asarray(shaky.data.qvel) - np.asarray(out.data.qvel)).max(axis=-1).min() > 1e-2
+
+
+def test_a_push_shoves_the_torso_on_its_scheduled_steps_only(walker, batched_step, nominal):
+    base, action, out = nominal
+    impulse = 5.0
+    # push_rate * dt = 1: every step is a push of +-impulse / dt along x on the torso, nothing else
+    pushed = batched_step(_perturbed(base, push_impulse=impulse, push_rate=1.0 / walker.dt), action)
+    force = np.asarray(pushed.data.xfrc_applied)
+    fx = force[:, walker.push_body, 0]
+    np.testing.assert_allclose(np.abs(fx), impulse / walker.dt, rtol=1e-6)
+    assert np.count_nonzero(force) == B and (fx > 0).any() and (fx < 0).any()
+    # the torso's x velocity moves the push's way, by more than the whole robot's share (23.7 kg)
+    dv = np.asarray(pushed.data.qvel[:, 0]) - np.asarray(out.data.qvel[:, 0])
+    assert np.all(np.sign(dv) == np.sign(fx)) and np.abs(dv).min() > impulse / 23.7, dv
+    # push_rate 0: nothing is ever scheduled, the step is the nominal one
+    assert _same_physics(batched_step(_perturbed(base, push_impulse=impulse, push_rate=0.0), action), out)
+    # push_rate * dt = 1/2: each env's key schedules its own push; the envs not pushed are nominal
+    half = batched_step(_perturbed(base, push_impulse=impulse, push_rate=0.5 / walker.dt), action)
+    fired = np.asarray(half.data.xfrc_applied[:, walker.push_body, 0]) != 0
+    moved = np.abs(np.asarray(half.data.qvel) - np.asarray(out.data.qvel)).max(axis=-1) > 0
+    assert 0 < fired.sum() < B
+    np.testing.assert_array_equal(moved, fired)
+
+
+def test_init_noise_leaves_the_step_alone(batched_step, nominal):
+    """It widens the reset distribution only (`test_robustness::test_neutral_reset_equals_no_perturbation`)."""
+    base, action, out = nominal
+    assert _same_physics(batched_step(_perturbed(base, init_noise=9.0), action), out)
 
 
 def test_perturbation_validation():

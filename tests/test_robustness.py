@@ -2,7 +2,9 @@
 
 Cost: one MJX program (`walker_grid`: two untrained TD3 actors x every named perturbation at
 severity 0 and above, plus a push on every step, 1 episode of 10 steps; ~35 s on a 2-core
-CPU, most of it tracing and compiling); everything else runs on pure-JAX toy tasks.
+CPU, most of it tracing and compiling); everything else runs on pure-JAX toy tasks. How each
+field of `Perturbation` acts on one Walker2d step is checked in tests/test_env.py, on the batched
+step program its other tests share.
 """
 
 import csv
@@ -167,6 +169,7 @@ def test_every_perturbation_changes_the_rollout(walker_grid):
     assert np.isfinite(r.returns).all() and r.returns.shape == (2, len(cells), 1)
     for i, (name, s) in enumerate(cells):
         # 10 steps from a standing start barely slide the feet, and 1 push/s rarely fires in 10 steps
+        # (tests/test_env.py checks both on one step from states whose feet touch the floor)
         if s != 0.0 and name not in ("friction", "push"):
             assert np.abs(r.returns[:, i] - r.returns[:, 0]).min() > 1e-4, name
 
@@ -192,6 +195,11 @@ def test_neutral_reset_equals_no_perturbation(walker):
     wide = reset(jax.random.PRNGKey(5), robustness.make("init_noise", 9.0))
     spread = np.abs(np.asarray(wide.data.qvel)).max()
     assert 0.005 < spread <= 0.05  # 10x the nominal U(+-0.005)
+    # the same uniform draws, 10x as wide (qvel0 = 0; qpos around qpos0)
+    nominal = reset(jax.random.PRNGKey(5), neutral())
+    np.testing.assert_allclose(wide.data.qvel, 10 * np.asarray(nominal.data.qvel), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(wide.data.qpos) - walker.init_qpos,
+                               10 * (np.asarray(nominal.data.qpos) - walker.init_qpos), rtol=1e-4, atol=1e-6)
 
 
 # ------------------------------------------------------------------ the suite's severity scales

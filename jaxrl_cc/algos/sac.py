@@ -21,6 +21,7 @@ import optax
 from flax import struct
 
 from jaxrl_cc import networks
+from jaxrl_cc.algos._offpolicy import fresh_actor_critic
 from jaxrl_cc.algos._validate import check_numeric, is_int, is_sizes
 from jaxrl_cc.buffer import Transition
 
@@ -96,19 +97,11 @@ def target_entropy(config: Config, act_dim: int) -> jax.Array | float:
 def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
     """Fresh networks (target critics = online critics), log_alpha = log(init_alpha), step 0."""
     config.validate()
-    actor_params, critic_params = networks.init_actor_critic(_actor(config, act_dim), _critic(config), key, obs_dim, act_dim)
+    shared = fresh_actor_critic(_actor(config, act_dim), _critic(config), key, obs_dim, act_dim,
+                                config.actor_lr, config.critic_lr)
     log_alpha = jnp.log(jnp.asarray(config.init_alpha, jnp.float32))
     # Adam's state does not depend on the learning rate, so it may be a traced leaf here.
-    return State(
-        actor_params=actor_params,
-        critic_params=critic_params,
-        target_critic_params=critic_params,
-        log_alpha=log_alpha,
-        actor_opt_state=optax.adam(config.actor_lr).init(actor_params),
-        critic_opt_state=optax.adam(config.critic_lr).init(critic_params),
-        alpha_opt_state=optax.adam(config.alpha_lr).init(log_alpha),
-        step=jnp.int32(0),
-    )
+    return State(**shared, log_alpha=log_alpha, alpha_opt_state=optax.adam(config.alpha_lr).init(log_alpha))
 
 
 def soft_td_target(state: State, batch: Transition, key: jax.Array, config: Config) -> jax.Array:

@@ -23,9 +23,10 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxrl_cc.algos._offpolicy import fresh_actor_critic
 from jaxrl_cc.algos._validate import check_numeric, is_int, is_sizes
 from jaxrl_cc.buffer import Transition
-from jaxrl_cc.networks import DeterministicActor, QEnsemble, init_actor_critic
+from jaxrl_cc.networks import DeterministicActor, QEnsemble
 
 Params = Any
 Metrics = dict[str, jax.Array]
@@ -104,16 +105,9 @@ def _critic(config: Config) -> QEnsemble:
 def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
     """Fresh actor and critics, targets equal to them, Adam states and `step = 0`."""
     config.validate()
-    actor_params, critic_params = init_actor_critic(_actor(config, act_dim), _critic(config), key, obs_dim, act_dim)
-    return State(
-        actor_params=actor_params,
-        critic_params=critic_params,
-        target_actor_params=actor_params,
-        target_critic_params=critic_params,
-        actor_opt_state=optax.adam(config.actor_lr).init(actor_params),
-        critic_opt_state=optax.adam(config.critic_lr).init(critic_params),
-        step=jnp.zeros((), jnp.int32),
-    )
+    shared = fresh_actor_critic(_actor(config, act_dim), _critic(config), key, obs_dim, act_dim,
+                                config.actor_lr, config.critic_lr)
+    return State(**shared, target_actor_params=shared["actor_params"])
 
 
 def critic_target(state: State, batch: Transition, key: jax.Array, config: Config) -> jax.Array:
