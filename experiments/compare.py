@@ -19,22 +19,19 @@ from __future__ import annotations
 
 import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.study.config import StudyConfig
 
 
-def main() -> None:
-    """Parse the command line and run the study; ValueError/TypeError/FileNotFoundError exit with 2."""
+def main(argv: list[str] | None = None) -> None:
+    """Parse the command line and run the study."""
     import tyro
 
-    config = tyro.cli(StudyConfig, description="")  # the options alone, as --help has always listed them
+    config = tyro.cli(StudyConfig, args=argv, description="")  # the options alone, as --help has always listed them
     from jaxrl_cc.study.pipeline import run_study
 
-    try:
-        run_study(config)
-    except (ValueError, TypeError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    run_study(config)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(cli.run(main))

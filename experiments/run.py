@@ -19,7 +19,7 @@ import sys
 
 import tyro
 
-from jaxrl_cc import runner
+from jaxrl_cc import cli, runner
 from jaxrl_cc.spec import RunSpec
 
 
@@ -36,8 +36,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except (ValueError, TypeError, FileNotFoundError) as err:  # bad input: one clear line, no traceback
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    sys.exit(cli.run(main))

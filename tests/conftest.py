@@ -54,3 +54,38 @@ def batched_step(walker):
         return jitted(*jax.device_put((state, action), device))
 
     return committed
+
+
+@pytest.fixture(scope="session")
+def single_step(walker):
+    """One compiled unbatched Walker2d step (inputs committed, as in `batched_step`), shared by the
+    tests that compare single trajectories (per-env steps, Gymnasium rollouts)."""
+    jitted, device = jax.jit(walker.step), jax.devices()[0]
+
+    def committed(state, action):
+        return jitted(*jax.device_put((state, action), device))
+
+    committed.jitted = jitted  # for `_cache_size()`: one compiled program across the tests using it
+    return committed
+
+
+# With `--dist loadgroup` (pyproject.toml) every file is one unit of work for the xdist workers, as
+# with loadfile, except that these files form one unit: they step the walker through the session's
+# `batched_step` and `single_step`, compiled once in the worker that runs them all.
+SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extras.py"}
+
+
+# The units of work that take longest on a 2-core CPU, longest first (rough seconds). They are
+# handed out first, so that the workers end together instead of one waiting for the other.
+LONGEST_FIRST = {"test_resume.py": 90, "walker_programs": 95, "test_notebooks_a.py": 55, "test_render.py": 45,
+                 "test_sharding.py": 40, "test_notebooks_b.py": 40, "test_train.py": 35, "test_cli.py": 35,
+                 "test_determinism.py": 30, "test_ablation.py": 27, "test_ppo.py": 21, "test_soak.py": 19}
+
+
+def pytest_collection_modifyitems(config, items):
+    groups = {}
+    for item in items:
+        name = item.path.name
+        groups[item.nodeid] = group = "walker_programs" if name in SHARED_WALKER_PROGRAMS else name
+        item.add_marker(pytest.mark.xdist_group(group))
+    items.sort(key=lambda item: -LONGEST_FIRST.get(groups[item.nodeid], 0))  # stable: files keep their order

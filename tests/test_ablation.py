@@ -72,7 +72,7 @@ def test_wait_all_stops_what_runs_past_the_deadline_and_keeps_the_rest():
 
 def test_turns_order_processes_by_index_whatever_order_they_start_in(tmp_path):
     turns, log = ablation_td3.Turns(str(tmp_path / "turns"), poll_s=0.05), tmp_path / "order.txt"
-    code = ("import sys; from jaxrl_cc.bench import ablation as a; k = int(sys.argv[1]); "
+    code = ("import sys; from jaxrl_cc.bench import processes as a; k = int(sys.argv[1]); "
             "t = a.Turns({path!r}, poll_s=0.05); t.wait('train', k); open({log!r}, 'a').write(str(k)); "
             "t.done('train', k)").format(path=turns.path, log=str(log))
     procs = [subprocess.Popen([sys.executable, "-c", code, str(k)]) for k in (2, 1, 0)]

@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+from jaxrl_cc import cli
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # experiments/run.py, imported from its file (experiments/ is no package)
 _spec = importlib.util.spec_from_file_location("experiments_run", os.path.join(ROOT, "experiments", "run.py"))
@@ -65,19 +67,26 @@ def test_cheap_preset_with_sweep(tmp_path, algo):
         assert cfg["algo_config"]["twin_critics"] is False and cfg["algo_config"]["policy_delay"] == 1
 
 
-@pytest.mark.parametrize(
-    "argv, pattern",
-    [
-        (["--algo", "ppo9"], "ppo9"),
-        (["--set", "nonsense=3"], "allowed: "),
-        (["--num-envs", "0", "--preset", "cheap"], "num_envs"),
-    ],
-)
-def test_bad_arguments_give_clear_errors(argv, pattern):
+BAD_ARGUMENTS = [
+    (["--algo", "ppo9"], "ppo9"),
+    (["--set", "nonsense=3"], "allowed: "),
+    (["--num-envs", "0", "--preset", "cheap"], "num_envs"),
+]
+
+
+@pytest.mark.parametrize("argv, pattern", BAD_ARGUMENTS)
+def test_bad_arguments_give_clear_errors(argv, pattern, capsys):
+    # the entry point's own path (jaxrl_cc.cli.run), in this process; the next test runs the script
+    assert cli.run(run.main, argv) == cli.BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and pattern in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_the_script_exits_2_with_one_line_and_no_traceback():
+    argv, pattern = BAD_ARGUMENTS[0]
     proc = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "run.py"), *argv],
                           capture_output=True, text=True, timeout=120)
-    assert proc.returncode != 0
-    assert pattern in proc.stderr + proc.stdout
+    assert proc.returncode == 2 and pattern in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
 
 
 def test_time_budget_stops_before_an_evaluation_period_that_would_overrun():

@@ -143,11 +143,11 @@ def test_reset_is_deterministic_and_within_noise(walker):
     assert a.obs.shape == (64, 17)
 
 
-def test_batched_step_equals_per_env_steps(walker, batched_step, states):
+def test_batched_step_equals_per_env_steps(walker, batched_step, single_step, states):
     sl = slice(0, B)
     state = _reset_batch(walker, states["qpos"][sl], states["qvel"][sl])
     out = batched_step(state, jnp.asarray(states["action"][sl]))
-    single = jax.jit(walker.step)
+    single = single_step
     for i in (0, 5, B - 1):
         one = single(jax.tree.map(lambda x: x[i], state), jnp.asarray(states["action"][i]))
         np.testing.assert_allclose(np.asarray(one.obs), np.asarray(out.obs[i]), atol=1e-5)

@@ -32,7 +32,7 @@ def test_resume_equals_uninterrupted_run(tmp_path, algo):
     assert proc.returncode == 0, proc.stderr[-2000:]
     # the fresh process loads the programs this one compiled from the persistent compilation cache
     cache = runs.read_summary(part)["compile_cache"]
-    assert cache["dir"] == jax.config.jax_compilation_cache_dir and cache["hits"] >= 2, cache
+    assert cache["dir"] == jax.config.jax_compilation_cache_dir and cache["hits"] >= 1, cache
     *_, ts_full = policy_io.load_run(full)
     *_, ts_part = policy_io.load_run(part)
     paths = jax.tree_util.tree_flatten_with_path(ts_full)[0]

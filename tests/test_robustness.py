@@ -1,8 +1,8 @@
 """The perturbed evaluator, the perturbation suite and the comparative study's report.
 
-Cost: one MJX program (`walker_grid`: two untrained TD3 actors x every named perturbation at
-severity 0 and above, plus a push on every step, 1 episode of 10 steps; ~35 s on a 2-core
-CPU, most of it tracing and compiling); everything else runs on pure-JAX toy tasks. How each
+Cost: no MJX program of its own: the Walker2d suite (every named perturbation at severity 0
+and at its largest, plus a push on every step, 10 steps) runs through the batched step that the
+env tests share (tests/conftest.py, one program per worker); everything else runs on pure-JAX toy tasks. How each
 field of `Perturbation` acts on one Walker2d step is checked in tests/test_env.py, on the batched
 step program its other tests share.
 """
@@ -21,7 +21,6 @@ from jaxrl_cc import runs as run_folder
 from jaxrl_cc.algos import td3
 from jaxrl_cc.envs.base import EnvState
 from jaxrl_cc.envs.point_mass import INFO_KEYS, PointMass
-from jaxrl_cc.envs.walker2d import Walker2d
 from jaxrl_cc.perturb import Perturbation, neutral
 from jaxrl_cc.study import evaluation, metrics, report, training
 from jaxrl_cc.study.config import StudyConfig
@@ -138,48 +137,55 @@ def test_grid_equals_python_loop_over_seeds_perturbations_and_episodes():
     np.testing.assert_allclose(swapped.returns[::-1], grid.returns, rtol=1e-5)
 
 
-# ------------------------------------------------------------------ Walker2d: the whole suite in one program
+# ------------------------------------------------------------------ Walker2d: the whole suite, one row per cell
 @pytest.fixture(scope="module")
-def walker_grid():
-    env = Walker2d()
+def walker_suite(walker, batched_step):
+    """Every named perturbation at severity 0 and at its largest, `none`, and a push on every step:
+    16 rows of the batched step the env tests share (tests/conftest.py), 10 steps of one untrained
+    TD3 actor from one reset key (common random numbers, as `evaluate.run_grid` uses).
+    Returns (cells, returns [16])."""
     config = presets.algo_config("td3", "tiny")
-    params = jax.vmap(lambda k: td3.init(k, config, env.observation_size, env.action_size))(
-        jax.random.split(jax.random.PRNGKey(0), 2)).actor_params
-    policy = jax.tree_util.Partial(lambda c, p, o: td3.act(p, o, None, c, True), config)
+    params = td3.init(jax.random.PRNGKey(0), config, walker.observation_size, walker.action_size).actor_params
+    act = jax.jit(lambda obs: td3.act(params, obs, None, config, True))
     sev = {n: (0.0, s.severities[-1]) for n, s in robustness.SUITE.items()}
     _, cells = robustness.grid(severities=sev, include_zero=True)
-    every_step = neutral().replace(push_impulse=jnp.float32(10.0), push_rate=jnp.float32(1.0 / env.dt))
+    every_step = neutral().replace(push_impulse=jnp.float32(10.0), push_rate=jnp.float32(1.0 / walker.dt))
     cells = cells + [("push every step", 10.0)]
     perts = robustness.stack([robustness.make(n, s) for n, s in cells[:-1]] + [every_step])
-    result = evaluate.run_grid(env, policy, params, jax.random.PRNGKey(1), perts, 1, 10)
-    return env, cells, result
+    keys = jnp.tile(jax.random.PRNGKey(1)[None], (len(cells), 1))
+    state = jax.vmap(walker.reset)(keys, perts)
+    ret, alive = np.zeros(len(cells)), np.ones(len(cells))
+    for _ in range(10):
+        state = batched_step(state, act(state.obs))
+        ret += alive * np.asarray(state.reward)
+        alive *= 1.0 - np.maximum(np.asarray(state.terminated), np.asarray(state.truncated))
+    return cells, ret
 
 
-def test_severity_zero_equals_nominal_exactly(walker_grid):
-    _, cells, r = walker_grid
+def test_severity_zero_equals_nominal_exactly(walker_suite):
+    cells, ret = walker_suite
+    assert len(cells) == 16  # the batch size of the shared step program
     zero = [i for i, (n, s) in enumerate(cells) if s == 0.0 and n != "none"]
     assert len(zero) == len(robustness.SUITE)
     for i in zero:
-        for field in r:
-            np.testing.assert_array_equal(field[:, i], field[:, 0], err_msg=cells[i][0])
+        assert ret[i] == ret[0], cells[i][0]
 
 
-def test_every_perturbation_changes_the_rollout(walker_grid):
-    _, cells, r = walker_grid
-    assert np.isfinite(r.returns).all() and r.returns.shape == (2, len(cells), 1)
+def test_every_perturbation_changes_the_rollout(walker_suite):
+    cells, ret = walker_suite
+    assert np.isfinite(ret).all()
     for i, (name, s) in enumerate(cells):
         # 10 steps from a standing start barely slide the feet, and 1 push/s rarely fires in 10 steps
         # (tests/test_env.py checks both on one step from states whose feet touch the floor)
-        if s != 0.0 and name not in ("friction", "push"):
-            assert np.abs(r.returns[:, i] - r.returns[:, 0]).min() > 1e-4, name
+        if s != 0.0 and name not in ("friction", "push", "push every step"):
+            assert abs(ret[i] - ret[0]) > 1e-4, name
 
 
-def test_a_push_changes_the_trajectory(walker_grid):
-    env, cells, r = walker_grid
+def test_a_push_changes_the_trajectory(walker_suite):
+    cells, ret = walker_suite
     i = cells.index(("push every step", 10.0))
-    assert np.abs(r.returns[:, i] - r.returns[:, 0]).min() > 1e-2
     # forward reward is x velocity: +-10 N s shoves of a 23.7 kg robot change it by ~0.4 m/s per push
-    assert np.abs(r.returns[:, i] - r.returns[:, 0]).max() > 0.5
+    assert abs(ret[i] - ret[0]) > 0.5
 
 
 def test_neutral_reset_equals_no_perturbation(walker):

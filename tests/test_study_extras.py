@@ -17,6 +17,7 @@ import pytest
 from jaxrl_cc import checkpoint, gym_eval, policy_io, presets, runner
 from jaxrl_cc import runs as run_folder
 from jaxrl_cc.algos import td3
+from jaxrl_cc.perturb import neutral
 from jaxrl_cc.study import evaluation, report, sweeps, training
 from jaxrl_cc.study.config import StudyConfig
 from jaxrl_cc.study.pipeline import run_study
@@ -34,22 +35,22 @@ def _untrained_td3(walker, key=0):
 
 
 # ------------------------------------------------------------------ Gymnasium vs MJX
-def test_gymnasium_rollout_matches_mjx_from_the_same_states(walker):
+def test_gymnasium_rollout_matches_mjx_from_the_same_states(walker, single_step):
     """Same initial states, same deterministic policy, 20 steps: MJX (float32, solver 8/8) vs CPU MuJoCo.
 
     The untrained actor drives the walker to fall in ~15 steps, through contacts: a closed-loop
     test of the whole path (obs -> float32 policy -> action -> physics -> reward -> health).
     One-step reward errors are <= 2e-4 (tests/test_env.py); we observe <= 3e-5 on the 20-step
     returns and allow 0.01 absolute plus 1e-3 relative. The MJX side steps one environment at
-    a time: the unbatched step compiles in about two thirds of the time of a vmapped one.
+    a time, through the unbatched step program the env tests share (tests/conftest.py).
     """
     _, policy, params = _untrained_td3(walker)
-    step, act = jax.jit(walker.step), jax.jit(policy)
+    step, act = single_step, jax.jit(policy)
     ret, length, term = np.zeros(E), np.zeros(E, np.int32), np.zeros(E)
     qpos, qvel = [], []
     for e, key in enumerate(jax.random.split(jax.random.PRNGKey(1), E)):
-        # committed to the device like the step's outputs: one compilation of the step, not two
-        state = jax.device_put(walker.reset(key), jax.devices()[0])
+        # with the neutral Perturbation, as every state the shared step program takes
+        state = walker.reset(key, neutral())
         qpos.append(np.asarray(state.data.qpos)), qvel.append(np.asarray(state.data.qvel))
         for _ in range(T):
             state = step(state, act(params, state.obs))
@@ -58,7 +59,7 @@ def test_gymnasium_rollout_matches_mjx_from_the_same_states(walker):
             if state.terminated or state.truncated:
                 term[e] = float(state.terminated)
                 break
-    assert step._cache_size() == 1
+    assert step.jitted._cache_size() == 1  # the states from reset and from a step: one program
     gym = gym_eval.evaluate_on_gymnasium(policy, params, E, seed=0, max_steps=T,
                                          initial_states=(np.stack(qpos), np.stack(qvel)))
     assert gym.returns.shape == gym.lengths.shape == gym.terminated.shape == (E,) and gym.lengths.dtype == np.int32
