@@ -63,9 +63,9 @@ def save(directory: str, state: Any, meta: dict[str, Any] | None = None) -> str:
     shutil.rmtree(tmp, ignore_errors=True)
     os.makedirs(tmp)
     leaves = [np.asarray(x) for x in jax.tree.leaves(jax.device_get(state))]
-    ckptr = ocp.StandardCheckpointer()
-    ckptr.save(os.path.join(tmp, "state"), _payload(leaves), force=True)
-    ckptr.wait_until_finished()
+    with ocp.StandardCheckpointer() as ckptr:  # closed: no writer thread outlives the save
+        ckptr.save(os.path.join(tmp, "state"), _payload(leaves), force=True)
+        ckptr.wait_until_finished()
     info = {"format_version": FORMAT_VERSION, "packages": package_versions(), "num_leaves": len(leaves),
             "leaf_paths": _paths(state), "leaf_shapes": [list(x.shape) for x in leaves],
             "leaf_dtypes": [str(x.dtype) for x in leaves], **(meta or {})}
@@ -111,7 +111,8 @@ def restore(directory: str, target: Any) -> Any:
                                   f"(saved as {paths[i] if i < len(paths) else '?'}; another configuration?)")
     abstract = _payload([jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves])
     try:
-        restored = ocp.StandardCheckpointer().restore(os.path.join(directory, "state"), abstract)
+        with ocp.StandardCheckpointer() as ckptr:
+            restored = ckptr.restore(os.path.join(directory, "state"), abstract)
     except Exception as err:  # orbax raises many types from deep inside; report one clear error
         raise CheckpointError(f"checkpoint at {directory} could not be read ({type(err).__name__}: "
                               f"{str(err).splitlines()[0] if str(err) else ''}); it may be corrupt") from err

@@ -20,7 +20,8 @@ _spec.loader.exec_module(run)
 
 def test_tiny_walker2d_run_resolves_writes_its_config_and_lowers(tmp_path):
     """The tiny Walker2d run as the CLI parses it, without training: the plan, the config.json it
-    writes (read back), and its chunk and evaluation programs traced (lowered, not compiled)."""
+    writes (read back), and its training chunk traced (lowered, not compiled) with the exact physics.
+    (The evaluation program's single trace is checked on every algorithm in tests/test_resume.py.)"""
     import jax
     import tyro
 
@@ -35,11 +36,10 @@ def test_tiny_walker2d_run_resolves_writes_its_config_and_lowers(tmp_path):
     assert cfg["labels"] == ["seed=0", "seed=1"] and cfg["train_config"]["num_envs"] == 8
     assert cfg["args"]["algo"] == "sac" and cfg["args"]["num_seeds"] == 2 and cfg["algo_config"]["hidden_sizes"] == [64, 64]
     assert cfg["schedule"]["total_env_steps"] == plan.schedule["total_env_steps"] > 0
-    init, _, chunk, evaluate, _, traces = runner._jitted(plan)
+    init, _, chunk, _, _, traces = runner._jitted(plan)
     ts = jax.eval_shape(init, plan.keys, plan.configs)
     chunk_text = chunk.lower(ts, plan.configs).as_text()
-    evaluate.lower(ts, plan.keys, plan.configs)
-    assert traces == {"chunk": 1, "eval": 1}
+    assert traces == {"chunk": 1, "eval": 0}
     assert "precision = [HIGHEST, HIGHEST]" in chunk_text  # the physics inside the training chunk
 
 

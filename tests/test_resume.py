@@ -18,18 +18,29 @@ from jaxrl_cc.algos import sac
 TOTALS = {"sac": (1256, 2256), "td3": (1256, 2256), "ppo": (4096, 8192)}
 
 
+@pytest.fixture(scope="module")
+def resumed(tmp_path_factory):
+    """For each algorithm: an uninterrupted run of t2 steps, and a run of t1 steps resumed to t2
+    in one fresh process (all three resumed there: one interpreter start instead of three)."""
+    root, out = tmp_path_factory.mktemp("resume"), {}
+    for algo, (t1, t2) in TOTALS.items():
+        full, part = str(root / f"{algo}-full"), str(root / f"{algo}-part")
+        summary = runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=full, quiet=True)
+        runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t1, run_dir=part, quiet=True)
+        out[algo] = (full, part, summary)
+    code = "from jaxrl_cc import runner\n" + "".join(
+        f"runner.run(resume={part!r}, total_env_steps={TOTALS[algo][1]}, quiet=True)\n" for algo, (_, part, _) in out.items())
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out
+
+
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
-def test_resume_equals_uninterrupted_run(tmp_path, algo):
-    t1, t2 = TOTALS[algo]
-    full, part = str(tmp_path / "full"), str(tmp_path / "part")
-    summary = runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=full, quiet=True)
+def test_resume_equals_uninterrupted_run(resumed, algo):
+    full, part, summary = resumed[algo]
     # one trace per compiled function over the whole run, and nothing compiles in the second chunk
     assert summary["traces"] == {"chunk": 1, "eval": 1}
     assert len(summary["compiles_per_loop_pass"]) == 2 and summary["compiles_per_loop_pass"][1] == 0, summary
-    runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t1, run_dir=part, quiet=True)
-    code = f"from jaxrl_cc import runner; runner.run(resume={part!r}, total_env_steps={t2}, quiet=True)"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
     # the fresh process loads the programs this one compiled from the persistent compilation cache
     cache = runs.read_summary(part)["compile_cache"]
     assert cache["dir"] == jax.config.jax_compilation_cache_dir and cache["hits"] >= 1, cache

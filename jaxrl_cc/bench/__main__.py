@@ -30,6 +30,7 @@ BENCHMARKS: dict[str, tuple[str, str | None, str]] = {
     "solver_conformance": ("solver_conformance", "Args", "main"),  # experiments/solver_conformance.py
     "gym_reference": ("gym_reference", "Args", "main"),          # experiments/make_gym_reference.py
     "physics_precision": ("physics_precision", "Args", "run"),   # experiments/bench_physics_precision.py
+    "compile_time": ("compile_time", "Args", "main"),
 }
 
 
