@@ -23,9 +23,14 @@ EPISODE_RETURN, NONFINITE = "train_episode_return", "nonfinite_env_steps"
 
 
 def check_positive_ints(config: Any) -> None:
-    """Every field of a train config must be a positive int (sizes and schedule are static)."""
+    """Every field of a train config must be a positive int (sizes and schedule are static), or a bool
+    where it is declared one."""
     for f in dataclasses.fields(config):
         v = getattr(config, f.name)
+        if f.type in (bool, "bool"):
+            if not isinstance(v, bool):
+                raise ValueError(f"TrainConfig.{f.name} must be True or False, got {v!r}")
+            continue
         if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
             raise ValueError(f"TrainConfig.{f.name} must be a positive int, got {v!r}")
 
@@ -47,6 +52,9 @@ class Schedule:
     num_eval_episodes: int = struct.field(pytree_node=False, default=10)
     eval_steps: int = struct.field(pytree_node=False, default=1000)
     """maximum steps of each evaluation episode"""
+    eval_in_loop: bool = struct.field(pytree_node=False, default=False)
+    """step the evaluation episodes inside the training chunks (`jaxrl_cc.inloop_eval`) instead of
+    after them: no pause for evaluating; each result comes out `eval_cohorts` chunks after its parameters"""
 
     @property
     def steps_per_iter(self) -> int:
@@ -59,6 +67,16 @@ class Schedule:
     @property
     def iters_per_eval(self) -> int:
         return max(1, self.eval_every // self.steps_per_iter)
+
+    @property
+    def env_steps_per_chunk(self) -> int:
+        """Steps of each environment in one evaluation period."""
+        return self.iters_per_eval * self.steps_per_iter // self.num_envs
+
+    @property
+    def eval_cohorts(self) -> int:
+        """In-loop evaluation: cohorts of episodes in flight (`jaxrl_cc.inloop_eval.num_cohorts`)."""
+        return max(1, -(-self.eval_steps // self.env_steps_per_chunk))
 
     @property
     def num_evals(self) -> int:
@@ -102,16 +120,18 @@ def make_evaluate(algo: Any, env: Any) -> Callable[..., EvalResult]:
 
 def compose_train(init: Callable, warmup: Callable, run_chunk: Callable, evaluate_policy: Callable) -> Callable:
     """`train(key, config, tc) -> (TrainState, metrics [num_evals])`: init, warm-up, then `num_evals`
-    chunks each followed by an evaluation, all in one `lax.scan` (so `jax.vmap(train)` trains seeds)."""
+    chunks each followed by an evaluation (or evaluating inside, `tc.eval_in_loop`), all in one
+    `lax.scan` (so `jax.vmap(train)` trains seeds)."""
 
     def train(key: jax.Array, config: Any, tc: Any) -> tuple[Any, dict]:
         k_init, k_eval = jax.random.split(key)
         ts = warmup(init(k_init, config, tc), config, tc)
 
         def body(ts, k):
-            ts, metrics = run_chunk(ts, config, tc, tc.iters_per_eval)
-            result = evaluate_policy(ts, k, config, tc)
-            metrics["eval_return"] = jnp.mean(result.returns)
+            ts, metrics = run_chunk(ts, config, tc, tc.iters_per_eval, k)
+            if not tc.eval_in_loop:  # in the loop, the chunk's metrics hold its evaluation
+                result = evaluate_policy(ts, k, config, tc)
+                metrics["eval_return"] = jnp.mean(result.returns)
             metrics["env_steps"] = ts.env_steps
             return ts, metrics
 

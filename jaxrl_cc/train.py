@@ -26,6 +26,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrl_cc import buffer as rb
+from jaxrl_cc import inloop_eval
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
 from jaxrl_cc.loops import Schedule, check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
 
@@ -71,6 +72,7 @@ class TrainState:
     env_state: AutoResetState  # [num_envs]
     key: jax.Array
     env_steps: jax.Array  # int32 [] transitions collected (per seed)
+    evaluation: Any = None  # inloop_eval.Cohorts with tc.eval_in_loop, else None
 
 
 class Trainer(NamedTuple):
@@ -102,8 +104,14 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
     wrapped = AutoReset(env)
     obs_dim, act_dim = env.observation_size, env.action_size
 
-    def env_step(ts: TrainState, action: jax.Array) -> tuple[TrainState, rb.Transition]:
-        es = jax.vmap(wrapped.step)(ts.env_state, action)
+    def env_step(ts: TrainState, action: jax.Array, eval_act: Any = None, eval_steps: int = 0
+                 ) -> tuple[TrainState, rb.Transition]:
+        if eval_act is None:
+            es = jax.vmap(wrapped.step)(ts.env_state, action)
+        else:  # the evaluation episodes ride along as extra rows of the same step
+            c = ts.evaluation
+            es, ev = inloop_eval.merged_step(wrapped.step, ts.env_state, action, c, inloop_eval.actions(c, eval_act))
+            ts = ts.replace(evaluation=inloop_eval.record(c, ev, eval_steps))
         tr = rb.Transition(
             obs=ts.env_state.obs,
             action=action,
@@ -120,7 +128,9 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
         agent = algo.init(k_agent, config, obs_dim, act_dim)
         env_state = jax.vmap(wrapped.reset)(jax.random.split(k_env, tc.num_envs))
         buf = rb.init(tc.buffer_size, example_transition(obs_dim, act_dim))
-        return TrainState(agent, buf, env_state, key, jnp.int32(0))
+        evaluation = (inloop_eval.init(wrapped, agent.actor_params, env_state, tc.eval_cohorts, tc.num_eval_episodes)
+                      if tc.eval_in_loop else None)
+        return TrainState(agent, buf, env_state, key, jnp.int32(0), evaluation)
 
     def warmup(ts: TrainState, config: Any, tc: TrainConfig) -> TrainState:
         def body(ts, _):
@@ -132,7 +142,16 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
         ts, _ = jax.lax.scan(body, ts, None, length=tc.warmup_iters)
         return ts
 
-    def run_chunk(ts: TrainState, config: Any, tc: TrainConfig, num_iters: int) -> tuple[TrainState, dict]:
+    def run_chunk(ts: TrainState, config: Any, tc: TrainConfig, num_iters: int,
+                  eval_key: jax.Array | None = None) -> tuple[TrainState, dict]:
+        eval_act = None
+        if ts.evaluation is not None:  # a new cohort of evaluation episodes (jaxrl_cc.inloop_eval)
+            ts = ts.replace(evaluation=inloop_eval.start(ts.evaluation, wrapped, ts.agent.actor_params, eval_key,
+                                                         ts.env_steps, ts.env_state))
+
+            def eval_act(params, obs):  # the deterministic policy; the key is unused
+                return algo.act(params, obs, jax.random.PRNGKey(0), config, True)
+
         def update_body(carry, _):
             agent, key, buf = carry
             key, k_sample, k_update = jax.random.split(key, 3)
@@ -143,7 +162,7 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
         def body(ts, _):
             key, k_act, k_upd = jax.random.split(ts.key, 3)
             action = algo.act(ts.agent.actor_params, ts.env_state.obs, k_act, config, False)
-            ts, es = env_step(ts.replace(key=key), action)
+            ts, es = env_step(ts.replace(key=key), action, eval_act, tc.eval_steps)
             (agent, _, _), metrics = jax.lax.scan(
                 update_body, (ts.agent, k_upd, ts.buffer), None, length=tc.updates_per_step
             )
@@ -151,7 +170,10 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
             return ts.replace(agent=agent), metrics
 
         ts, metrics = jax.lax.scan(body, ts, None, length=num_iters)
-        return ts, chunk_metrics(metrics)
+        metrics = chunk_metrics(metrics)
+        if ts.evaluation is not None:
+            metrics.update(inloop_eval.result(ts.evaluation, tc.eval_steps))
+        return ts, metrics
 
     evaluate_policy = make_evaluate(algo, env)
     train = compose_train(init, warmup, run_chunk, evaluate_policy)

@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxrl_cc import inloop_eval
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
 from jaxrl_cc.loops import Schedule, check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
 
@@ -75,6 +76,7 @@ class TrainState:
     env_state: AutoResetState  # [num_envs]
     key: jax.Array
     env_steps: jax.Array  # int32 [] transitions collected (per seed)
+    evaluation: Any = None  # inloop_eval.Cohorts with tc.eval_in_loop, else None
 
 
 class EpisodeStats(NamedTuple):
@@ -105,44 +107,67 @@ def make_train(algo: ModuleType, env: Any) -> OnPolicyTrainer:
         k_agent, k_env, key = jax.random.split(key, 3)
         agent = algo.init(k_agent, config, obs_dim, act_dim)
         env_state = jax.vmap(wrapped.reset)(jax.random.split(k_env, tc.num_envs))
-        return TrainState(agent, env_state, key, jnp.int32(0))
+        evaluation = (inloop_eval.init(wrapped, agent.actor_params, env_state, tc.eval_cohorts, tc.num_eval_episodes)
+                      if tc.eval_in_loop else None)
+        return TrainState(agent, env_state, key, jnp.int32(0), evaluation)
 
     def warmup(ts: TrainState, config: Any, tc: TrainConfig) -> TrainState:
         return ts
 
-    def rollout(ts: TrainState, config: Any, tc: TrainConfig) -> tuple[TrainState, Any, EpisodeStats]:
-        """`rollout_length` steps of the stochastic policy in every environment, one `lax.scan`."""
+    def rollout(ts: TrainState, config: Any, tc: TrainConfig, eval_act: Any = None
+                ) -> tuple[TrainState, Any, EpisodeStats]:
+        """`rollout_length` steps of the stochastic policy in every environment, one `lax.scan`
+        (with `eval_act`, the in-loop evaluation episodes step as extra rows: `jaxrl_cc.inloop_eval`)."""
         actor_params = ts.agent.actor_params
 
         def body(carry, _):
-            env_state, key = carry
+            env_state, evaluation, key = carry
             key, k_act = jax.random.split(key)
             obs = env_state.obs
             action, log_prob = algo.sample(actor_params, obs, k_act, config)
             value = algo.value(ts.agent, obs, config)
-            es = jax.vmap(wrapped.step)(env_state, jnp.clip(action, -1.0, 1.0))
+            clipped = jnp.clip(action, -1.0, 1.0)
+            if eval_act is None:
+                es = jax.vmap(wrapped.step)(env_state, clipped)
+            else:
+                es, ev = inloop_eval.merged_step(wrapped.step, env_state, clipped, evaluation,
+                                                 inloop_eval.actions(evaluation, eval_act))
+                evaluation = inloop_eval.record(evaluation, ev, tc.eval_steps)
             out = (obs, action, log_prob, value, es.reward, es.terminated, es.truncated, es.final_obs,
                    EpisodeStats(es.episode_done, es.last_return, es.nonfinite))
-            return (es, key), out
+            return (es, evaluation, key), out
 
-        (env_state, key), out = jax.lax.scan(body, (ts.env_state, ts.key), None, length=tc.rollout_length)
+        (env_state, evaluation, key), out = jax.lax.scan(body, (ts.env_state, ts.evaluation, ts.key), None,
+                                                         length=tc.rollout_length)
         obs, action, log_prob, value, reward, terminated, truncated, final_obs, stats = out
         # V of the observation each step reached, before auto-reset: the truncation bootstrap.
         next_value = algo.value(ts.agent, final_obs, config)
         ro = algo.Rollout(obs, action, log_prob, value, next_value, reward, terminated, truncated)
-        ts = ts.replace(env_state=env_state, key=key, env_steps=ts.env_steps + tc.steps_per_iter)
+        ts = ts.replace(env_state=env_state, evaluation=evaluation, key=key, env_steps=ts.env_steps + tc.steps_per_iter)
         return ts, ro, stats
 
-    def run_chunk(ts: TrainState, config: Any, tc: TrainConfig, num_iters: int) -> tuple[TrainState, dict]:
+    def run_chunk(ts: TrainState, config: Any, tc: TrainConfig, num_iters: int,
+                  eval_key: jax.Array | None = None) -> tuple[TrainState, dict]:
+        eval_act = None
+        if ts.evaluation is not None:  # a new cohort of evaluation episodes (jaxrl_cc.inloop_eval)
+            ts = ts.replace(evaluation=inloop_eval.start(ts.evaluation, wrapped, ts.agent.actor_params, eval_key,
+                                                         ts.env_steps, ts.env_state))
+
+            def eval_act(params, obs):  # the deterministic policy; the key is unused
+                return algo.act(params, obs, jax.random.PRNGKey(0), config, True)
+
         def body(ts, _):
             key, k_update = jax.random.split(ts.key)
-            ts, ro, stats = rollout(ts.replace(key=key), config, tc)
+            ts, ro, stats = rollout(ts.replace(key=key), config, tc, eval_act)
             agent, metrics = algo.update(ts.agent, ro, k_update, config)
             metrics = {**metrics, **episode_metrics(stats.episode_done, stats.last_return, stats.nonfinite)}
             return ts.replace(agent=agent), metrics
 
         ts, metrics = jax.lax.scan(body, ts, None, length=num_iters)
-        return ts, chunk_metrics(metrics)
+        metrics = chunk_metrics(metrics)
+        if ts.evaluation is not None:
+            metrics.update(inloop_eval.result(ts.evaluation, tc.eval_steps))
+        return ts, metrics
 
     evaluate_policy = make_evaluate(algo, env)
     train = compose_train(init, warmup, run_chunk, evaluate_policy)

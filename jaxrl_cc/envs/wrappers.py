@@ -49,7 +49,11 @@ class AutoReset:
 
     def reset(self, key: jax.Array, perturbation: Perturbation | None = None) -> AutoResetState:
         k_env, key = jax.random.split(key)
-        es = self.env.reset(k_env, perturbation)
+        return self.start(self.env.reset(k_env, perturbation), key)
+
+    @staticmethod
+    def start(es: EnvState, key: jax.Array) -> AutoResetState:
+        """The wrapper's state for an episode that starts at `es`; `key` drives its later resets."""
         zero = jnp.float32(0.0)
         return AutoResetState(
             env_state=es,

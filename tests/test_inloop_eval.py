@@ -1,0 +1,75 @@
+"""Evaluation inside the training chunk (jaxrl_cc.inloop_eval) returns what the separate evaluation
+returns for the same parameters and reset keys: the snapshot taken when its cohort began."""
+
+import jax
+import numpy as np
+
+from jaxrl_cc import presets
+from jaxrl_cc.algos import sac
+from jaxrl_cc.envs.point_mass import PointMass
+from jaxrl_cc.evaluate import evaluate
+from jaxrl_cc.train import TrainConfig, make_train
+
+# 25 env steps a chunk, 40-step episodes: two cohorts in flight, each reported two chunks after it began
+TC = TrainConfig(total_env_steps=256 + 3 * 100, num_envs=4, updates_per_step=2, batch_size=32, buffer_size=1024,
+                 learning_starts=256, eval_every=100, num_eval_episodes=6, eval_steps=40, eval_in_loop=True)
+
+
+def test_in_loop_results_equal_the_separate_evaluation_of_each_cohorts_snapshot():
+    env, config = PointMass(), presets.algo_config("sac", "cheap")
+    assert TC.env_steps_per_chunk == 25 and TC.eval_cohorts == 2
+    trainer = make_train(sac, env)
+    chunk = jax.jit(lambda ts, k: trainer.run_chunk(ts, config, TC, TC.iters_per_eval, k))
+    ts = jax.jit(lambda k: trainer.warmup(trainer.init(k, config, TC), config, TC))(jax.random.PRNGKey(0))
+    keys = jax.random.split(jax.random.PRNGKey(1), 3)
+    snapshots, results = [], []
+    for k in keys:
+        snapshots.append((ts.agent.actor_params, int(ts.env_steps)))
+        ts, metrics = chunk(ts, k)
+        results.append(jax.device_get(metrics))
+    assert chunk._cache_size() == 1
+    assert results[0]["eval_valid"] == 0.0  # the first cohort is still running
+    policy = jax.tree_util.Partial(lambda p, o: sac.act(p, o, None, config, True))
+    for i in (1, 2):  # the cohort begun at the start of chunk i - 1
+        params, env_steps = snapshots[i - 1]
+        ref = evaluate(env, policy, params, keys[i - 1], TC.num_eval_episodes, TC.eval_steps)
+        got = results[i]
+        assert got["eval_valid"] == 1.0 and got["eval_params_env_steps"] == env_steps
+        np.testing.assert_allclose(got["eval_return"], np.mean(ref.returns), rtol=1e-5)
+        np.testing.assert_allclose(got["eval_return_std"], np.std(ref.returns), rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(got["eval_length"], np.mean(ref.lengths), rtol=1e-6)
+    # the actor trained meanwhile: a later snapshot evaluates differently
+    assert results[1]["eval_return"] != results[2]["eval_return"]
+
+
+def test_separate_and_in_loop_training_are_the_same_training():
+    """The extra rows change nothing for the training envs: same parameters either way."""
+    env, config = PointMass(), presets.algo_config("sac", "cheap")
+    trainer = make_train(sac, env)
+    outs = []
+    for tc in (TC, TC.replace(eval_in_loop=False)):
+        ts, _ = jax.jit(lambda k, tc=tc: trainer.train(k, config, tc))(jax.random.PRNGKey(0))
+        outs.append(ts.agent.actor_params)
+    for a, b in zip(jax.tree.leaves(outs[0]), jax.tree.leaves(outs[1])):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
+def test_ppo_in_loop_results_equal_the_separate_evaluation():
+    from jaxrl_cc import train_onpolicy
+    from jaxrl_cc.algos import ppo
+
+    env, config = PointMass(), presets.algo_config("ppo", "cheap")
+    tc = train_onpolicy.TrainConfig(total_env_steps=3 * 256, num_envs=8, rollout_length=8, eval_every=256,
+                                    num_eval_episodes=5, eval_steps=40, eval_in_loop=True)
+    assert tc.env_steps_per_chunk == 32 and tc.eval_cohorts == 2
+    trainer = train_onpolicy.make_train(ppo, env)
+    chunk = jax.jit(lambda ts, k: trainer.run_chunk(ts, config, tc, tc.iters_per_eval, k))
+    ts = jax.jit(lambda k: trainer.init(k, config, tc))(jax.random.PRNGKey(0))
+    keys = jax.random.split(jax.random.PRNGKey(1), 2)
+    params0 = ts.agent.actor_params
+    for k in keys:
+        ts, metrics = chunk(ts, k)
+    policy = jax.tree_util.Partial(lambda p, o: ppo.act(p, o, None, config, True))
+    ref = evaluate(env, policy, params0, keys[0], tc.num_eval_episodes, tc.eval_steps)
+    assert metrics["eval_valid"] == 1.0 and metrics["eval_params_env_steps"] == 0
+    np.testing.assert_allclose(metrics["eval_return"], np.mean(ref.returns), rtol=1e-5)
