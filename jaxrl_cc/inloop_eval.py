@@ -15,7 +15,8 @@ environments `L` times, so `K = num_cohorts(eval_steps, L)` cohorts of E episode
 * every env step of the chunk steps all K x E episodes (`actions`, `merged_step`, `record`);
 * at the end of chunk c, the cohort begun at the start of chunk c - K + 1 has taken K * L >=
   `eval_steps` steps; `result` returns its statistics, with the training env steps at which its
-  parameters were taken, and `eval_valid` = 1 (0 while the first cohort is still running).
+  parameters were taken, and `eval_valid` = 1 (0, and NaN statistics, while the first cohort is
+  still running).
 
 The statistics are those of `evaluate` with the same reset keys: the deterministic policy, fixed
 episodes of `eval_steps` steps with a done mask (rewards count up to and including the step that
@@ -132,6 +133,10 @@ def result(c: Cohorts, eval_steps: int) -> dict[str, jax.Array]:
     slot = (c.started - K) % K
     valid = (c.started >= K) & (c.steps[slot] >= eval_steps)
     ret = c.ret[slot]
-    return {"eval_return": jnp.mean(ret), "eval_return_std": jnp.std(ret),
-            "eval_length": jnp.mean(c.length[slot].astype(jnp.float32)),
+
+    def masked(x):  # NaN until a cohort has completed
+        return jnp.where(valid, x, jnp.nan)
+
+    return {"eval_return": masked(jnp.mean(ret)), "eval_return_std": masked(jnp.std(ret)),
+            "eval_length": masked(jnp.mean(c.length[slot].astype(jnp.float32))),
             "eval_params_env_steps": c.params_env_steps[slot], "eval_valid": valid.astype(jnp.float32)}

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxrl_cc import inloop_eval
 from jaxrl_cc.evaluate import EvalResult, evaluate
 
 # metrics that are not averaged over a chunk: episode returns (NaN where no episode ended) and a count
@@ -116,6 +117,29 @@ def make_evaluate(algo: Any, env: Any) -> Callable[..., EvalResult]:
         return evaluate(env, policy, ts.agent.actor_params, key, tc.num_eval_episodes, tc.eval_steps, early_exit=True)
 
     return evaluate_policy
+
+
+def begin_chunk_evaluation(ts: Any, algo: Any, wrapped: Any, config: Any, key: jax.Array | None
+                           ) -> tuple[Any, Callable | None]:
+    """With in-loop evaluation (`ts.evaluation` set), begin this chunk's cohort of episodes from
+    `key` with a snapshot of `ts.agent.actor_params`; returns the state and the deterministic
+    `act(params, obs)` the chunk steps them with (None without in-loop evaluation)."""
+    if ts.evaluation is None:
+        return ts, None
+    ts = ts.replace(evaluation=inloop_eval.start(ts.evaluation, wrapped, ts.agent.actor_params, key, ts.env_steps,
+                                                 ts.env_state))
+
+    def act(params, obs):  # the key is unused: deterministic
+        return algo.act(params, obs, jax.random.PRNGKey(0), config, True)
+
+    return ts, act
+
+
+def end_chunk_evaluation(ts: Any, metrics: dict, tc: Any) -> dict:
+    """The chunk's metrics, with the in-loop evaluation that completed in it (if any)."""
+    if ts.evaluation is not None:
+        metrics.update(inloop_eval.result(ts.evaluation, tc.eval_steps))
+    return metrics
 
 
 def compose_train(init: Callable, warmup: Callable, run_chunk: Callable, evaluate_policy: Callable) -> Callable:

@@ -35,7 +35,8 @@ from flax import struct
 
 from jaxrl_cc import inloop_eval
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.loops import Schedule, check_positive_ints, chunk_metrics, compose_train, episode_metrics, make_evaluate
+from jaxrl_cc.loops import (Schedule, begin_chunk_evaluation, check_positive_ints, chunk_metrics, compose_train,
+                            end_chunk_evaluation, episode_metrics, make_evaluate)
 
 
 @struct.dataclass(kw_only=True)
@@ -148,13 +149,7 @@ def make_train(algo: ModuleType, env: Any) -> OnPolicyTrainer:
 
     def run_chunk(ts: TrainState, config: Any, tc: TrainConfig, num_iters: int,
                   eval_key: jax.Array | None = None) -> tuple[TrainState, dict]:
-        eval_act = None
-        if ts.evaluation is not None:  # a new cohort of evaluation episodes (jaxrl_cc.inloop_eval)
-            ts = ts.replace(evaluation=inloop_eval.start(ts.evaluation, wrapped, ts.agent.actor_params, eval_key,
-                                                         ts.env_steps, ts.env_state))
-
-            def eval_act(params, obs):  # the deterministic policy; the key is unused
-                return algo.act(params, obs, jax.random.PRNGKey(0), config, True)
+        ts, eval_act = begin_chunk_evaluation(ts, algo, wrapped, config, eval_key)  # jaxrl_cc.inloop_eval
 
         def body(ts, _):
             key, k_update = jax.random.split(ts.key)
@@ -164,10 +159,7 @@ def make_train(algo: ModuleType, env: Any) -> OnPolicyTrainer:
             return ts.replace(agent=agent), metrics
 
         ts, metrics = jax.lax.scan(body, ts, None, length=num_iters)
-        metrics = chunk_metrics(metrics)
-        if ts.evaluation is not None:
-            metrics.update(inloop_eval.result(ts.evaluation, tc.eval_steps))
-        return ts, metrics
+        return ts, end_chunk_evaluation(ts, chunk_metrics(metrics), tc)
 
     evaluate_policy = make_evaluate(algo, env)
     train = compose_train(init, warmup, run_chunk, evaluate_policy)

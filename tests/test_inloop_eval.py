@@ -28,7 +28,7 @@ def test_in_loop_results_equal_the_separate_evaluation_of_each_cohorts_snapshot(
         ts, metrics = chunk(ts, k)
         results.append(jax.device_get(metrics))
     assert chunk._cache_size() == 1
-    assert results[0]["eval_valid"] == 0.0  # the first cohort is still running
+    assert results[0]["eval_valid"] == 0.0 and np.isnan(results[0]["eval_return"])  # the first cohort still runs
     policy = jax.tree_util.Partial(lambda p, o: sac.act(p, o, None, config, True))
     for i in (1, 2):  # the cohort begun at the start of chunk i - 1
         params, env_steps = snapshots[i - 1]
