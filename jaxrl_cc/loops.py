@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxrl_cc import inloop_eval
 from jaxrl_cc.evaluate import EvalResult, evaluate
 
 # metrics that are not averaged over a chunk: episode returns (NaN where no episode ended) and a count
@@ -23,9 +24,14 @@ EPISODE_RETURN, NONFINITE = "train_episode_return", "nonfinite_env_steps"
 
 
 def check_positive_ints(config: Any) -> None:
-    """Every field of a train config must be a positive int (sizes and schedule are static)."""
+    """Every field of a train config must be a positive int (sizes and schedule are static), or a bool
+    where it is declared one."""
     for f in dataclasses.fields(config):
         v = getattr(config, f.name)
+        if f.type in (bool, "bool"):
+            if not isinstance(v, bool):
+                raise ValueError(f"TrainConfig.{f.name} must be True or False, got {v!r}")
+            continue
         if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
             raise ValueError(f"TrainConfig.{f.name} must be a positive int, got {v!r}")
 
@@ -47,6 +53,9 @@ class Schedule:
     num_eval_episodes: int = struct.field(pytree_node=False, default=10)
     eval_steps: int = struct.field(pytree_node=False, default=1000)
     """maximum steps of each evaluation episode"""
+    eval_in_loop: bool = struct.field(pytree_node=False, default=False)
+    """step the evaluation episodes inside the training chunks (`jaxrl_cc.inloop_eval`) instead of
+    after them: no pause for evaluating; each result comes out `eval_cohorts` chunks after its parameters"""
 
     @property
     def steps_per_iter(self) -> int:
@@ -59,6 +68,16 @@ class Schedule:
     @property
     def iters_per_eval(self) -> int:
         return max(1, self.eval_every // self.steps_per_iter)
+
+    @property
+    def env_steps_per_chunk(self) -> int:
+        """Steps of each environment in one evaluation period."""
+        return self.iters_per_eval * self.steps_per_iter // self.num_envs
+
+    @property
+    def eval_cohorts(self) -> int:
+        """In-loop evaluation: cohorts of episodes in flight (`jaxrl_cc.inloop_eval.num_cohorts`)."""
+        return max(1, -(-self.eval_steps // self.env_steps_per_chunk))
 
     @property
     def num_evals(self) -> int:
@@ -100,18 +119,43 @@ def make_evaluate(algo: Any, env: Any) -> Callable[..., EvalResult]:
     return evaluate_policy
 
 
+def begin_chunk_evaluation(ts: Any, algo: Any, wrapped: Any, config: Any, key: jax.Array | None
+                           ) -> tuple[Any, Callable | None]:
+    """With in-loop evaluation (`ts.evaluation` set), begin this chunk's cohort of episodes from
+    `key` with a snapshot of `ts.agent.actor_params`; returns the state and the deterministic
+    `act(params, obs)` the chunk steps them with (None without in-loop evaluation)."""
+    if ts.evaluation is None:
+        return ts, None
+    ts = ts.replace(evaluation=inloop_eval.start(ts.evaluation, wrapped, ts.agent.actor_params, key, ts.env_steps,
+                                                 ts.env_state))
+
+    def act(params, obs):  # the key is unused: deterministic
+        return algo.act(params, obs, jax.random.PRNGKey(0), config, True)
+
+    return ts, act
+
+
+def end_chunk_evaluation(ts: Any, metrics: dict, tc: Any) -> dict:
+    """The chunk's metrics, with the in-loop evaluation that completed in it (if any)."""
+    if ts.evaluation is not None:
+        metrics.update(inloop_eval.result(ts.evaluation, tc.eval_steps))
+    return metrics
+
+
 def compose_train(init: Callable, warmup: Callable, run_chunk: Callable, evaluate_policy: Callable) -> Callable:
     """`train(key, config, tc) -> (TrainState, metrics [num_evals])`: init, warm-up, then `num_evals`
-    chunks each followed by an evaluation, all in one `lax.scan` (so `jax.vmap(train)` trains seeds)."""
+    chunks each followed by an evaluation (or evaluating inside, `tc.eval_in_loop`), all in one
+    `lax.scan` (so `jax.vmap(train)` trains seeds)."""
 
     def train(key: jax.Array, config: Any, tc: Any) -> tuple[Any, dict]:
         k_init, k_eval = jax.random.split(key)
         ts = warmup(init(k_init, config, tc), config, tc)
 
         def body(ts, k):
-            ts, metrics = run_chunk(ts, config, tc, tc.iters_per_eval)
-            result = evaluate_policy(ts, k, config, tc)
-            metrics["eval_return"] = jnp.mean(result.returns)
+            ts, metrics = run_chunk(ts, config, tc, tc.iters_per_eval, k)
+            if not tc.eval_in_loop:  # in the loop, the chunk's metrics hold its evaluation
+                result = evaluate_policy(ts, k, config, tc)
+                metrics["eval_return"] = jnp.mean(result.returns)
             metrics["env_steps"] = ts.env_steps
             return ts, metrics
 
