@@ -35,6 +35,8 @@
 #                 against Gymnasium, env steps/s at 4096 and 16384 envs (bench_physics_precision.py)
 #   compile_time  per program (init, warm-up, chunk, evaluation, bare env step) trace and compile seconds, and the
 #                 runner's start-up cold and with a warm cache, fresh processes per algorithm (CT_ALGOS="sac td3 ppo")
+#   inloop_eval   a training chunk with and without the in-loop evaluation rows, and the separate evaluation,
+#                 5 seeds of the default preset: SAC over 100 iterations, then PPO over 10 (IE_ALGOS="sac ppo")
 #   train_sac, train_td3, train_ppo
 #                 one algorithm's 5 seeds trained as the study trains them (runs/compare/ALGO), stopping at
 #                 the first evaluation whose mean reaches its issue's goal (SAC, TD3 4500; PPO 4000; GOAL=R
@@ -204,6 +206,13 @@ for stage in "$@"; do
         if [ "$(tlimit 590)" -le 5 ]; then echo "soak_watch: deadline at ${SECONDS} s, soak still running"; break; fi
         sleep 5
       done ;;
+    inloop_eval)
+      for algo in ${IE_ALGOS:-sac ppo}; do
+        iters=100; if [ "$algo" = ppo ] || [ "$algo" = a2c ]; then iters=10; fi
+        timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench inloop_eval --algos "$algo" --iters "$iters" \
+          --out "$OUT/inloop_eval_$algo.json" > "$OUT/inloop_eval_$algo.log" 2>&1
+        echo "inloop_eval $algo rc $?"
+      done ;;
     compile_time)
       timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench compile_time --algos ${CT_ALGOS:-sac td3 ppo} \
         --out "$OUT/compile_time.json" > "$OUT/compile_time.log" 2>&1
@@ -267,7 +276,7 @@ for stage in "$@"; do
       echo "$stage rc $?"
       study_pack ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume soak_bg soak_watch" \
-         "compile_time determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
+         "compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac
 done

@@ -31,6 +31,7 @@ BENCHMARKS: dict[str, tuple[str, str | None, str]] = {
     "gym_reference": ("gym_reference", "Args", "main"),          # experiments/make_gym_reference.py
     "physics_precision": ("physics_precision", "Args", "run"),   # experiments/bench_physics_precision.py
     "compile_time": ("compile_time", "Args", "main"),
+    "inloop_eval": ("inloop_eval", "Args", "main"),
 }
 
 

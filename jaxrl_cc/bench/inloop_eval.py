@@ -1,0 +1,87 @@
+"""What evaluation costs: a training chunk with and without the in-loop evaluation rows, and the
+separate evaluation that stops training, in one process on one device.
+
+    python -m jaxrl_cc.bench inloop_eval --algos sac ppo --num-seeds 5 --iters 100 --out benchmarks/inloop_eval.json
+
+For each algorithm (the `--preset`'s configs, `--num-seeds` vmapped seeds, as `experiments/run.py`
+trains them): the chunk program of `--iters` iterations compiled twice, `eval_in_loop` off and on
+(`jaxrl_cc.inloop_eval`), each timed over `--repeats` calls after one untimed call; and the
+separate evaluation program (the one a run without in-loop evaluation calls after every chunk:
+`num_eval_episodes` episodes of up to `eval_steps` steps per seed). Reported: seconds per
+iteration of both chunks, `inloop_overhead` = (with rows - without) / without, and what the
+separate evaluation adds to one evaluation period of the preset (`iters_per_eval` iterations).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import jax
+
+from jaxrl_cc import provenance
+from jaxrl_cc.bench.common import write_json
+
+
+@dataclass
+class Args:
+    algos: list[str] = field(default_factory=lambda: ["sac", "ppo"])
+    preset: str = "default"
+    num_seeds: int = 5
+    iters: int = 100
+    """iterations of the timed chunk programs (off-policy: env steps + updates; on-policy: rollouts)"""
+    repeats: int = 2
+    out: str = "benchmarks/inloop_eval.json"
+
+
+def _timed_calls(fn, args: tuple, repeats: int) -> float:
+    """Median seconds of `fn(*args)` (outputs discarded; inputs not donated) after one untimed call."""
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return sorted(times)[len(times) // 2]
+
+
+def measure(algo: str, args: Args) -> dict:
+    from jaxrl_cc import runner
+    from jaxrl_cc.spec import RunSpec
+
+    plan = runner.resolve(RunSpec(algo=algo, preset=args.preset, num_seeds=args.num_seeds, quiet=True,
+                                  checkpoint=False).validate())
+    make = runner.make_train_onpolicy if plan.on_policy else runner.make_train
+    tr, config, keys = make(plan.module, plan.env), plan.config, plan.keys
+    out = {"iters": args.iters, "iters_per_eval": plan.tc.iters_per_eval}
+    for name, tc in (("plain", plan.tc.replace(eval_in_loop=False)), ("inloop", plan.tc.replace(eval_in_loop=True))):
+        axes = runner.state_axes(jax.eval_shape(lambda k, tc=tc: tr.init(k, config, tc), keys[0]))
+        init = jax.jit(jax.vmap(lambda k, tc=tc: tr.warmup(tr.init(k, config, tc), config, tc), out_axes=axes))
+        chunk = jax.jit(jax.vmap(lambda ts, k, tc=tc: tr.run_chunk(ts, config, tc, args.iters, k), in_axes=(axes, 0),
+                                 out_axes=(axes, 0)))
+        ts = jax.block_until_ready(init(keys))
+        t0 = time.perf_counter()
+        compiled = chunk.lower(ts, keys).compile()
+        out[f"{name}_compile_s"] = round(time.perf_counter() - t0, 2)
+        out[f"{name}_s_per_iter"] = _timed_calls(compiled, (ts, keys), args.repeats) / args.iters
+        if name == "inloop":
+            out["eval_cohorts"] = tc.eval_cohorts
+        else:
+            evaluate = jax.jit(jax.vmap(lambda ts, k, tc=tc: tr.evaluate(ts, k, config, tc), in_axes=(axes, 0)))
+            out["separate_eval_s"] = _timed_calls(evaluate, (ts, keys), args.repeats)
+    period = plan.tc.iters_per_eval * out["plain_s_per_iter"]
+    out["inloop_overhead"] = out["inloop_s_per_iter"] / out["plain_s_per_iter"] - 1.0
+    out["separate_eval_share_of_period"] = out["separate_eval_s"] / (period + out["separate_eval_s"])
+    return out
+
+
+def main(args: Args) -> dict:
+    from jaxrl_cc import algos
+
+    for algo in args.algos:
+        algos.get(algo)  # an unknown name fails before anything compiles
+    record = {**provenance.record(), "preset": args.preset, "num_seeds": args.num_seeds, "algos": {}}
+    for algo in args.algos:
+        record["algos"][algo] = measure(algo, args)
+        write_json(args.out, record)
+    return record
