@@ -73,3 +73,14 @@ def test_ppo_in_loop_results_equal_the_separate_evaluation():
     ref = evaluate(env, policy, params0, keys[0], tc.num_eval_episodes, tc.eval_steps)
     assert metrics["eval_valid"] == 1.0 and metrics["eval_params_env_steps"] == 0
     np.testing.assert_allclose(metrics["eval_return"], np.mean(ref.returns), rtol=1e-5)
+
+
+def test_the_switch_is_a_bool_and_the_cohorts_follow_the_schedule():
+    import pytest
+
+    with pytest.raises(ValueError, match="TrainConfig.eval_in_loop must be True or False, got 1"):
+        TC.replace(eval_in_loop=1).validate()
+    default = presets.train_config("sac", "default")  # 488 env steps a chunk, 1000-step episodes
+    assert default.env_steps_per_chunk == 488 and default.eval_cohorts == 3 and not default.eval_in_loop
+    ppo = presets.train_config("ppo", "default")  # 50 rollouts of 20 steps a chunk
+    assert ppo.env_steps_per_chunk == 1000 and ppo.eval_cohorts == 1
