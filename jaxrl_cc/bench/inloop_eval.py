@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import jax
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import write_json
+from jaxrl_cc.bench.common import median_time, write_json
 
 
 @dataclass
@@ -32,17 +32,6 @@ class Args:
     """iterations of the timed chunk programs (off-policy: env steps + updates; on-policy: rollouts)"""
     repeats: int = 2
     out: str = "benchmarks/inloop_eval.json"
-
-
-def _timed_calls(fn, args: tuple, repeats: int) -> float:
-    """Median seconds of `fn(*args)` (outputs discarded; inputs not donated) after one untimed call."""
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return sorted(times)[len(times) // 2]
 
 
 def measure(algo: str, args: Args) -> dict:
@@ -63,12 +52,12 @@ def measure(algo: str, args: Args) -> dict:
         t0 = time.perf_counter()
         compiled = chunk.lower(ts, keys).compile()
         out[f"{name}_compile_s"] = round(time.perf_counter() - t0, 2)
-        out[f"{name}_s_per_iter"] = _timed_calls(compiled, (ts, keys), args.repeats) / args.iters
+        out[f"{name}_s_per_iter"] = median_time(compiled, ts, keys, repeats=args.repeats) / args.iters
         if name == "inloop":
             out["eval_cohorts"] = tc.eval_cohorts
         else:
             evaluate = jax.jit(jax.vmap(lambda ts, k, tc=tc: tr.evaluate(ts, k, config, tc), in_axes=(axes, 0)))
-            out["separate_eval_s"] = _timed_calls(evaluate, (ts, keys), args.repeats)
+            out["separate_eval_s"] = median_time(evaluate, ts, keys, repeats=args.repeats)
     period = plan.tc.iters_per_eval * out["plain_s_per_iter"]
     out["inloop_overhead"] = out["inloop_s_per_iter"] / out["plain_s_per_iter"] - 1.0
     out["separate_eval_share_of_period"] = out["separate_eval_s"] / (period + out["separate_eval_s"])
