@@ -7,11 +7,14 @@ An output has `on_eval(ev)` and `close()`; a stop rule is a `StopRule(reason, ch
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
 from jaxrl_cc import runs
+
+EVAL_STATS = ("eval_return", "eval_return_std", "eval_length")
 
 
 @dataclass
@@ -27,6 +30,7 @@ class Evaluation:
     pass_s: float  # this evaluation period: chunk, evaluation, logging
     env_steps_per_s: float
     state: Any = None  # (TrainState, eval key, train_s, wall_s): what a checkpoint saves
+    eval_env_steps: int | None = None  # the env steps of the parameters `mean_return` scored (NaN: none yet)
 
 
 class Output(Protocol):
@@ -49,7 +53,8 @@ class MetricsCsv:
 
 
 class TensorBoard:
-    """Every float of each new row under `PROGRAM/NAME` at its env steps (needs tensorboardX)."""
+    """Every finite float of each new row under `PROGRAM/NAME` at its env steps (needs tensorboardX); an
+    evaluation's statistics at the env steps of the parameters they scored."""
 
     def __init__(self, run_dir: str, num_programs: int):
         from tensorboardX import SummaryWriter
@@ -66,9 +71,11 @@ class TensorBoard:
 
     def on_eval(self, ev: Evaluation) -> None:
         for row in ev.rows[-self.n:]:
+            scored = runs.curve_point(row)
             for name, value in row.items():
-                if isinstance(value, float):
-                    self.writer.add_scalar(f"{row['program']}/{name}", value, ev.env_steps)
+                if isinstance(value, float) and math.isfinite(value):
+                    at = scored if name in EVAL_STATS and scored is not None else ev.env_steps
+                    self.writer.add_scalar(f"{row['program']}/{name}", value, at)
 
     def close(self) -> None:
         self.writer.close()
@@ -90,7 +97,8 @@ class Progress:
         self.task = self.bar.add_task(description, total=total, completed=done, sps="-", ret="-")
 
     def on_eval(self, ev: Evaluation) -> None:
-        self.bar.update(self.task, completed=ev.env_steps, sps=f"{ev.env_steps_per_s:,.0f}", ret=f"{ev.mean_return:.1f}")
+        ret = f"{ev.mean_return:.1f}" if math.isfinite(ev.mean_return) else "-"
+        self.bar.update(self.task, completed=ev.env_steps, sps=f"{ev.env_steps_per_s:,.0f}", ret=ret)
 
     def close(self) -> None:
         self.bar.stop()
@@ -129,8 +137,9 @@ def budget_exhausted(elapsed_s: float, last_pass_s: float, budget_s: float | Non
 
 def stop_at_return(target: float) -> StopRule:
     def check(ev: Evaluation) -> str | None:
-        if ev.mean_return >= target:
-            return (f"mean eval return {ev.mean_return:.1f} >= {target:g} (stop_at_return): stopping "
+        if ev.mean_return >= target:  # False while NaN (an in-loop evaluation with no result yet)
+            scored = "" if ev.eval_env_steps in (None, ev.env_steps) else f" (the parameters at {ev.eval_env_steps})"
+            return (f"mean eval return {ev.mean_return:.1f} >= {target:g} (stop_at_return){scored}: stopping "
                     f"after {ev.env_steps} env steps ({ev.session_s:.0f} s after compiling)")
         return None
 

@@ -77,10 +77,16 @@ def apply_overrides(config: Any, assignments: list[str]) -> Any:
 
 
 def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[str]) -> None:
+    """Raise `NonFiniteError` naming the metric, the env step and the programs where a metric is NaN/inf;
+    NaN is allowed where it means "nothing yet": no training episode ended in the period, or an
+    in-loop evaluation has no result yet (`eval_valid` 0)."""
+    pending = np.asarray(metrics.get("eval_valid", 1.0)) <= 0
     for name, value in metrics.items():
-        bad = ~np.isfinite(np.asarray(value, np.float64))
         if name in ("train_episode_return", "eval_return_std"):
             continue  # NaN means "no episode finished in this period"
+        bad = ~np.isfinite(np.asarray(value, np.float64))
+        if name in ("eval_return", "eval_length"):
+            bad &= ~pending
         if bad.any():
             which = [labels[i] for i in np.flatnonzero(bad.reshape(-1))]
             raise NonFiniteError(f"non-finite {name} at env step {env_steps} in {', '.join(which)}")
@@ -176,7 +182,8 @@ def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
 # the fields of a RunSpec that define the run (recorded in config.json's "args"); the others (stop
 # rules, outputs, placement) belong to the process that trains it
 DEFINING = ("algo", "preset", "env", "physics_precision", "num_seeds", "seed", "total_env_steps", "num_envs",
-            "updates_per_step", "batch_size", "buffer_size", "eval_every", "set", "sweep", "rollout_length")
+            "updates_per_step", "batch_size", "buffer_size", "eval_every", "eval_in_loop", "set", "sweep",
+            "rollout_length")
 
 
 def _configs(spec: RunSpec, algo_config: Any) -> tuple[ModuleType, bool, Any, Any]:
@@ -193,7 +200,7 @@ def _configs(spec: RunSpec, algo_config: Any) -> tuple[ModuleType, bool, Any, An
             raise ValueError(f"--{k.replace('_', '-')} does not apply to {spec.algo} "
                              f"({'on' if entry.on_policy else 'off'}-policy); allowed: {', '.join(sorted(own))}")
     specific = {k: getattr(spec, k) for k in own}
-    tc = tc.replace(**{k: v for k, v in {**common, **specific}.items() if v is not None})
+    tc = tc.replace(**{k: v for k, v in {**common, **specific}.items() if v is not None}, eval_in_loop=spec.eval_in_loop)
     tc.validate()
     config.validate()
     if spec.shard_envs and not entry.on_policy:
@@ -276,29 +283,32 @@ class Programs:
 
     init: Callable
     warmup: Callable
-    chunk: Any  # compiled: (ts, configs) -> (ts, metrics)
+    chunk: Any  # compiled: (ts, configs, eval keys [programs, 2]) -> (ts, metrics)
     evaluate: Any  # compiled: (ts, keys [programs, 2], configs) -> EvalResult
     state_sharding: Any
     traces: dict[str, int]
 
 
 def _jitted(plan: Plan) -> tuple[Callable, Callable, Callable, Callable, Any, dict[str, int]]:
+    """init `(keys, configs)`, warm-up `(ts, configs)`, chunk `(ts, configs, eval_keys)` and evaluation
+    `(ts, eval_keys, configs)`, vmapped over the programs and jitted with the plan's placement; the
+    chunk's `eval_keys` [programs, 2] begin its cohort of in-loop evaluation episodes (unused without)."""
     tc, cfg_axis, placement = plan.tc, plan.cfg_axis, plan.placement
     tr = (make_train_onpolicy if plan.on_policy else make_train)(plan.module, plan.env)
     ts_axes = state_axes(jax.eval_shape(lambda k, c: tr.init(k, c, tc), plan.keys[0], plan.config))
     ts_sh, batch_sh, jit = placement.state(ts_axes), placement.batch, placement.jit
     traces = {"chunk": 0, "eval": 0}  # Python side effects run once per trace
 
-    def chunk_body(ts, c):
+    def chunk_body(ts, c, k):
         traces["chunk"] += 1
-        return tr.run_chunk(ts, c, tc, tc.iters_per_eval)
+        return tr.run_chunk(ts, c, tc, tc.iters_per_eval, k if tc.eval_in_loop else None)
 
     def eval_body(ts, k, c):
         traces["eval"] += 1
         return tr.evaluate(ts, k, c, tc)
 
     # vmap over programs; the shared update counter stays unbatched (see state_axes)
-    chunk = jax.vmap(chunk_body, in_axes=(ts_axes, cfg_axis), out_axes=(ts_axes, 0))
+    chunk = jax.vmap(chunk_body, in_axes=(ts_axes, cfg_axis, 0), out_axes=(ts_axes, 0))
     init = jit(jax.vmap(lambda k, c: tr.init(k, c, tc), in_axes=(0, cfg_axis), out_axes=ts_axes), ts_sh)
     warm = jit(jax.vmap(lambda ts, c: tr.warmup(ts, c, tc), in_axes=(ts_axes, cfg_axis), out_axes=ts_axes),
                ts_sh, donate_argnums=0)
@@ -316,7 +326,7 @@ def compile_programs(plan: Plan) -> tuple[Programs, Any, list]:
     """
     init, warm, chunk_fn, eval_fn, ts_sh, traces = _jitted(plan)
     ts = init(plan.keys, plan.configs)
-    lowered = (chunk_fn.lower(ts, plan.configs), eval_fn.lower(ts, plan.keys, plan.configs))
+    lowered = (chunk_fn.lower(ts, plan.configs, plan.keys), eval_fn.lower(ts, plan.keys, plan.configs))
     on_cpu = jax.default_backend() == "cpu"
     pool = ThreadPoolExecutor(max_workers=1 if on_cpu else 2)
     pending = [pool.submit(low.compile) for low in lowered]
@@ -332,13 +342,15 @@ def finish_compiling(programs: Programs, pending: list) -> Programs:
 # ------------------------------------------------------------------ the loop
 @dataclass
 class Progress:
-    """Where a run stands: evaluations done, metrics rows, the curve, the training clocks."""
+    """Where a run stands: evaluation periods done, metrics rows, the curve, the training clocks."""
 
-    start: int = 0
+    start: int = 0  # periods done by earlier processes (resume)
     rows: list = dataclasses.field(default_factory=list)
-    curve: list = dataclasses.field(default_factory=list)  # [(env_steps, eval_return [programs])]
+    curve: list = dataclasses.field(default_factory=list)  # [(env_steps of the parameters, eval_return [programs])]
+    curve_wall_s: list = dataclasses.field(default_factory=list)  # the training clock when each point was known
     train_s: float = 0.0
     wall0: float = 0.0  # training clock carried over from earlier processes (resume)
+    passes: int = 0  # periods done, this process's included
 
 
 def _restore(plan: Plan, ts: Any, programs: Programs) -> tuple[Any, jax.Array, Progress]:
@@ -348,40 +360,82 @@ def _restore(plan: Plan, ts: Any, programs: Programs) -> tuple[Any, jax.Array, P
     ts, eval_key = plan.placement.put(jax.tree.map(jnp.asarray, ts), programs.state_sharding), jnp.asarray(eval_key)
     meta = ckpt.load_meta(ckpt_dir)
     n, start = plan.num_programs, meta["chunks_done"]
-    rows = runs.read_metrics(plan.run_dir)[: start * n]
-    curve = [(int(rows[c * n]["env_steps"]), np.array([rows[c * n + j]["eval_return"] for j in range(n)]))
-             for c in range(start)]
-    return ts, eval_key, Progress(start, rows, curve, meta["train_s"], meta["wall_s"])
+    # an earlier process's final evaluation is not final any more: this one writes its own
+    rows = [r for r in runs.read_metrics(plan.run_dir) if r.get("phase", runs.TRAIN) == runs.TRAIN][: start * n]
+    prog = Progress(start, rows, train_s=meta["train_s"], wall0=meta["wall_s"], passes=start)
+    for c in range(start):
+        block = rows[c * n:(c + 1) * n]
+        if (steps := runs.curve_point(block[0])) is not None:
+            prog.curve.append((steps, np.array([r["eval_return"] for r in block])))
+            prog.curve_wall_s.append(block[0]["wall_s"])
+    return ts, eval_key, prog
+
+
+def _eval_stats(result: Any, env_steps: int) -> dict[str, np.ndarray]:
+    """A separate evaluation's statistics per program, as the in-loop evaluation reports them."""
+    n = result.returns.shape[0]
+    return {"eval_return": result.returns.mean(axis=-1), "eval_return_std": result.returns.std(axis=-1),
+            "eval_length": result.lengths.mean(axis=-1), "eval_env_steps": np.full(n, env_steps),
+            "eval_valid": np.ones(n, np.float32)}
+
+
+def _eval_keys(plan: Plan, eval_key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The next evaluation key and this period's per-program keys [programs, 2], placed."""
+    eval_key, k = jax.random.split(eval_key)
+    return eval_key, plan.placement.put(jax.random.split(k, plan.num_programs), plan.placement.batch)
 
 
 def _pass(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, configs: Any, prog: Progress
           ) -> tuple[Any, jax.Array, dict[str, np.ndarray], int, float]:
-    """One evaluation period: the training chunk, then the evaluation; metrics checked for NaN/inf."""
+    """One evaluation period: the training chunk (with its in-loop evaluation rows, `tc.eval_in_loop`),
+    else the chunk then the separate evaluation; metrics checked for NaN/inf."""
+    eval_key, keys = _eval_keys(plan, eval_key)
     t1 = time.perf_counter()
-    ts, metrics = programs.chunk(ts, configs)
+    ts, metrics = programs.chunk(ts, configs, keys)
     metrics = jax.device_get(metrics)
     dt = time.perf_counter() - t1
     prog.train_s += dt
-    eval_key, k = jax.random.split(eval_key)
-    keys = plan.placement.put(jax.random.split(k, plan.num_programs), plan.placement.batch)
-    result = jax.device_get(programs.evaluate(ts, keys, configs))
     env_steps = int(np.asarray(jax.device_get(ts.env_steps))[0])
-    metrics["eval_return"] = result.returns.mean(axis=-1)
-    metrics["eval_return_std"] = result.returns.std(axis=-1)
-    metrics["eval_length"] = result.lengths.mean(axis=-1)
+    if plan.tc.eval_in_loop:
+        metrics["eval_env_steps"] = metrics.pop("eval_params_env_steps")
+    else:
+        metrics.update(_eval_stats(jax.device_get(programs.evaluate(ts, keys, configs)), env_steps))
     check_finite(metrics, env_steps, plan.labels)
     return ts, eval_key, metrics, env_steps, dt
 
 
-def _record(plan: Plan, prog: Progress, metrics: dict[str, np.ndarray], env_steps: int, wall_s: float) -> None:
-    """Append this evaluation's rows (one per program) and its point of the curve."""
+def _rows(plan: Plan, prog: Progress, metrics: dict[str, np.ndarray], env_steps: int, wall_s: float,
+          phase: str) -> list[dict[str, Any]]:
     spec = plan.spec
-    for j, label in enumerate(plan.labels):
-        prog.rows.append({"program": label, "seed": spec.seed + j % spec.num_seeds,
-                          "sweep_value": plan.sweep_values[j // spec.num_seeds], "env_steps": env_steps,
-                          "wall_s": wall_s, "train_s": round(prog.train_s, 3),
-                          **{k: float(np.asarray(v)[j]) for k, v in metrics.items()}})
-    prog.curve.append((env_steps, np.asarray(metrics["eval_return"])))
+    return [{"program": label, "seed": spec.seed + j % spec.num_seeds, "phase": phase,
+             "sweep_value": plan.sweep_values[j // spec.num_seeds], "env_steps": env_steps,
+             "wall_s": wall_s, "train_s": round(prog.train_s, 3),
+             **{k: float(np.asarray(v)[j]) for k, v in metrics.items()}} for j, label in enumerate(plan.labels)]
+
+
+def _record(plan: Plan, prog: Progress, metrics: dict[str, np.ndarray], env_steps: int, wall_s: float,
+            phase: str = runs.TRAIN) -> None:
+    """Append this period's rows (one per program) and, once its evaluation has a result, its point of
+    the curve (at the env steps of the parameters it scored)."""
+    rows = _rows(plan, prog, metrics, env_steps, wall_s, phase)
+    prog.rows.extend(rows)
+    if (steps := runs.curve_point(rows[0])) is not None:
+        prog.curve.append((steps, np.asarray(metrics["eval_return"])))
+        prog.curve_wall_s.append(wall_s)
+
+
+def final_evaluation(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Progress,
+                     wall_s: float) -> None:
+    """With in-loop evaluation, the run's last parameters scored by one separate evaluation: the rows of
+    phase `final` and the curve's last point. Its key is folded from `eval_key`, which it leaves as it
+    is, so that a run resumed from the last checkpoint evaluates as the same run trained straight on."""
+    keys = plan.placement.put(jax.random.split(jax.random.fold_in(eval_key, 1), plan.num_programs),
+                              plan.placement.batch)
+    env_steps = int(np.asarray(jax.device_get(ts.env_steps))[0])
+    metrics = _eval_stats(jax.device_get(programs.evaluate(ts, keys, plan.configs)), env_steps)
+    check_finite(metrics, env_steps, plan.labels)
+    _record(plan, prog, metrics, env_steps, wall_s, runs.FINAL)
+    runs.write_metrics(plan.run_dir, prog.rows)
 
 
 def stop_rules(spec: RunSpec) -> list[outputs.StopRule]:
@@ -402,18 +456,21 @@ def loop(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Pro
 
     `t_start` is the `perf_counter` time at which the run's training clock reads 0 (earlier
     processes' training counted in). `compiles` counts XLA compilations during each pass (the first
-    may compile host-side ops; any later one means something retraced)."""
+    may compile host-side ops; any later one means something retraced). A stop rule sees each
+    period's evaluation (NaN while an in-loop evaluation has no result yet)."""
     configs, stopped_by, compiles = plan.configs, "total_env_steps", []
     for i in range(prog.start, plan.tc.num_evals):
         compiles0, t1 = _COMPILES[0], time.perf_counter()
         ts, eval_key, metrics, env_steps, dt = _pass(plan, programs, ts, eval_key, configs, prog)
         wall_s = round(time.perf_counter() - t_start, 3)  # the run's training clock at this evaluation
         _record(plan, prog, metrics, env_steps, wall_s)
+        prog.passes = i + 1
         now = time.perf_counter()
         ev = outputs.Evaluation(i, env_steps, prog.rows, float(np.mean(metrics["eval_return"])), wall_s,
                                 session_s=now - t_start - prog.wall0, pass_s=now - t1,
                                 env_steps_per_s=plan.schedule["eval_period_env_steps"] * plan.num_programs / dt,
-                                state=(ts, eval_key, prog.train_s, now - t_start))
+                                state=(ts, eval_key, prog.train_s, now - t_start),
+                                eval_env_steps=int(np.asarray(metrics["eval_env_steps"])[0]))
         for out in outs:
             out.on_eval(ev)
         compiles.append(_COMPILES[0] - compiles0)
@@ -429,7 +486,7 @@ def _summary(plan: Plan, programs: Programs, prog: Progress, ts: Any, compile_s:
              stopped_by: str, compiles: list[int]) -> dict[str, Any]:
     spec, tc, n = plan.spec, plan.tc, plan.num_programs
     final = prog.curve[-1][1]
-    iters = len(prog.curve) * tc.iters_per_eval
+    iters = prog.passes * tc.iters_per_eval
     updates_per_iter = plan.config.num_epochs * plan.config.num_minibatches if plan.on_policy else tc.updates_per_step
     return {
         "algo": spec.algo, "preset": spec.preset, "env": plan.env_name, "device": plan.resolved["device"],
@@ -437,9 +494,10 @@ def _summary(plan: Plan, programs: Programs, prog: Progress, ts: Any, compile_s:
         "final_eval_return": [float(x) for x in final], "final_eval_return_mean": float(np.mean(final)),
         "env_steps_per_program": int(prog.curve[-1][0]), "compile_and_warmup_s": round(compile_s, 2),
         "train_s": round(prog.train_s, 2), "wall_s_after_compile": round(wall_s, 2),
+        "eval_in_loop": tc.eval_in_loop, "evaluation_periods": prog.passes,
         "curve_env_steps": [int(c[0]) for c in prog.curve],
         "curve_eval_return": [[float(x) for x in c[1]] for c in prog.curve],
-        "curve_wall_s": [r["wall_s"] for r in prog.rows[::n]],
+        "curve_wall_s": list(prog.curve_wall_s),
         "env_steps_per_s_total": iters * plan.steps_per_iter * n / prog.train_s,
         "updates_per_s_per_program": iters * updates_per_iter / prog.train_s,
         "run_dir": plan.run_dir,
@@ -524,6 +582,8 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
         for out in outs:
             out.close()
     wall_s = time.perf_counter() - t_start
+    if plan.tc.eval_in_loop:
+        final_evaluation(plan, programs, ts, eval_key, prog, round(wall_s, 3))
     runs.plot_curve(plan.run_dir, prog.curve, plan.labels, f"{spec.algo} on {plan.env_name}")
     summary = _summary(plan, programs, prog, ts, compile_s, wall_s, stopped_by, compiles)
     summary["compile_cache"] = cache.record()
@@ -531,8 +591,8 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
         console.print(f"[yellow]warning: XLA compiled during later training chunks {compiles}: "
                       "something in the loop retraces[/yellow]")
     periodic = next((o for o in outs if isinstance(o, outputs.PeriodicCheckpoint)), None)
-    if periodic is not None and len(prog.curve) > periodic.last_saved:
-        save((ts, eval_key, prog.train_s, time.perf_counter() - t_start), len(prog.curve))
+    if periodic is not None and prog.passes > periodic.last_saved:
+        save((ts, eval_key, prog.train_s, wall_s), prog.passes)
     runs.write_summary(plan.run_dir, summary)
     final = prog.curve[-1][1]
     console.print(f"final eval return {summary['final_eval_return_mean']:.1f} (per program: "
@@ -544,7 +604,7 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
 def _outputs(plan: Plan, prog: Progress, console: Any, save: Callable) -> list:
     """metrics.csv, TensorBoard (if installed), the progress bar, periodic checkpoints (if on)."""
     spec = plan.spec
-    done = int(prog.curve[-1][0]) if prog.curve else plan.schedule["warmup_env_steps"]
+    done = int(prog.rows[-1]["env_steps"]) if prog.rows else plan.schedule["warmup_env_steps"]
     outs: list = [outputs.MetricsCsv(plan.run_dir)]
     if outputs.TensorBoard.available():
         outs.append(outputs.TensorBoard(plan.run_dir, plan.num_programs))

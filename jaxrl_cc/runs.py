@@ -3,8 +3,11 @@
     RUN_DIR/config.json          the spec (`args`) and what it resolved to: algo, preset, env, env_options,
                                  labels (one per program), sweep, algo_config, train_config, schedule,
                                  device, packages, placement
-    RUN_DIR/metrics.csv          one row per program and evaluation (env_steps, wall_s, train_s, losses,
-                                 eval_return, eval_return_std, eval_length, ...), rewritten after each one
+    RUN_DIR/metrics.csv          one row per program and evaluation period (phase "train": env_steps, wall_s,
+                                 train_s, losses, eval_return, eval_return_std, eval_length, eval_env_steps,
+                                 eval_valid, ...), rewritten after each one; with in-loop evaluation, one more
+                                 row per program (phase "final") for the separate evaluation of the last
+                                 parameters
     RUN_DIR/summary.json         the final returns, the curve, throughput, traces, what stopped the run
     RUN_DIR/learning_curve.png   eval return against env steps, per program and mean with a 95% CI
     RUN_DIR/checkpoint/          the whole training state (orbax) and meta.json (see jaxrl_cc.checkpoint)
@@ -25,6 +28,8 @@ import numpy as np
 
 CONFIG, METRICS, SUMMARY, CURVE = "config.json", "metrics.csv", "summary.json", "learning_curve.png"
 CHECKPOINT, POLICY, TENSORBOARD = "checkpoint", "policy.msgpack", "tb"
+TRAIN, FINAL = "train", "final"  # metrics.csv's phases: a period's row, the last parameters' separate evaluation
+TEXT_COLUMNS = ("program", "sweep_value", "phase")
 REQUIRED = ("algo", "env", "labels", "algo_config", "train_config")
 
 
@@ -107,26 +112,38 @@ def check_same_run(saved: dict[str, Any], resolved: dict[str, Any]) -> None:
 
 
 def write_metrics(run_dir: str, rows: list[dict[str, Any]]) -> None:
-    """metrics.csv, written whole (a run cut off keeps its curve so far)."""
+    """metrics.csv, written whole (a run cut off keeps its curve so far); a column that only some rows
+    have (the training metrics, absent from the final evaluation's rows) is empty in the others."""
     if not rows:
         return
+    columns = list(dict.fromkeys(k for row in rows for k in row))
     with open(path(run_dir, METRICS), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+        w = csv.DictWriter(f, fieldnames=columns)
         w.writeheader()
         w.writerows(rows)
 
 
 def read_metrics(run_dir: str) -> list[dict[str, Any]]:
-    """metrics.csv's rows, numbers as floats (`program` and `sweep_value` kept as text); [] if absent."""
+    """metrics.csv's rows, numbers as floats (an empty cell as NaN; `program`, `sweep_value` and
+    `phase` kept as text); [] if absent."""
     if not os.path.isfile(path(run_dir, METRICS)):
         return []
     with open(path(run_dir, METRICS), newline="") as f:
         rows = list(csv.DictReader(f))
     for row in rows:
         for k, v in row.items():
-            if k not in ("program", "sweep_value"):
-                row[k] = float(v)
+            if k not in TEXT_COLUMNS:
+                row[k] = float(v) if v != "" else math.nan
     return rows
+
+
+def curve_point(row: dict[str, Any]) -> int | None:
+    """The env steps of the parameters a metrics row's evaluation scored (`eval_env_steps`; `env_steps`
+    in rows written before it existed), or None while it has no result (an in-loop evaluation still
+    running: `eval_valid` 0)."""
+    if float(row.get("eval_valid", 1.0)) <= 0 or not np.isfinite(float(row["eval_return"])):
+        return None
+    return int(row.get("eval_env_steps", row["env_steps"]))
 
 
 def write_summary(run_dir: str, summary: dict[str, Any]) -> None:
@@ -169,14 +186,17 @@ def read_summary(run_dir: str) -> dict[str, Any]:
 def read_curves(run_dir: str) -> dict[str, Any]:
     """Learning curves of a run from metrics.csv: env_steps [K], train_s [K], wall_s [K], eval_return [K, S].
 
-    Only evaluations that every program (label of config.json) reached are kept.
+    A point is an evaluation's result at the env steps of the parameters it scored (`curve_point`),
+    with the clocks of the row that reported it; only points that every program (label of
+    config.json) reached are kept.
     """
     labels = read_config(run_dir)["labels"]
     if not os.path.isfile(path(run_dir, METRICS)):
         raise FileNotFoundError(f"{path(run_dir, METRICS)} does not exist")
     by_step: dict[int, dict[str, dict]] = {}
     for row in read_metrics(run_dir):
-        by_step.setdefault(int(row["env_steps"]), {})[row["program"]] = row
+        if (steps := curve_point(row)) is not None:
+            by_step.setdefault(steps, {})[row["program"]] = row
     complete = [s for s in sorted(by_step) if all(lab in by_step[s] for lab in labels)]
     return {
         "env_steps": complete,

@@ -54,6 +54,10 @@ class RunSpec:
     """override (ppo/a2c): steps per environment per update"""
     eval_every: int | None = None
     """override: transitions between evaluations"""
+    eval_in_loop: bool = False
+    """step the evaluation episodes as extra rows of the training chunks (jaxrl_cc.inloop_eval) instead of
+    pausing training to evaluate after each one; a result arrives `eval_cohorts` chunks after its parameters,
+    and the final parameters get one separate evaluation at the end"""
     set: tuple[str, ...] = field(default_factory=tuple)
     """algorithm hyperparameters, FIELD=VALUE (repeatable), e.g. --set actor_lr=1e-3"""
     sweep: str | None = None

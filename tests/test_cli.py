@@ -38,7 +38,7 @@ def test_tiny_walker2d_run_resolves_writes_its_config_and_lowers(tmp_path):
     assert cfg["schedule"]["total_env_steps"] == plan.schedule["total_env_steps"] > 0
     init, _, chunk, _, _, traces = runner._jitted(plan)
     ts = jax.eval_shape(init, plan.keys, plan.configs)
-    chunk_text = chunk.lower(ts, plan.configs).as_text()
+    chunk_text = chunk.lower(ts, plan.configs, plan.keys).as_text()
     assert traces == {"chunk": 1, "eval": 0}
     assert "precision = [HIGHEST, HIGHEST]" in chunk_text  # the physics inside the training chunk
 

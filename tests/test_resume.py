@@ -14,8 +14,12 @@ from jaxrl_cc import checkpoint, policy_io, runner
 from jaxrl_cc import runs
 from jaxrl_cc.algos import sac
 
-# cheap presets: one evaluation period is 1000 steps off-policy (after 256 warm-up), 4096 for PPO
-TOTALS = {"sac": (1256, 2256), "td3": (1256, 2256), "ppo": (4096, 8192)}
+# cheap presets: one evaluation period is 1000 steps off-policy (after 256 warm-up), 4096 for PPO.
+# TD3 evaluates in the loop, in periods of 160 steps (40 per env: two cohorts of 50-step episodes in
+# flight), so that its resume also carries cohorts that are still running.
+TOTALS = {"sac": (1256, 2256), "td3": (576, 1056), "ppo": (4096, 8192)}
+EXTRA = {"td3": dict(eval_in_loop=True, eval_every=160)}
+PERIODS = {"sac": 2, "td3": 5, "ppo": 2}
 
 
 @pytest.fixture(scope="module")
@@ -25,8 +29,9 @@ def resumed(tmp_path_factory):
     root, out = tmp_path_factory.mktemp("resume"), {}
     for algo, (t1, t2) in TOTALS.items():
         full, part = str(root / f"{algo}-full"), str(root / f"{algo}-part")
-        summary = runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=full, quiet=True)
-        runner.run(algo=algo, preset="cheap", num_seeds=2, total_env_steps=t1, run_dir=part, quiet=True)
+        kw = dict(algo=algo, preset="cheap", num_seeds=2, quiet=True, **EXTRA.get(algo, {}))
+        summary = runner.run(total_env_steps=t2, run_dir=full, **kw)
+        runner.run(total_env_steps=t1, run_dir=part, **kw)
         out[algo] = (full, part, summary)
     code = "from jaxrl_cc import runner\n" + "".join(
         f"runner.run(resume={part!r}, total_env_steps={TOTALS[algo][1]}, quiet=True)\n" for algo, (_, part, _) in out.items())
@@ -38,9 +43,10 @@ def resumed(tmp_path_factory):
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
 def test_resume_equals_uninterrupted_run(resumed, algo):
     full, part, summary = resumed[algo]
-    # one trace per compiled function over the whole run, and nothing compiles in the second chunk
+    periods = PERIODS[algo]
+    # one trace per compiled function over the whole run, and nothing compiles in later chunks
     assert summary["traces"] == {"chunk": 1, "eval": 1}
-    assert len(summary["compiles_per_loop_pass"]) == 2 and summary["compiles_per_loop_pass"][1] == 0, summary
+    assert len(summary["compiles_per_loop_pass"]) == periods and not any(summary["compiles_per_loop_pass"][1:]), summary
     # the fresh process loads the programs this one compiled from the persistent compilation cache
     cache = runs.read_summary(part)["compile_cache"]
     assert cache["dir"] == jax.config.jax_compilation_cache_dir and cache["hits"] >= 1, cache
@@ -49,11 +55,39 @@ def test_resume_equals_uninterrupted_run(resumed, algo):
     paths = jax.tree_util.tree_flatten_with_path(ts_full)[0]
     for (path, a), b in zip(paths, jax.tree.leaves(ts_part)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=jax.tree_util.keystr(path))
-    rows_full = runs.read_metrics(full)
-    rows_part = runs.read_metrics(part)
-    assert [r["eval_return"] for r in rows_full] == [r["eval_return"] for r in rows_part]
-    assert len(rows_full) == 2 * 2
+    rows_full, rows_part = runs.read_metrics(full), runs.read_metrics(part)
+    final_rows = 2 if algo in EXTRA else 0  # the in-loop run's separate evaluation of its last parameters
+    assert len(rows_full) == len(rows_part) == 2 * periods + final_rows
+    for key in ("phase", "env_steps", "eval_env_steps", "eval_valid", "eval_return", "eval_length"):
+        np.testing.assert_array_equal([r[key] for r in rows_full], [r[key] for r in rows_part], err_msg=key)
+    assert runs.read_summary(part)["curve_env_steps"] == summary["curve_env_steps"]
+    assert runs.read_summary(part)["final_eval_return"] == summary["final_eval_return"]
     assert summary["stopped_by"] == "total_env_steps"
+
+
+def test_in_loop_evaluation_through_the_runner(resumed):
+    """TD3's run evaluates in the loop: each period's rows report the cohort begun two periods before
+    (NaN and eval_valid 0 in the first), the final rows the last parameters; summary.json's curve and
+    `runs.read_curves` give the points at the env steps of the parameters they scored."""
+    full, _, summary = resumed["td3"]
+    t2, warmup, period = TOTALS["td3"][1], 256, 160
+    rows = runs.read_metrics(full)
+    train = [r for r in rows if r["phase"] == runs.TRAIN]
+    final = [r for r in rows if r["phase"] == runs.FINAL]
+    assert summary["eval_in_loop"] and summary["evaluation_periods"] == 5
+    assert [r["eval_valid"] for r in train[::2]] == [0.0, 1.0, 1.0, 1.0, 1.0]
+    assert all(np.isnan(r["eval_return"]) for r in train[:2])
+    # a cohort begins at the start of period c - 1 and reports at the end of period c
+    assert [r["eval_env_steps"] for r in train[2::2]] == [warmup + c * period for c in range(4)]
+    assert [r["env_steps"] for r in train[::2]] == [warmup + (c + 1) * period for c in range(5)]
+    assert len(final) == 2 and all(r["env_steps"] == r["eval_env_steps"] == t2 for r in final)
+    assert all(np.isnan(r["critic_loss"]) for r in final)  # no training metrics in the final rows
+    assert summary["curve_env_steps"] == [warmup + c * period for c in range(4)] + [t2]
+    assert summary["final_eval_return"] == [r["eval_return"] for r in final]
+    assert len(summary["curve_wall_s"]) == len(summary["curve_env_steps"])
+    curves = runs.read_curves(full)
+    assert curves["env_steps"] == summary["curve_env_steps"]
+    np.testing.assert_array_equal(curves["eval_return"], summary["curve_eval_return"])
 
 
 def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp_path):

@@ -96,6 +96,23 @@ def test_non_finite_metric_is_reported_with_step_and_component():
     with pytest.raises(runner.NonFiniteError, match=r"critic_loss at env step 512 in seed=1"):
         runner.check_finite(metrics, 512, ["seed=0", "seed=1"])
     runner.check_finite({"train_episode_return": np.array([np.nan])}, 0, ["seed=0"])  # no finished episode is fine
+    # an in-loop evaluation with no result yet is NaN by design, a NaN result is not
+    pending = {"eval_return": np.array([np.nan, np.nan]), "eval_length": np.array([np.nan, np.nan]),
+               "eval_valid": np.array([0.0, 0.0])}
+    runner.check_finite(pending, 64, ["seed=0", "seed=1"])
+    with pytest.raises(runner.NonFiniteError, match=r"eval_return at env step 64 in seed=1"):
+        runner.check_finite({**pending, "eval_valid": np.array([1.0, 1.0]), "eval_return": np.array([1.0, np.nan]),
+                             "eval_length": np.array([5.0, 5.0])}, 64, ["seed=0", "seed=1"])
+
+
+def test_stop_at_return_waits_for_a_result():
+    from jaxrl_cc import outputs
+
+    rule = outputs.stop_at_return(0.0)
+    ev = outputs.Evaluation(0, 100, [], float("nan"), 1.0, 1.0, 1.0, 1.0, eval_env_steps=None)
+    assert rule.check(ev) is None  # no in-loop result yet
+    message = rule.check(outputs.Evaluation(1, 200, [], 5.0, 2.0, 2.0, 1.0, 1.0, eval_env_steps=100))
+    assert "(the parameters at 100)" in message and "after 200 env steps" in message
 
 
 def test_train_config_validation():

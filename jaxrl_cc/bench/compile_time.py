@@ -85,7 +85,7 @@ def programs(spec) -> dict:
     ts = jax.block_until_ready(exe(plan.keys, plan.configs))
     exe, out["warmup"] = _timed(warm, ts, plan.configs)
     ts = jax.block_until_ready(exe(ts, plan.configs))
-    _, out["chunk"] = _timed(chunk, ts, plan.configs)
+    _, out["chunk"] = _timed(chunk, ts, plan.configs, plan.keys)
     _, out["evaluation"] = _timed(evaluate, ts, plan.keys, plan.configs)
     env, tc = plan.env, plan.tc
     for name, batch in (("env_step", tc.num_envs), ("env_step_eval", tc.num_eval_episodes)):
