@@ -35,6 +35,9 @@
 #                 against Gymnasium, env steps/s at 4096 and 16384 envs (bench_physics_precision.py)
 #   compile_time  per program (init, warm-up, chunk, evaluation, bare env step) trace and compile seconds, and the
 #                 runner's start-up cold and with a warm cache, fresh processes per algorithm (CT_ALGOS="sac td3 ppo")
+#   eval_wallclock
+#                 the runner trained EW_PERIODS (2) evaluation periods twice, evaluating after each chunk and in
+#                 the loop (--eval-in-loop): what evaluation adds to wall-clock, 5 seeds (EW_ALGOS="sac")
 #   inloop_eval   a training chunk with and without the in-loop evaluation rows, and the separate evaluation,
 #                 5 seeds of the default preset: SAC over 100 iterations, then PPO over 10 (IE_ALGOS="sac ppo")
 #   train_sac, train_td3, train_ppo
@@ -205,6 +208,14 @@ for stage in "$@"; do
         if ! pgrep -f "experiments/soak.py .*--out $soak_bg_dir/soak.json" >/dev/null; then echo "soak_watch: soak ended at ${SECONDS} s"; break; fi
         if [ "$(tlimit 590)" -le 5 ]; then echo "soak_watch: deadline at ${SECONDS} s, soak still running"; break; fi
         sleep 5
+      done ;;
+    eval_wallclock)
+      # the runner as a user runs it, EW_PERIODS (2) evaluation periods of the default preset, evaluating
+      # after each chunk and then in the loop: what evaluation adds to wall-clock (EW_ALGOS="sac")
+      for algo in ${EW_ALGOS:-sac}; do
+        timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench inloop_eval --algos "$algo" --no-micro \
+          --runner-periods "${EW_PERIODS:-2}" --out "$OUT/eval_wallclock_$algo.json" > "$OUT/eval_wallclock_$algo.log" 2>&1
+        echo "eval_wallclock $algo rc $?"
       done ;;
     inloop_eval)
       for algo in ${IE_ALGOS:-sac ppo}; do

@@ -425,10 +425,12 @@ def _record(plan: Plan, prog: Progress, metrics: dict[str, np.ndarray], env_step
 
 
 def final_evaluation(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Progress,
-                     wall_s: float) -> None:
+                     wall_s: float) -> float:
     """With in-loop evaluation, the run's last parameters scored by one separate evaluation: the rows of
     phase `final` and the curve's last point. Its key is folded from `eval_key`, which it leaves as it
-    is, so that a run resumed from the last checkpoint evaluates as the same run trained straight on."""
+    is, so that a run resumed from the last checkpoint evaluates as the same run trained straight on.
+    Returns the seconds it took."""
+    t0 = time.perf_counter()
     keys = plan.placement.put(jax.random.split(jax.random.fold_in(eval_key, 1), plan.num_programs),
                               plan.placement.batch)
     env_steps = int(np.asarray(jax.device_get(ts.env_steps))[0])
@@ -436,6 +438,7 @@ def final_evaluation(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Arra
     check_finite(metrics, env_steps, plan.labels)
     _record(plan, prog, metrics, env_steps, wall_s, runs.FINAL)
     runs.write_metrics(plan.run_dir, prog.rows)
+    return time.perf_counter() - t0
 
 
 def stop_rules(spec: RunSpec) -> list[outputs.StopRule]:
@@ -582,11 +585,11 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
         for out in outs:
             out.close()
     wall_s = time.perf_counter() - t_start
-    if plan.tc.eval_in_loop:
-        final_evaluation(plan, programs, ts, eval_key, prog, round(wall_s, 3))
+    final_s = final_evaluation(plan, programs, ts, eval_key, prog, round(wall_s, 3)) if plan.tc.eval_in_loop else 0.0
     runs.plot_curve(plan.run_dir, prog.curve, plan.labels, f"{spec.algo} on {plan.env_name}")
     summary = _summary(plan, programs, prog, ts, compile_s, wall_s, stopped_by, compiles)
     summary["compile_cache"] = cache.record()
+    summary["final_evaluation_s"] = round(final_s, 3)  # the in-loop run's separate evaluation of its last parameters
     if any(compiles[1:]):
         console.print(f"[yellow]warning: XLA compiled during later training chunks {compiles}: "
                       "something in the loop retraces[/yellow]")

@@ -10,6 +10,12 @@ separate evaluation program (the one a run without in-loop evaluation calls afte
 `num_eval_episodes` episodes of up to `eval_steps` steps per seed). Reported: seconds per
 iteration of both chunks, `inloop_overhead` = (with rows - without) / without, and what the
 separate evaluation adds to one evaluation period of the preset (`iters_per_eval` iterations).
+
+With `--runner-periods N` (and `--no-micro` to skip the above), the whole runner instead, as a
+user runs it: `--runner-periods` evaluation periods of the preset trained twice, evaluating after
+each chunk and in the loop (`RunSpec.eval_in_loop`), each after its own compile. `train_s` of the
+first run is the chunks alone; `evaluation_cost` = (wall-clock after compiling, with the in-loop
+run's final separate evaluation) / that - 1, for both.
 """
 
 from __future__ import annotations
@@ -31,6 +37,10 @@ class Args:
     iters: int = 100
     """iterations of the timed chunk programs (off-policy: env steps + updates; on-policy: rollouts)"""
     repeats: int = 2
+    micro: bool = True
+    """time the chunk programs with and without the rows, and the separate evaluation"""
+    runner_periods: int = 0
+    """train this many evaluation periods through the runner, evaluating after each chunk and in the loop"""
     out: str = "benchmarks/inloop_eval.json"
 
 
@@ -64,6 +74,31 @@ def measure(algo: str, args: Args) -> dict:
     return out
 
 
+def runner_runs(algo: str, args: Args) -> dict:
+    """`args.runner_periods` periods through `runner.train`, with the separate and the in-loop evaluation."""
+    import tempfile
+
+    from jaxrl_cc import runner
+    from jaxrl_cc.spec import RunSpec
+
+    spec = RunSpec(algo=algo, preset=args.preset, num_seeds=args.num_seeds, quiet=True, checkpoint=False)
+    sched = runner.resolve(spec.validate()).schedule
+    total = sched["warmup_env_steps"] + args.runner_periods * sched["eval_period_env_steps"]
+    out: dict = {"periods": args.runner_periods, "total_env_steps": total}
+    with tempfile.TemporaryDirectory(prefix="jaxrl_cc_inloop_") as tmp:
+        for name, in_loop in (("separate", False), ("inloop", True)):
+            s = runner.train(RunSpec(**{**spec.__dict__, "total_env_steps": total, "eval_in_loop": in_loop,
+                                        "run_dir": f"{tmp}/{name}"}).validate())
+            out[name] = {k: s[k] for k in ("compile_and_warmup_s", "train_s", "wall_s_after_compile", "curve_env_steps",
+                                           "curve_eval_return", "curve_wall_s", "final_eval_return_mean",
+                                           "env_steps_per_s_total", "compile_cache", "final_evaluation_s")}
+    chunks_s = out["separate"]["train_s"]  # the training chunks alone
+    for name in ("separate", "inloop"):
+        wall = out[name]["wall_s_after_compile"] + out[name]["final_evaluation_s"]
+        out[name]["evaluation_cost"] = wall / chunks_s - 1.0
+    return out
+
+
 def main(args: Args) -> dict:
     from jaxrl_cc import algos
 
@@ -71,6 +106,11 @@ def main(args: Args) -> dict:
         algos.get(algo)  # an unknown name fails before anything compiles
     record = {**provenance.record(), "preset": args.preset, "num_seeds": args.num_seeds, "algos": {}}
     for algo in args.algos:
-        record["algos"][algo] = measure(algo, args)
-        write_json(args.out, record)
+        record["algos"][algo] = {}
+        if args.micro:
+            record["algos"][algo] = measure(algo, args)
+            write_json(args.out, record)
+        if args.runner_periods > 0:
+            record["algos"][algo]["runner"] = runner_runs(algo, args)
+            write_json(args.out, record)
     return record
