@@ -1,23 +1,30 @@
 """Orbax save/restore of the whole training state (params, optimizers, buffer, envs, keys, counters).
 
-The checkpoint directory holds the state pytree (orbax `StandardCheckpointer`, written to a
-temporary directory and renamed when complete, so a killed save never replaces a good one)
-and a `meta.json` with the format version, package versions and the resolved configs.
+A checkpoint directory is an orbax `CheckpointManager` root: one folder per saved step
+(`DIR/<step>/state`, the state as orbax's own pytree checkpoint, and `DIR/<step>/meta`, JSON), the
+last `keep` of them kept. Orbax writes a step to a temporary folder and renames it when complete, so
+a save that is killed or fails (a full disk) never touches the steps already there; the next save or
+restore finds the newest complete one.
+
+The state is stored by name: each leaf under its path in the pytree (`.ts.agent.critic_params...`),
+and `meta` lists every leaf's path, shape and dtype. `restore(directory, target)` checks each of them
+against the target before reading anything, and names the first leaf that is missing, extra, or of
+another shape or dtype, with both values: a state whose fields were renamed, or changed type, cannot
+restore silently into the wrong place. Checkpoints of `format_version` 1 (one flat list of leaves in
+`DIR/state` and `DIR/meta.json`) are still read, with the same checks against their recorded paths.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 from importlib import metadata
 from typing import Any
 
 import jax
 import numpy as np
-import orbax.checkpoint as ocp
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _PACKAGES = ("jaxrl_cc", "jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
 
 
@@ -41,102 +48,257 @@ class CheckpointError(RuntimeError):
     """A checkpoint is missing, incomplete, corrupt, or does not match the state it is restored into."""
 
 
-def _payload(leaves: list[Any]) -> dict[str, Any]:
-    # orbax refuses zero-size arrays (MJX data has some, e.g. `act` for a model without
-    # activations); they carry no data and are rebuilt from the target's shapes on restore.
-    return {f"leaf_{i:05d}": x for i, x in enumerate(leaves) if x.size > 0}
+# ------------------------------------------------------------------ leaves by name
+def _name(entry: Any) -> str:
+    for attr in ("name", "key", "idx"):
+        if hasattr(entry, attr):
+            return str(getattr(entry, attr))
+    return str(entry)
 
 
-def _paths(tree: Any) -> list[str]:
-    return [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
+def leaf_table(tree: Any) -> dict[str, tuple[tuple[int, ...], str]]:
+    """{path: (shape, dtype)} of every leaf of `tree` (arrays or ShapeDtypeStructs), in tree order."""
+    return {jax.tree_util.keystr(p): (tuple(int(d) for d in np.shape(x)), str(np.dtype(x.dtype)))
+            for p, x in jax.tree_util.tree_flatten_with_path(tree)[0]}
 
 
-def save(directory: str, state: Any, meta: dict[str, Any] | None = None) -> str:
-    """Save `state` (any pytree of arrays) as `directory/{state/, meta.json}`, atomically.
-
-    Everything is written to `directory.tmp` first; only a complete checkpoint replaces the
-    previous one (kept as `directory.old` during the swap), so a run killed mid-save still
-    leaves a usable checkpoint, which `restore` finds.
-    """
-    directory = os.path.abspath(directory)
-    tmp, old = directory + ".tmp", directory + ".old"
-    shutil.rmtree(tmp, ignore_errors=True)
-    os.makedirs(tmp)
-    leaves = [np.asarray(x) for x in jax.tree.leaves(jax.device_get(state))]
-    with ocp.StandardCheckpointer() as ckptr:  # closed: no writer thread outlives the save
-        ckptr.save(os.path.join(tmp, "state"), _payload(leaves), force=True)
-        ckptr.wait_until_finished()
-    info = {"format_version": FORMAT_VERSION, "packages": package_versions(), "num_leaves": len(leaves),
-            "leaf_paths": _paths(state), "leaf_shapes": [list(x.shape) for x in leaves],
-            "leaf_dtypes": [str(x.dtype) for x in leaves], **(meta or {})}
-    with open(os.path.join(tmp, "meta.json"), "w") as f:
-        json.dump(info, f, indent=2, default=str)
-    if os.path.isdir(directory):
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(directory, old)
-    os.replace(tmp, directory)
-    shutil.rmtree(old, ignore_errors=True)
-    return directory
+def _nested(tree: Any, leaf: Any = lambda x: x) -> dict:
+    """The leaves of `tree` in nested dicts keyed by their path's names (orbax's pytree checkpoint
+    stores a leaf under the names joined by dots). Zero-size leaves are left out: orbax refuses them,
+    they carry no data, and restore rebuilds them from the target."""
+    out: dict = {}
+    for path, x in jax.tree_util.tree_flatten_with_path(tree)[0]:
+        if int(np.prod(np.shape(x))) == 0:
+            continue
+        node = out
+        for entry in path[:-1]:
+            node = node.setdefault(_name(entry), {})
+        node[_name(path[-1])] = leaf(x)
+    return out
 
 
-def _usable(directory: str) -> str:
-    """`directory`, or the previous checkpoint left by a save that was killed during its swap."""
+def _pick(nested: dict, path: tuple) -> Any:
+    for entry in path:
+        nested = nested[_name(entry)]
+    return nested
+
+
+def check_leaves(saved: dict[str, Any], target: Any, where: str) -> None:
+    """Raise `CheckpointError` naming the first leaf of `target` that `saved` ({path: (shape, dtype)})
+    lacks or holds with another shape or dtype, or the first saved leaf the target lacks."""
+    want = leaf_table(target)
+    for path, (shape, dtype) in want.items():
+        if path not in saved:
+            raise CheckpointError(f"checkpoint at {where} has no leaf {path} (the target's {shape} {dtype}); "
+                                  f"another algorithm, configuration or version of the state?")
+        s_shape, s_dtype = tuple(saved[path][0]), str(saved[path][1])
+        if s_shape != shape:
+            raise CheckpointError(f"checkpoint leaf {path} has shape {s_shape} but the target expects {shape} "
+                                  f"(another configuration?)")
+        if s_dtype != dtype:
+            raise CheckpointError(f"checkpoint leaf {path} has dtype {s_dtype} but the target expects {dtype}")
+    extra = [p for p in saved if p not in want]
+    if extra:
+        raise CheckpointError(f"checkpoint at {where} has leaf {extra[0]} that the target lacks "
+                              f"({len(extra)} in all); another algorithm, configuration or version of the state?")
+
+
+# ------------------------------------------------------------------ the manager
+def steps(directory: str) -> list[int]:
+    """The complete steps saved in `directory`, oldest first (orbax renames a step's folder to its
+    number only once it is complete)."""
+    if not os.path.isdir(directory):
+        return []
+    return sorted(int(n) for n in os.listdir(directory)
+                  if n.isdigit() and os.path.isdir(os.path.join(directory, n, "state")))
+
+
+def _legacy(directory: str) -> str | None:
+    """A format-1 checkpoint at `directory` (or the `.old` one its killed swap left), else None."""
     for d in (directory, directory + ".old"):
         if os.path.isfile(os.path.join(d, "meta.json")) and os.path.isdir(os.path.join(d, "state")):
             return d
-    raise CheckpointError(f"no complete checkpoint at {directory} (expected state/ and meta.json)")
+    return None
 
 
-def restore(directory: str, target: Any) -> Any:
-    """Restore the state saved by `save` into the structure, shapes and dtypes of `target`.
+def exists(directory: str) -> bool:
+    """`directory` holds a complete checkpoint of either format."""
+    directory = os.path.abspath(directory)
+    return bool(steps(directory)) or _legacy(directory) is not None
 
-    A target of another configuration or architecture fails with the first leaf whose
-    shape differs, naming both shapes; a missing or corrupt checkpoint with `CheckpointError`.
+
+def _remove_unfinished(directory: str) -> None:
+    """Delete the temporary folders of saves that never completed (`STEP.orbax-checkpoint-tmp...`: a
+    process killed mid-save), before a new save could take their step."""
+    import re
+    import shutil
+
+    if os.path.isdir(directory):
+        for name in os.listdir(directory):
+            if re.fullmatch(r"\d+\.orbax-checkpoint-tmp.*", name):
+                shutil.rmtree(os.path.join(directory, name), ignore_errors=True)
+
+
+class Checkpoints:
+    """A checkpoint directory written through `orbax.checkpoint.CheckpointManager`: `save(step, state,
+    meta)` keeps the newest `keep` steps (None: all); with `async_save` the write runs in the background
+    while the caller goes on (`wait()` blocks until it is on disk; the next save and `close()` wait too)."""
+
+    def __init__(self, directory: str, keep: int | None = 2, async_save: bool = False):
+        import orbax.checkpoint as ocp
+
+        self.directory, self.async_save = os.path.abspath(directory), async_save
+        _remove_unfinished(self.directory)
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=async_save, create=True)
+        self._ocp = ocp
+        self.manager = ocp.CheckpointManager(self.directory, options=options, item_names=("state", "meta"))
+
+    def save(self, step: int, state: Any, meta: dict[str, Any] | None = None) -> str:
+        """Write `state` (a pytree of arrays) and `meta` as step `step`; returns the step's folder. A step
+        already saved is replaced. Raises `CheckpointError` if the write fails; the steps already
+        there are kept."""
+        ocp = self._ocp
+        self.manager.wait_until_finished()
+        copy = np.array if self.async_save else np.asarray  # an async write must not read donated buffers
+        host = jax.tree.map(copy, jax.device_get(state))
+        table = leaf_table(host)
+        info = {"format_version": FORMAT_VERSION, "packages": package_versions(), "step": int(step),
+                "leaves": {p: [list(s), d] for p, (s, d) in table.items()}, **(meta or {})}
+        if step in self.manager.all_steps():
+            self.manager.delete(step)
+        try:
+            self.manager.save(int(step), args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_nested(host)), meta=ocp.args.JsonSave(json.loads(json.dumps(info, default=str)))))
+            if not self.async_save:
+                self.manager.wait_until_finished()
+        except Exception as err:  # orbax and the OS raise many types (a full disk: OSError)
+            raise CheckpointError(f"saving step {step} to {self.directory} failed ({type(err).__name__}: {err}); "
+                                  f"the checkpoints already there are kept: steps {steps(self.directory)}") from err
+        return os.path.join(self.directory, str(step))
+
+    def wait(self) -> None:
+        self.manager.wait_until_finished()
+
+    def close(self) -> None:
+        self.manager.wait_until_finished()
+        self.manager.close()
+
+    def __enter__(self) -> Checkpoints:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def save(directory: str, state: Any, meta: dict[str, Any] | None = None, step: int = 0,
+         keep: int | None = 2) -> str:
+    """Save `state` (any pytree of arrays) as step `step` of the checkpoint directory `directory`."""
+    with Checkpoints(directory, keep=keep) as ck:
+        return ck.save(step, state, meta)
+
+
+def _latest(directory: str, step: int | None) -> int:
+    found = steps(directory)
+    if not found:
+        raise CheckpointError(f"no complete checkpoint at {directory} (expected numbered step folders with "
+                              f"state/ and meta/, or a format-1 state/ and meta.json)")
+    if step is None:
+        return found[-1]
+    if step not in found:
+        raise CheckpointError(f"checkpoint at {directory} has no step {step}; it has {found}")
+    return step
+
+
+def _read_meta(directory: str, step: int) -> dict[str, Any]:
+    path = os.path.join(directory, str(step), "meta", "metadata")
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, json.JSONDecodeError) as err:
+        raise CheckpointError(f"{path} could not be read ({type(err).__name__}: {err}); the checkpoint may be "
+                              f"corrupt") from err
+
+
+def load_meta(directory: str, step: int | None = None) -> dict[str, Any]:
+    """The meta of step `step` (default: the newest complete one) of `directory`, or of a format-1 checkpoint."""
+    directory = os.path.abspath(directory)
+    if not steps(directory) and (old := _legacy(directory)) is not None:
+        path = os.path.join(old, "meta.json")
+        try:
+            with open(path) as f:
+                return json.load(f)
+        except json.JSONDecodeError as err:
+            raise CheckpointError(f"{path} is not valid JSON ({err}); the checkpoint may be corrupt") from err
+    return _read_meta(directory, _latest(directory, step))
+
+
+def restore(directory: str, target: Any, step: int | None = None) -> Any:
+    """Restore step `step` (default: the newest) of `directory` into the structure of `target`.
+
+    Every leaf is matched by its path, and its shape and dtype are checked against the target's
+    first (`check_leaves`); a missing or corrupt checkpoint raises `CheckpointError`.
     """
-    directory = _usable(os.path.abspath(directory))
-    leaves, treedef = jax.tree.flatten(target)
-    meta = load_meta(directory)
+    directory = os.path.abspath(directory)
+    if not steps(directory) and (old := _legacy(directory)) is not None:
+        return _restore_v1(old, target)
+    step = _latest(directory, step)
+    meta = _read_meta(directory, step)
     if meta.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"checkpoint at {directory}/{step} has format_version {meta.get('format_version')!r}; "
+                              f"this jaxrl_cc reads {FORMAT_VERSION} and 1")
+    check_leaves(meta.get("leaves", {}), target, f"{directory}/{step}")
+    import orbax.checkpoint as ocp
+
+    abstract = _nested(target, lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype))
+    try:
+        with ocp.StandardCheckpointer() as ckptr:
+            restored = ckptr.restore(os.path.join(directory, str(step), "state"), abstract)
+    except Exception as err:  # orbax raises many types from deep inside; report one clear error
+        raise CheckpointError(f"checkpoint at {directory}/{step} could not be read ({type(err).__name__}: "
+                              f"{str(err).splitlines()[0] if str(err) else ''}); it may be corrupt") from err
+    flat, treedef = jax.tree_util.tree_flatten_with_path(target)
+    out = [np.asarray(_pick(restored, p)) if int(np.prod(np.shape(x))) else np.zeros(np.shape(x), x.dtype)
+           for p, x in flat]
+    return jax.tree.unflatten(treedef, out)
+
+
+def _restore_v1(directory: str, target: Any) -> Any:
+    """A format-1 checkpoint (leaves by position, `leaf_00000`, ...), checked by its recorded paths."""
+    import orbax.checkpoint as ocp
+
+    meta = load_meta(directory)
+    if meta.get("format_version") != 1:
         raise CheckpointError(f"checkpoint at {directory} has format_version {meta.get('format_version')!r}; "
-                              f"this jaxrl_cc reads {FORMAT_VERSION}")
-    saved, paths = meta.get("leaf_shapes", []), meta.get("leaf_paths", [])
-    want, want_paths = [list(np.shape(x)) for x in leaves], _paths(target)
-    if len(saved) != len(want):
-        raise CheckpointError(f"checkpoint at {directory} holds {len(saved)} arrays but the target has {len(want)} "
-                              f"(another algorithm or configuration?)")
-    for i, (a, b) in enumerate(zip(saved, want)):
-        if a != b:
-            name = want_paths[i] if i < len(want_paths) else f"leaf {i}"
-            raise CheckpointError(f"checkpoint leaf {name} has shape {tuple(a)} but the target expects {tuple(b)} "
-                                  f"(saved as {paths[i] if i < len(paths) else '?'}; another configuration?)")
-    abstract = _payload([jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves])
+                              f"this jaxrl_cc reads {FORMAT_VERSION} and 1")
+    paths, shapes, dtypes = meta.get("leaf_paths", []), meta.get("leaf_shapes", []), meta.get("leaf_dtypes", [])
+    if not (len(paths) == len(shapes) == len(dtypes)):
+        raise CheckpointError(f"{directory}/meta.json lists {len(paths)} paths, {len(shapes)} shapes and "
+                              f"{len(dtypes)} dtypes; the checkpoint may be corrupt")
+    check_leaves({p: (s, d) for p, s, d in zip(paths, shapes, dtypes)}, target, directory)
+    leaves, treedef = jax.tree.flatten(target)
+    order = {p: i for i, p in enumerate(paths)}
+    index = [order[p] for p in leaf_table(target)]  # the saved position of each target leaf, by name
+    abstract = {f"leaf_{index[i]:05d}": jax.ShapeDtypeStruct(np.shape(x), x.dtype)
+                for i, x in enumerate(leaves) if np.size(x) > 0}
     try:
         with ocp.StandardCheckpointer() as ckptr:
             restored = ckptr.restore(os.path.join(directory, "state"), abstract)
-    except Exception as err:  # orbax raises many types from deep inside; report one clear error
+    except Exception as err:
         raise CheckpointError(f"checkpoint at {directory} could not be read ({type(err).__name__}: "
                               f"{str(err).splitlines()[0] if str(err) else ''}); it may be corrupt") from err
-    out = [restored[f"leaf_{i:05d}"] if np.size(x) > 0 else np.zeros(np.shape(x), x.dtype)
+    out = [np.asarray(restored[f"leaf_{index[i]:05d}"]) if np.size(x) > 0 else np.zeros(np.shape(x), x.dtype)
            for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, out)
 
 
-def save_train_state(directory: str, ts: Any, eval_key: Any, meta: dict[str, Any] | None = None) -> str:
+def save_train_state(directory: str, ts: Any, eval_key: Any, meta: dict[str, Any] | None = None,
+                     step: int = 0, keep: int | None = 2) -> str:
     """A run's checkpoint: the whole TrainState and the key of the evaluation schedule."""
-    return save(directory, {"ts": ts, "eval_key": eval_key}, meta)
+    return save(directory, {"ts": ts, "eval_key": eval_key}, meta, step=step, keep=keep)
 
 
-def restore_train_state(directory: str, ts_template: Any) -> tuple[Any, Any]:
+def restore_train_state(directory: str, ts_template: Any, step: int | None = None) -> tuple[Any, Any]:
     """`(ts, eval_key)` saved by `save_train_state`, restored into the structure of `ts_template`."""
     key = jax.ShapeDtypeStruct((2,), np.uint32)
-    out = restore(directory, {"ts": ts_template, "eval_key": key})
+    out = restore(directory, {"ts": ts_template, "eval_key": key}, step)
     return out["ts"], out["eval_key"]
-
-
-def load_meta(directory: str) -> dict[str, Any]:
-    path = os.path.join(_usable(os.path.abspath(directory)), "meta.json")
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except json.JSONDecodeError as err:
-        raise CheckpointError(f"{path} is not valid JSON ({err}); the checkpoint may be corrupt") from err

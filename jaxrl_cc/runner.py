@@ -356,9 +356,9 @@ class Progress:
 def _restore(plan: Plan, ts: Any, programs: Programs) -> tuple[Any, jax.Array, Progress]:
     """The state, evaluation key and progress of the checkpoint of the run resumed."""
     ckpt_dir = runs.path(plan.run_dir, runs.CHECKPOINT)
-    ts, eval_key = ckpt.restore_train_state(ckpt_dir, ts)  # `ts`: the initial state, the target
+    meta = ckpt.load_meta(ckpt_dir)  # the newest complete step
+    ts, eval_key = ckpt.restore_train_state(ckpt_dir, ts, meta.get("step"))  # `ts`: the initial state, the target
     ts, eval_key = plan.placement.put(jax.tree.map(jnp.asarray, ts), programs.state_sharding), jnp.asarray(eval_key)
-    meta = ckpt.load_meta(ckpt_dir)
     n, start = plan.num_programs, meta["chunks_done"]
     # an earlier process's final evaluation is not final any more: this one writes its own
     rows = [r for r in runs.read_metrics(plan.run_dir) if r.get("phase", runs.TRAIN) == runs.TRAIN][: start * n]
@@ -569,12 +569,24 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
     console.print(f"compiled and warmed up in {compile_s:.1f} s{_cache_note(cache)}")
     if on_compiled is not None:
         on_compiled()
-    ckpt_dir = runs.path(plan.run_dir, runs.CHECKPOINT)
+    checkpoints = (ckpt.Checkpoints(runs.path(plan.run_dir, runs.CHECKPOINT), keep=spec.keep_checkpoints,
+                                    async_save=spec.async_checkpoint) if spec.checkpoint else None)
+    try:
+        return _train(plan, programs, ts, eval_key, prog, console, checkpoints, compile_s, cache)
+    finally:
+        if checkpoints is not None:
+            checkpoints.close()  # an async save still running completes first
+
+
+def _train(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Progress, console: Any,
+           checkpoints: ckpt.Checkpoints | None, compile_s: float, cache: compile_cache.CacheStats) -> dict:
+    """The loop, the final evaluation (in-loop runs), the last checkpoint and summary.json."""
+    spec = plan.spec
 
     def save(state: tuple, chunks_done: int) -> None:  # metrics.csv is already current (written after each pass)
         ts, eval_key, train_s, wall_s = state
-        ckpt.save_train_state(ckpt_dir, ts, eval_key, meta={"config": plan.resolved, "chunks_done": chunks_done,
-                                                             "train_s": train_s, "wall_s": wall_s})
+        checkpoints.save(chunks_done, {"ts": ts, "eval_key": eval_key},
+                         meta={"config": plan.resolved, "chunks_done": chunks_done, "train_s": train_s, "wall_s": wall_s})
 
     outs = _outputs(plan, prog, console, save)
     t_start = time.perf_counter() - prog.wall0

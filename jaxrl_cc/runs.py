@@ -10,7 +10,8 @@
                                  parameters
     RUN_DIR/summary.json         the final returns, the curve, throughput, traces, what stopped the run
     RUN_DIR/learning_curve.png   eval return against env steps, per program and mean with a 95% CI
-    RUN_DIR/checkpoint/          the whole training state (orbax) and meta.json (see jaxrl_cc.checkpoint)
+    RUN_DIR/checkpoint/STEP/     the whole training state after STEP evaluation periods (orbax, by leaf
+                                 name) and its meta; the newest --keep-checkpoints steps (jaxrl_cc.checkpoint)
     RUN_DIR/policy.msgpack       every program's actor parameters alone (`policy_io.export_policy`)
     RUN_DIR/tb/                  TensorBoard events (when tensorboardX is installed)
 """
@@ -85,9 +86,10 @@ def read_resume_config(run_dir: str) -> dict[str, Any]:
 
 
 def has_checkpoint(run_dir: str) -> bool:
-    """RUN_DIR/checkpoint holds a state, or the previous one a killed save left as checkpoint.old."""
-    directory = path(run_dir, CHECKPOINT)
-    return os.path.isdir(os.path.join(directory, "state")) or os.path.isdir(directory + ".old")
+    """RUN_DIR/checkpoint holds a complete checkpoint (`jaxrl_cc.checkpoint.exists`)."""
+    from jaxrl_cc import checkpoint
+
+    return checkpoint.exists(path(run_dir, CHECKPOINT))
 
 
 def env_options(cfg: dict[str, Any]) -> dict[str, Any]:

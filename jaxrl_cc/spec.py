@@ -81,6 +81,10 @@ class RunSpec:
     """save the whole training state with orbax (every --checkpoint-every evaluations and at the end)"""
     checkpoint_every: int = 5
     """evaluations between periodic checkpoints (one is always written at the end)"""
+    keep_checkpoints: int = 2
+    """how many of the newest checkpoints to keep (RUN_DIR/checkpoint/STEP, STEP = evaluation periods done)"""
+    async_checkpoint: bool = False
+    """write checkpoints in the background while training goes on (the host holds a copy of the state meanwhile)"""
     compile_cache: bool = True
     """keep compiled programs in the persistent XLA cache (~/.cache/jaxrl_cc/xla, or $JAXRL_CC_COMPILE_CACHE;
     jaxrl_cc.compile_cache), so that the same configuration's next run loads them instead of compiling"""
@@ -101,6 +105,9 @@ class RunSpec:
             raise ValueError(f"stop_at_return must be a finite number (a mean eval return) or None, got {r!r}")
         check_seconds("stop_at_wall_s", self.stop_at_wall_s)
         check_seconds("time_budget_s", self.time_budget_s)
+        if isinstance(self.keep_checkpoints, bool) or not isinstance(self.keep_checkpoints, int) \
+                or self.keep_checkpoints < 1:
+            raise ValueError(f"keep_checkpoints must be a positive int, got {self.keep_checkpoints!r}")
         if self.video and not self.checkpoint:
             raise ValueError("--video renders from the run's checkpoint; drop --no-checkpoint")
         return self

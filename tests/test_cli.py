@@ -47,7 +47,7 @@ def test_tiny_walker2d_run_resolves_writes_its_config_and_lowers(tmp_path):
 def test_tiny_preset_sac_on_walker2d(tmp_path):
     out = tmp_path / "sac"
     summary = run.main(["--algo", "sac", "--preset", "tiny", "--num-seeds", "2", "--run-dir", str(out)])
-    for name in ("config.json", "metrics.csv", "learning_curve.png", "summary.json", "checkpoint/meta.json"):
+    for name in ("config.json", "metrics.csv", "learning_curve.png", "summary.json", "checkpoint/2/meta/metadata"):
         assert (out / name).exists(), name
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert {r["program"] for r in rows} == {"seed=0", "seed=1"}

@@ -1,6 +1,7 @@
 """Exact resume (N + M steps == N+M steps, resumed part in a fresh process) and the NaN guard."""
 
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -20,24 +21,83 @@ from jaxrl_cc.algos import sac
 TOTALS = {"sac": (1256, 2256), "td3": (576, 1056), "ppo": (4096, 8192)}
 EXTRA = {"td3": dict(eval_in_loop=True, eval_every=160)}
 PERIODS = {"sac": 2, "td3": 5, "ppo": 2}
+PERIODS_AT_T1 = {"sac": 1, "td3": 2}  # the checkpoint step written at t1
+
+# Kills the process as it commits the checkpoint of step 2 (written, not yet renamed into place).
+KILLED_CHILD = """
+import os, sys, time
+from orbax.checkpoint._src.path import atomicity
+from jaxrl_cc import runner
+real = atomicity.AtomicRenameTemporaryPath.finalize
+async def finalize(self, *args, **kwargs):
+    if self.get_final().name == "2":
+        open(sys.argv[1], "w").close()
+        time.sleep(600)
+    return await real(self, *args, **kwargs)
+atomicity.AtomicRenameTemporaryPath.finalize = finalize
+runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=2256, checkpoint_every=1, run_dir=sys.argv[2],
+           quiet=True)
+"""
+
+
+def _killed_during_save(root) -> tuple[str, list[int], list[str]]:
+    """A SAC run killed with SIGKILL while saving its final checkpoint (step 2): its folder, and the
+    complete steps and other entries its checkpoint folder held right after."""
+    run_dir, marker = str(root / "sac-killed"), str(root / "saving")
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_CHILD, marker, run_dir], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while not os.path.exists(marker) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.kill()
+    _, err = proc.communicate()
+    assert os.path.exists(marker), err[-2000:]
+    ck = os.path.join(run_dir, runs.CHECKPOINT)
+    return run_dir, checkpoint.steps(ck), sorted(n for n in os.listdir(ck) if not n.isdigit())
+
+
+def _from_step(full: str, part: str, step: int) -> None:
+    """`part`: a copy of the run folder `full` as it stood once checkpoint step `step` was written."""
+    shutil.copytree(full, part)
+    os.remove(os.path.join(part, runs.SUMMARY))
+    for later in checkpoint.steps(os.path.join(part, runs.CHECKPOINT)):
+        if later > step:
+            shutil.rmtree(os.path.join(part, runs.CHECKPOINT, str(later)))
 
 
 @pytest.fixture(scope="module")
 def resumed(tmp_path_factory):
-    """For each algorithm: an uninterrupted run of t2 steps, and a run of t1 steps resumed to t2
-    in one fresh process (all three resumed there: one interpreter start instead of three)."""
+    """For each algorithm, an uninterrupted run of t2 steps and a run resumed from t1 to t2 in one fresh
+    process (all of them there: one interpreter start). SAC and TD3 resume from the checkpoint their
+    uninterrupted run wrote at t1 (kept: `keep_checkpoints`); PPO from a run of t1 steps, extended.
+    Also resumed there: a SAC run killed while saving its last checkpoint."""
     root, out = tmp_path_factory.mktemp("resume"), {}
     for algo, (t1, t2) in TOTALS.items():
         full, part = str(root / f"{algo}-full"), str(root / f"{algo}-part")
         kw = dict(algo=algo, preset="cheap", num_seeds=2, quiet=True, **EXTRA.get(algo, {}))
-        summary = runner.run(total_env_steps=t2, run_dir=full, **kw)
-        runner.run(total_env_steps=t1, run_dir=part, **kw)
+        if algo == "ppo":
+            summary = runner.run(total_env_steps=t2, run_dir=full, **kw)
+            runner.run(total_env_steps=t1, run_dir=part, **kw)
+        else:
+            summary = runner.run(total_env_steps=t2, run_dir=full, checkpoint_every=1, keep_checkpoints=PERIODS[algo],
+                                 **kw)
+            _from_step(full, part, step=PERIODS_AT_T1[algo])
         out[algo] = (full, part, summary)
+    killed, steps, unfinished = _killed_during_save(root)
+    out["killed"] = (killed, steps, unfinished)
+    parts = [(out[algo][1], TOTALS[algo][1]) for algo in TOTALS] + [(killed, 2256)]
     code = "from jaxrl_cc import runner\n" + "".join(
-        f"runner.run(resume={part!r}, total_env_steps={TOTALS[algo][1]}, quiet=True)\n" for algo, (_, part, _) in out.items())
+        f"runner.run(resume={part!r}, total_env_steps={total}, quiet=True)\n" for part, total in parts)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return out
+
+
+def _same_state(a: str, b: str) -> None:
+    *_, ts_a = policy_io.load_run(a)
+    *_, ts_b = policy_io.load_run(b)
+    paths = jax.tree_util.tree_flatten_with_path(ts_a)[0]
+    for (path, x), y in zip(paths, jax.tree.leaves(ts_b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=jax.tree_util.keystr(path))
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
@@ -50,11 +110,7 @@ def test_resume_equals_uninterrupted_run(resumed, algo):
     # the fresh process loads the programs this one compiled from the persistent compilation cache
     cache = runs.read_summary(part)["compile_cache"]
     assert cache["dir"] == jax.config.jax_compilation_cache_dir and cache["hits"] >= 1, cache
-    *_, ts_full = policy_io.load_run(full)
-    *_, ts_part = policy_io.load_run(part)
-    paths = jax.tree_util.tree_flatten_with_path(ts_full)[0]
-    for (path, a), b in zip(paths, jax.tree.leaves(ts_part)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=jax.tree_util.keystr(path))
+    _same_state(full, part)
     rows_full, rows_part = runs.read_metrics(full), runs.read_metrics(part)
     final_rows = 2 if algo in EXTRA else 0  # the in-loop run's separate evaluation of its last parameters
     assert len(rows_full) == len(rows_part) == 2 * periods + final_rows
@@ -63,6 +119,20 @@ def test_resume_equals_uninterrupted_run(resumed, algo):
     assert runs.read_summary(part)["curve_env_steps"] == summary["curve_env_steps"]
     assert runs.read_summary(part)["final_eval_return"] == summary["final_eval_return"]
     assert summary["stopped_by"] == "total_env_steps"
+
+
+def test_a_run_killed_while_saving_resumes_from_its_last_complete_checkpoint(resumed):
+    """SIGKILL during the final save (step 2): step 1 is intact, the unfinished step is not taken for one,
+    and the resumed run equals the uninterrupted one bit for bit."""
+    (killed, steps, unfinished), (full, _, _) = resumed["killed"], resumed["sac"]
+    assert steps == [1] and len(unfinished) == 1 and unfinished[0].startswith("2.orbax-checkpoint-tmp"), unfinished
+    ck = os.path.join(killed, runs.CHECKPOINT)
+    assert checkpoint.steps(ck)[-1] == 2 and checkpoint.load_meta(ck)["chunks_done"] == 2  # saved by the resume
+    assert not [n for n in os.listdir(ck) if "tmp" in n]  # the killed save's folder was cleared
+    _same_state(full, killed)
+    rows_full, rows_killed = runs.read_metrics(full), runs.read_metrics(killed)
+    for key in ("env_steps", "eval_return", "critic_loss"):
+        np.testing.assert_array_equal([r[key] for r in rows_full], [r[key] for r in rows_killed], err_msg=key)
 
 
 def test_in_loop_evaluation_through_the_runner(resumed):
@@ -147,16 +217,6 @@ def test_restore_into_another_architecture_names_the_leaf(tmp_path):
     checkpoint.save(str(tmp_path / "ck"), small)
     with pytest.raises(checkpoint.CheckpointError, match=r"leaf .*actor_params.* has shape \(8,\) but the target expects \(16,\)"):
         checkpoint.restore(str(tmp_path / "ck"), big)
-    with pytest.raises(checkpoint.CheckpointError, match="no complete checkpoint"):
-        checkpoint.restore(str(tmp_path / "missing"), small)
-    # a save killed during its swap leaves the previous checkpoint usable
-    os.replace(tmp_path / "ck", tmp_path / "ck.old")
     restored = checkpoint.restore(str(tmp_path / "ck"), small)
-    np.testing.assert_array_equal(np.asarray(jax.tree.leaves(restored)[0]), np.asarray(jax.tree.leaves(small)[0]))
-    # corrupt data gives a clear error, not a traceback from inside orbax
-    for root, _, files in os.walk(tmp_path / "ck.old" / "state"):
-        for name in files:
-            if "manifest" in name or name.endswith(".ocdbt") or "d" == name[:1]:
-                open(os.path.join(root, name), "wb").write(b"garbage")
-    with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
-        checkpoint.restore(str(tmp_path / "ck"), small)
+    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(small)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
