@@ -5,9 +5,10 @@
 See `jaxrl_cc.bench.step_jit_ab` for what is compared.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import step_jit_ab
 
 if __name__ == "__main__":
-    step_jit_ab.main(tyro.cli(step_jit_ab.Args))
+    sys.exit(cli.script(step_jit_ab.Args, step_jit_ab.main))

@@ -7,9 +7,10 @@
 See `jaxrl_cc.bench.ablation` for the variants and what is written.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import ablation
 
 if __name__ == "__main__":
-    ablation.main(tyro.cli(ablation.Args))
+    sys.exit(cli.script(ablation.Args, ablation.main))

@@ -5,9 +5,10 @@
 See `jaxrl_cc.bench.env_throughput` for what is measured.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import env_throughput
 
 if __name__ == "__main__":
-    env_throughput.main(tyro.cli(env_throughput.Args))
+    sys.exit(cli.script(env_throughput.Args, env_throughput.main))

@@ -5,9 +5,10 @@
 See `jaxrl_cc.bench.multi_gpu` for what is measured.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import multi_gpu
 
 if __name__ == "__main__":
-    multi_gpu.main(tyro.cli(multi_gpu.Args))
+    sys.exit(cli.script(multi_gpu.Args, multi_gpu.main))

@@ -5,9 +5,10 @@
 See `jaxrl_cc.bench.physics_precision` for what is measured.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import physics_precision
 
 if __name__ == "__main__":
-    physics_precision.run(tyro.cli(physics_precision.Args))
+    sys.exit(cli.script(physics_precision.Args, physics_precision.run))

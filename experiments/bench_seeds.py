@@ -5,9 +5,10 @@
 See `jaxrl_cc.bench.seeds` for what is measured.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import seeds
 
 if __name__ == "__main__":
-    seeds.main(tyro.cli(seeds.Args))
+    sys.exit(cli.script(seeds.Args, seeds.main))

@@ -5,9 +5,10 @@
 See `jaxrl_cc.bench.vs_brax` for what is compared.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import vs_brax
 
 if __name__ == "__main__":
-    vs_brax.main(tyro.cli(vs_brax.Args))
+    sys.exit(cli.script(vs_brax.Args, vs_brax.main))

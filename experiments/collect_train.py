@@ -6,7 +6,10 @@
 See `jaxrl_cc.bench.collect_train` for what is written.
 """
 
+import sys
+
+from jaxrl_cc import cli
 from jaxrl_cc.bench import collect_train
 
 if __name__ == "__main__":
-    collect_train.main()
+    sys.exit(cli.run(collect_train.main))

@@ -10,7 +10,8 @@ import sys
 
 import tyro
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import determinism
 
 if __name__ == "__main__":
-    determinism.cli(tyro.cli(determinism.Args), sys.argv[1:])
+    sys.exit(cli.run(lambda argv: determinism.cli(tyro.cli(determinism.Args, args=argv), argv), sys.argv[1:]))

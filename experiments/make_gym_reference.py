@@ -5,9 +5,10 @@
 See `jaxrl_cc.bench.gym_reference`.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import gym_reference
 
 if __name__ == "__main__":
-    gym_reference.main(tyro.cli(gym_reference.Args))
+    sys.exit(cli.script(gym_reference.Args, gym_reference.main))

@@ -6,9 +6,10 @@
 See `jaxrl_cc.bench.policy_health` for what is played.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import policy_health
 
 if __name__ == "__main__":
-    policy_health.main(tyro.cli(policy_health.Args))
+    sys.exit(cli.script(policy_health.Args, policy_health.main))

@@ -20,7 +20,7 @@ from typing import Annotated
 
 import tyro
 
-from jaxrl_cc import render
+from jaxrl_cc import cli, render
 
 
 @dataclass
@@ -63,8 +63,4 @@ def main(argv: list[str] | None = None) -> render.RenderResult:
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except (ValueError, TypeError, FileNotFoundError, render.RenderUnavailable) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    sys.exit(cli.run(main, also=(render.RenderUnavailable,)))

@@ -7,9 +7,10 @@
 See `jaxrl_cc.bench.soak` for what is recorded.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import soak
 
 if __name__ == "__main__":
-    soak.main(tyro.cli(soak.Args))
+    sys.exit(cli.script(soak.Args, soak.main))

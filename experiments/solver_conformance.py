@@ -5,9 +5,10 @@
 See `jaxrl_cc.bench.solver_conformance`.
 """
 
-import tyro
+import sys
 
+from jaxrl_cc import cli
 from jaxrl_cc.bench import solver_conformance
 
 if __name__ == "__main__":
-    solver_conformance.main(tyro.cli(solver_conformance.Args))
+    sys.exit(cli.script(solver_conformance.Args, solver_conformance.main))

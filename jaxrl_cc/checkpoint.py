@@ -232,6 +232,20 @@ def load_meta(directory: str, step: int | None = None) -> dict[str, Any]:
     return _read_meta(directory, _latest(directory, step))
 
 
+def check(directory: str, target: Any, step: int | None = None) -> None:
+    """Raise `CheckpointError` unless step `step` (default: the newest) of `directory` holds exactly the
+    leaves of `target` (paths, shapes, dtypes; arrays or ShapeDtypeStructs), reading only its meta:
+    e.g. before compiling anything for a resumed run."""
+    directory = os.path.abspath(directory)
+    meta = load_meta(directory, step)
+    if "leaves" in meta:
+        saved = meta["leaves"]
+    else:  # format 1
+        saved = {p: (s, d) for p, s, d in zip(meta.get("leaf_paths", []), meta.get("leaf_shapes", []),
+                                              meta.get("leaf_dtypes", []))}
+    check_leaves(saved, target, directory)
+
+
 def restore(directory: str, target: Any, step: int | None = None) -> Any:
     """Restore step `step` (default: the newest) of `directory` into the structure of `target`.
 

@@ -4,8 +4,11 @@
         sys.exit(cli.run(main))
 
 `run(main, argv)` calls `main(argv)` and returns 0, or prints `error: MESSAGE` to stderr and
-returns `BAD_INPUT` (2) for the errors that mean the input was wrong (`USER_ERRORS`); anything
-else is a bug and keeps its traceback.
+returns `BAD_INPUT` (2) for the errors that mean the input was wrong (`USER_ERRORS`: a bad value, a
+missing, unreadable or mismatched run folder or checkpoint, an unwritable path), or `FAILED` (1) with
+one line for a run stopped by a non-finite value (its step and component are in the message);
+anything else is a bug and keeps its traceback. `script(Args, main)` is the same for an entry point
+that parses an options dataclass with tyro.
 """
 
 from __future__ import annotations
@@ -14,15 +17,28 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-BAD_INPUT = 2
-USER_ERRORS = (ValueError, TypeError, FileNotFoundError)
+from jaxrl_cc.checkpoint import CheckpointError
+
+BAD_INPUT, FAILED = 2, 1
+USER_ERRORS = (ValueError, TypeError, OSError, CheckpointError)
 
 
-def run(main: Callable[[list[str] | None], Any], argv: list[str] | None = None) -> int:
-    """`main(argv)`, with bad input reported as one line; the process exit code."""
+def run(main: Callable[[list[str] | None], Any], argv: list[str] | None = None, also: tuple = ()) -> int:
+    """`main(argv)`, with bad input (`USER_ERRORS` and the entry point's own `also`) reported as one
+    line; the process exit code."""
     try:
         main(argv)
-    except USER_ERRORS as err:
+    except (*USER_ERRORS, *also) as err:
         print(f"error: {err}", file=sys.stderr)
         return BAD_INPUT
+    except FloatingPointError as err:  # jaxrl_cc.runner.NonFiniteError: the run stopped on a NaN/inf
+        print(f"error: {err}", file=sys.stderr)
+        return FAILED
     return 0
+
+
+def script(args_cls: type, main: Callable[..., Any], argv: list[str] | None = None) -> int:
+    """`main(tyro.cli(args_cls, args=argv))` under `run`: the exit code of an options-dataclass entry point."""
+    import tyro
+
+    return run(lambda a: main(tyro.cli(args_cls, args=a)), argv)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 from flax import struct
-from mujoco import mjx
+from jaxrl_cc._mjx import mjx
 
 
 @struct.dataclass

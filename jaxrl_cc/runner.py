@@ -325,6 +325,9 @@ def compile_programs(plan: Plan) -> tuple[Programs, Any, list]:
     compiled before returning. `finish_compiling` fills them in.
     """
     init, warm, chunk_fn, eval_fn, ts_sh, traces = _jitted(plan)
+    if plan.saved is not None:  # a checkpoint of another state fails here, naming the leaf, before any compile
+        target = {"ts": jax.eval_shape(init, plan.keys, plan.configs), "eval_key": jax.ShapeDtypeStruct((2,), jnp.uint32)}
+        ckpt.check(runs.path(plan.run_dir, runs.CHECKPOINT), target)
     ts = init(plan.keys, plan.configs)
     lowered = (chunk_fn.lower(ts, plan.configs, plan.keys), eval_fn.lower(ts, plan.keys, plan.configs))
     on_cpu = jax.default_backend() == "cpu"

@@ -53,7 +53,10 @@ def from_dict(cls: type, values: dict[str, Any]) -> Any:
 
 
 def write_config(run_dir: str, resolved: dict[str, Any]) -> None:
-    os.makedirs(run_dir, exist_ok=True)
+    try:
+        os.makedirs(run_dir, exist_ok=True)
+    except OSError as err:
+        raise OSError(f"--run-dir {run_dir!r} cannot be written ({err.strerror or err})") from None
     with open(path(run_dir, CONFIG), "w") as f:
         json.dump(resolved, f, indent=2, default=str)
 

@@ -59,4 +59,6 @@ if __name__ == "__main__":
             sys.exit(2)
         print(__doc__.split("\n\n")[0] + "\n\nbenchmarks: " + ", ".join(BENCHMARKS))
         sys.exit(0)
-    run(sys.argv[1:])
+    from jaxrl_cc import cli
+
+    sys.exit(cli.run(run, sys.argv[1:]))

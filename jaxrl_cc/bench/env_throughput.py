@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
+from jaxrl_cc._mjx import mjx
 
 from jaxrl_cc import provenance
 from jaxrl_cc.bench.common import compile_all, env_program, median_time, steps_per_call, write_json

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from jaxrl_cc._mjx import mjx
 
 from jaxrl_cc.envs.base import EnvState
 from jaxrl_cc.perturb import Perturbation, apply_to_model
