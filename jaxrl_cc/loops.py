@@ -2,7 +2,7 @@
 
 Both loops are `make_train(algo, env) -> Trainer` with pure functions `init`, `warmup`,
 `run_chunk`, `evaluate`, `train`; this module holds the pieces written once: the train configs'
-field check, the per-step and per-chunk training metrics, the deterministic evaluation, and the
+field check, the per-step and per-chunk training metrics and health checks, the deterministic evaluation, and the
 composition of a whole run into one function of a key (`compose_train`).
 """
 
@@ -91,18 +91,39 @@ def nanmean(x: jax.Array) -> jax.Array:
     return jnp.where(ok.any(), jnp.sum(jnp.where(ok, x, 0.0)) / jnp.maximum(ok.sum(), 1), jnp.nan)
 
 
-def episode_metrics(episode_done: jax.Array, last_return: jax.Array, nonfinite: jax.Array) -> dict[str, jax.Array]:
-    """One iteration's episode statistics (leaves `[B]` or `[T, B]`): the mean return of the episodes
-    that ended (NaN if none) and the number of steps that hit a non-finite physics state."""
-    return {EPISODE_RETURN: nanmean(jnp.where(episode_done > 0, last_return, jnp.nan)), NONFINITE: jnp.sum(nonfinite)}
+def episode_metrics(episode_done: jax.Array, last_return: jax.Array, nonfinite: jax.Array, obs: jax.Array,
+                    reward: jax.Array) -> dict[str, jax.Array]:
+    """One iteration's episode statistics (leaves `[B]` or `[T, B]`; `obs` `[..., obs_dim]`): the mean
+    return of the episodes that ended (NaN if none), the number of steps that hit a non-finite physics
+    state (the env's guard ended those episodes), and the non-finite entries of the observations and
+    rewards the env returned (`nonfinite_obs`, `nonfinite_reward`: never any from a guarded env)."""
+    return {EPISODE_RETURN: nanmean(jnp.where(episode_done > 0, last_return, jnp.nan)), NONFINITE: jnp.sum(nonfinite),
+            "nonfinite_obs": jnp.sum(~jnp.isfinite(obs)), "nonfinite_reward": jnp.sum(~jnp.isfinite(reward))}
+
+
+def agent_health(agent: Any) -> dict[str, jax.Array]:
+    """`nonfinite_agent.FIELD`: the non-finite entries of each field of the agent's state (parameters,
+    targets, optimizer states, temperature) after an iteration's update; a NaN gradient shows up
+    here, in the parameters it updated."""
+    out = {}
+    for f in dataclasses.fields(agent):
+        leaves = [x for x in jax.tree.leaves(getattr(agent, f.name)) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.inexact)]
+        if leaves:
+            out[f"nonfinite_agent.{f.name}"] = sum(jnp.sum(~jnp.isfinite(x)) for x in leaves)
+    return out
 
 
 def chunk_metrics(metrics: dict[str, jax.Array]) -> dict[str, jax.Array]:
     """Per-iteration metrics `[num_iters]` of a chunk reduced to scalars: means, except the episode
-    return (mean over the iterations where an episode ended) and the non-finite count (a sum)."""
-    out = {k: jnp.mean(v) for k, v in metrics.items() if k not in (EPISODE_RETURN, NONFINITE)}
+    return (mean over the iterations where an episode ended), the non-finite physics steps (a sum)
+    and the health checks (`nonfinite_obs`, `nonfinite_reward`, `nonfinite_agent.FIELD`: the first
+    iteration, counting from 1, in which one failed; 0 if none did)."""
+    out = {k: jnp.mean(v) for k, v in metrics.items() if k != EPISODE_RETURN and not k.startswith("nonfinite_")}
     out[EPISODE_RETURN] = nanmean(metrics[EPISODE_RETURN])
     out[NONFINITE] = jnp.sum(metrics[NONFINITE])
+    for k, v in metrics.items():  # a health check: the first iteration (1-based) that failed it, 0 if none
+        if k.startswith("nonfinite_") and k != NONFINITE:
+            out[k] = jnp.where(jnp.any(v > 0), jnp.argmax(v > 0) + 1, 0).astype(jnp.int32)
     return out
 
 

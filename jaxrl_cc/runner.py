@@ -76,10 +76,36 @@ def apply_overrides(config: Any, assignments: list[str]) -> Any:
     return config.replace(**changes)
 
 
-def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[str]) -> None:
-    """Raise `NonFiniteError` naming the metric, the env step and the programs where a metric is NaN/inf;
-    NaN is allowed where it means "nothing yet": no training episode ended in the period, or an
-    in-loop evaluation has no result yet (`eval_valid` 0)."""
+def _health_problem(name: str) -> str:
+    """What a `nonfinite_*` count of the chunk's health checks names (jaxrl_cc.loops)."""
+    return {"nonfinite_obs": "observations", "nonfinite_reward": "rewards"}.get(name, name.removeprefix("nonfinite_"))
+
+
+def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[str], steps_per_iter: int = 0,
+                 num_iters: int = 0) -> None:
+    """Raise `NonFiniteError` naming the component, the env step and the programs where something is NaN/inf.
+
+    First the health checks (`nonfinite_obs`, `nonfinite_reward`, `nonfinite_agent.FIELD`: the first
+    iteration of the chunk that failed each, `jaxrl_cc.loops.chunk_metrics`): the earliest one is
+    named, with the env step it happened at (from `steps_per_iter` and the chunk's `num_iters`), and
+    the others it spread to. `nonfinite_env_steps` counts physics blow-ups the env's guard already
+    ended, and is only reported. Then every metric; NaN is allowed where it means "nothing yet": no
+    training episode ended in the period, or an in-loop evaluation has no result yet (`eval_valid` 0)."""
+    checks = [n for n in metrics if n.startswith("nonfinite_") and n != "nonfinite_env_steps"]
+    failed = [n for n in checks if (np.asarray(metrics[n]) > 0).any()]
+    if failed:
+        def first_iter(n):
+            v = np.asarray(metrics[n]).reshape(-1)
+            return int(v[v > 0].min())
+
+        # the likely cause first: the earliest, then what the env returned, then parameters, then the rest
+        failed.sort(key=lambda n: (first_iter(n), n not in ("nonfinite_obs", "nonfinite_reward"),
+                                   not n.endswith("params"), n))
+        first, it = failed[0], first_iter(failed[0])
+        which = [labels[i] for i in np.flatnonzero(np.asarray(metrics[first]).reshape(-1) == it)]
+        at = env_steps - (num_iters - it) * steps_per_iter if num_iters else env_steps
+        also = f"; it spread to {', '.join(_health_problem(n) for n in failed[1:])}" if failed[1:] else ""
+        raise NonFiniteError(f"non-finite {_health_problem(first)} at env step {at} in {', '.join(which)}{also}")
     pending = np.asarray(metrics.get("eval_valid", 1.0)) <= 0
     for name, value in metrics.items():
         if name in ("train_episode_return", "eval_return_std"):
@@ -403,7 +429,7 @@ def _pass(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, configs:
         metrics["eval_env_steps"] = metrics.pop("eval_params_env_steps")
     else:
         metrics.update(_eval_stats(jax.device_get(programs.evaluate(ts, keys, configs)), env_steps))
-    check_finite(metrics, env_steps, plan.labels)
+    check_finite(metrics, env_steps, plan.labels, plan.steps_per_iter, plan.tc.iters_per_eval)
     return ts, eval_key, metrics, env_steps, dt
 
 
@@ -471,6 +497,10 @@ def loop(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Pro
         wall_s = round(time.perf_counter() - t_start, 3)  # the run's training clock at this evaluation
         _record(plan, prog, metrics, env_steps, wall_s)
         prog.passes = i + 1
+        if np.sum(metrics.get("nonfinite_env_steps", 0)) > 0:
+            console.print(f"[yellow]{int(np.sum(metrics['nonfinite_env_steps']))} env step(s) hit a non-finite physics "
+                          f"state before env step {env_steps}: those episodes ended (terminated, zero reward; "
+                          "metrics.csv: nonfinite_env_steps)[/yellow]")
         now = time.perf_counter()
         ev = outputs.Evaluation(i, env_steps, prog.rows, float(np.mean(metrics["eval_return"])), wall_s,
                                 session_s=now - t_start - prog.wall0, pass_s=now - t1,

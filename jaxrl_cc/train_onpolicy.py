@@ -35,7 +35,7 @@ from flax import struct
 
 from jaxrl_cc import inloop_eval
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.loops import (Schedule, begin_chunk_evaluation, check_positive_ints, chunk_metrics, compose_train,
+from jaxrl_cc.loops import (Schedule, agent_health, begin_chunk_evaluation, check_positive_ints, chunk_metrics, compose_train,
                             end_chunk_evaluation, episode_metrics, make_evaluate)
 
 
@@ -86,6 +86,7 @@ class EpisodeStats(NamedTuple):
     episode_done: jax.Array  # float32: the step ended an episode
     last_return: jax.Array  # return of the most recently finished episode (NaN before the first)
     nonfinite: jax.Array  # float32: the step hit a non-finite physics state
+    obs: jax.Array  # [T, B, obs_dim] the observations the env returned (checked for NaN/inf)
 
 
 class OnPolicyTrainer(NamedTuple):
@@ -135,7 +136,7 @@ def make_train(algo: ModuleType, env: Any) -> OnPolicyTrainer:
                                                  inloop_eval.actions(evaluation, eval_act))
                 evaluation = inloop_eval.record(evaluation, ev, tc.eval_steps)
             out = (obs, action, log_prob, value, es.reward, es.terminated, es.truncated, es.final_obs,
-                   EpisodeStats(es.episode_done, es.last_return, es.nonfinite))
+                   EpisodeStats(es.episode_done, es.last_return, es.nonfinite, es.obs))
             return (es, evaluation, key), out
 
         (env_state, evaluation, key), out = jax.lax.scan(body, (ts.env_state, ts.evaluation, ts.key), None,
@@ -155,7 +156,8 @@ def make_train(algo: ModuleType, env: Any) -> OnPolicyTrainer:
             key, k_update = jax.random.split(ts.key)
             ts, ro, stats = rollout(ts.replace(key=key), config, tc, eval_act)
             agent, metrics = algo.update(ts.agent, ro, k_update, config)
-            metrics = {**metrics, **episode_metrics(stats.episode_done, stats.last_return, stats.nonfinite)}
+            metrics = {**metrics, **episode_metrics(stats.episode_done, stats.last_return, stats.nonfinite, stats.obs,
+                                                        ro.reward), **agent_health(agent)}
             return ts.replace(agent=agent), metrics
 
         ts, metrics = jax.lax.scan(body, ts, None, length=num_iters)

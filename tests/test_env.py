@@ -319,6 +319,22 @@ def test_nonfinite_state_terminates_and_is_flagged(walker, batched_step, states)
     assert np.all(np.asarray(out.info["nonfinite"][1:]) == 0.0)
 
 
+def test_extreme_and_non_finite_actions_do_not_poison_walker2d(walker, batched_step, states):
+    """±1e6 is clamped by the actuators' ctrlrange (Gymnasium's control cost still counts the raw
+    action, so the reward is hugely negative and finite); NaN and inf end the episode through the
+    non-finite guard, with a finite observation and a zero reward, and the other envs step on untouched."""
+    actions = np.array(states["action"][:B])
+    actions[0], actions[1], actions[2], actions[3] = 1e6, -1e6, np.nan, np.inf
+    out = batched_step(_reset_batch(walker, states["qpos"][:B], states["qvel"][:B]), jnp.asarray(actions))
+    obs, reward = np.asarray(out.obs), np.asarray(out.reward)
+    assert np.isfinite(obs).all() and np.isfinite(reward).all()
+    assert reward[0] < -1e8 and reward[1] < -1e8  # ctrl cost 1e-3 * 6 * 1e12
+    nonfinite = np.asarray(out.info["nonfinite"])
+    assert nonfinite[2] == 1.0 and out.terminated[2] == 1.0
+    assert nonfinite[3] == 1.0 and out.terminated[3] == 1.0 and reward[2] == reward[3] == 0.0
+    assert (nonfinite[4:] == 0).all()
+
+
 @pytest.mark.parametrize(
     "kwargs, exc, pattern",
     [

@@ -22,8 +22,8 @@ matrix products to TF32 (10-bit mantissa). `physics_precision="highest"` (the de
 on every backend, while the networks keep whatever precision their own code asks for. See
 `PHYSICS_PRECISIONS` for the measured error and cost of each setting.
 
-Extension (not in Gymnasium): a non-finite physics state (NaN/inf in qpos/qvel/qacc)
-ends the episode as terminated with `info["nonfinite"] = 1`; its observation and
+Extension (not in Gymnasium): a non-finite physics state (NaN/inf in qpos/qvel/qacc) or
+action ends the episode as terminated with `info["nonfinite"] = 1`; its observation and
 reward are zeroed so that nothing non-finite reaches a learner. A `Perturbation` in the
 state scales the model and adds noise, random pushes of the torso and wider reset noise.
 
@@ -323,9 +323,9 @@ class Walker2d:
         x_after = data.qpos[0]
         x_velocity = (x_after - x_before) / self.dt
 
-        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)) & jnp.all(
-            jnp.isfinite(data.qacc)
-        )
+        # an infinite action leaves the clamped physics finite but Gymnasium's control cost infinite
+        finite = (jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)) & jnp.all(jnp.isfinite(data.qacc))
+                  & jnp.all(jnp.isfinite(ctrl)))
         healthy = self.is_healthy(data.qpos) & finite
         forward = self.forward_reward_weight * x_velocity
         survive = self.healthy_reward * healthy.astype(jnp.float32)
