@@ -21,7 +21,7 @@ from jaxrl_cc.algos import sac
 TOTALS = {"sac": (1256, 2256), "td3": (576, 1056), "ppo": (4096, 8192)}
 EXTRA = {"td3": dict(eval_in_loop=True, eval_every=160)}
 PERIODS = {"sac": 2, "td3": 5, "ppo": 2}
-PERIODS_AT_T1 = {"sac": 1, "td3": 2}  # the checkpoint step written at t1
+PERIODS_AT_T1 = {"td3": 2}  # the checkpoint step written at t1
 
 # Kills the process as it commits the checkpoint of step 2 (written, not yet renamed into place).
 KILLED_CHILD = """
@@ -67,9 +67,9 @@ def _from_step(full: str, part: str, step: int) -> None:
 @pytest.fixture(scope="module")
 def resumed(tmp_path_factory):
     """For each algorithm, an uninterrupted run of t2 steps and a run resumed from t1 to t2 in one fresh
-    process (all of them there: one interpreter start). SAC and TD3 resume from the checkpoint their
-    uninterrupted run wrote at t1 (kept: `keep_checkpoints`); PPO from a run of t1 steps, extended.
-    Also resumed there: a SAC run killed while saving its last checkpoint."""
+    process (all of them there: one interpreter start). SAC's is a run killed while saving its last
+    checkpoint; TD3's resumes from the checkpoint its uninterrupted run wrote at t1 (kept:
+    `keep_checkpoints`); PPO's from a run of t1 steps, extended."""
     root, out = tmp_path_factory.mktemp("resume"), {}
     for algo, (t1, t2) in TOTALS.items():
         full, part = str(root / f"{algo}-full"), str(root / f"{algo}-part")
@@ -80,11 +80,15 @@ def resumed(tmp_path_factory):
         else:
             summary = runner.run(total_env_steps=t2, run_dir=full, checkpoint_every=1, keep_checkpoints=PERIODS[algo],
                                  **kw)
-            _from_step(full, part, step=PERIODS_AT_T1[algo])
+            if algo == "td3":
+                _from_step(full, part, step=PERIODS_AT_T1[algo])
         out[algo] = (full, part, summary)
+    # SAC's resumed run is one killed with SIGKILL while saving its final checkpoint (step 2): it
+    # resumes from step 1, as a run of t1 steps would
     killed, steps, unfinished = _killed_during_save(root)
     out["killed"] = (killed, steps, unfinished)
-    parts = [(out[algo][1], TOTALS[algo][1]) for algo in TOTALS] + [(killed, 2256)]
+    out["sac"] = (out["sac"][0], killed, out["sac"][2])
+    parts = [(out[algo][1], TOTALS[algo][1]) for algo in TOTALS]
     code = "from jaxrl_cc import runner\n" + "".join(
         f"runner.run(resume={part!r}, total_env_steps={total}, quiet=True)\n" for part, total in parts)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
@@ -160,25 +164,24 @@ def test_in_loop_evaluation_through_the_runner(resumed):
     np.testing.assert_array_equal(curves["eval_return"], summary["curve_eval_return"])
 
 
-def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp_path):
+def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp_path, resumed):
     """The same cheap SAC programs as the resume test (compiled once): a target every policy already
     beats stops after one evaluation; one no policy can reach leaves the run to its step count."""
     t1, t2 = TOTALS["sac"]
-    low = runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=str(tmp_path / "low"),
-                     quiet=True, stop_at_return=-1e9, checkpoint=False)
-    assert low["stopped_by"] == "return" and len(low["curve_env_steps"]) == 1 and low["stop_at_return"] == -1e9
     hook_ends = []
 
     def on_compiled():  # called once, compiled: the training clock starts after it returns
         time.sleep(0.5)
         hook_ends.append(time.perf_counter())
 
-    high = runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=str(tmp_path / "high"),
-                      quiet=True, stop_at_return=1e9, checkpoint=False, on_compiled=on_compiled)
+    low = runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=str(tmp_path / "low"),
+                     quiet=True, stop_at_return=-1e9, checkpoint=False, on_compiled=on_compiled)
     returned = time.perf_counter()
-    assert high["stopped_by"] == "total_env_steps" and len(high["curve_env_steps"]) == 2
-    assert len(hook_ends) == 1 and high["wall_s_after_compile"] <= returned - hook_ends[0]
-    assert high["curve_eval_return"][0] == low["curve_eval_return"][0]  # the stop changes nothing before it
+    assert low["stopped_by"] == "return" and len(low["curve_env_steps"]) == 1 and low["stop_at_return"] == -1e9
+    assert len(hook_ends) == 1 and low["wall_s_after_compile"] <= returned - hook_ends[0]
+    full = resumed["sac"][2]  # no stop rule: the whole schedule
+    assert full["stopped_by"] == "total_env_steps" and len(full["curve_env_steps"]) == 2
+    assert full["curve_eval_return"][0] == low["curve_eval_return"][0]  # the stop changes nothing before it
     for bad in (float("nan"), float("inf"), True, "4500"):
         with pytest.raises(ValueError, match="stop_at_return must be a finite number"):
             runner.run(algo="sac", preset="cheap", run_dir=str(tmp_path / "bad"), quiet=True, stop_at_return=bad)

@@ -113,6 +113,7 @@ def test_stop_at_return_waits_for_a_result():
     assert rule.check(ev) is None  # no in-loop result yet
     message = rule.check(outputs.Evaluation(1, 200, [], 5.0, 2.0, 2.0, 1.0, 1.0, eval_env_steps=100))
     assert "(the parameters at 100)" in message and "after 200 env steps" in message
+    assert outputs.stop_at_return(1e9).check(outputs.Evaluation(1, 200, [], 5.0, 2.0, 2.0, 1.0, 1.0)) is None
 
 
 def test_train_config_validation():
