@@ -225,7 +225,7 @@ for stage in "$@"; do
         echo "inloop_eval $algo rc $?"
       done ;;
     compile_time)
-      timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench compile_time --algos ${CT_ALGOS:-sac td3 ppo} \
+      timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench compile_time --algos ${CT_ALGOS:-sac td3 ppo} --parts ${CT_PARTS:-cold warm programs} \
         --out "$OUT/compile_time.json" > "$OUT/compile_time.log" 2>&1
       echo "compile_time rc $?" ;;
     determinism)

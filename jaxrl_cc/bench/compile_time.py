@@ -40,6 +40,8 @@ class Args:
     algos: list[str] = field(default_factory=lambda: ["sac", "td3", "ppo"])
     preset: str = "default"
     num_seeds: int = 5
+    parts: list[str] = field(default_factory=lambda: list(PARTS))
+    """which measurements to make, in this order: cold, warm (needs cold), programs"""
     out: str = "benchmarks/compile_time.json"
     child: str | None = None
     """internal: `ALGO:PART:CACHE_DIR:OUT_JSON`, one measurement in this process"""
@@ -112,7 +114,7 @@ def measure(algo: str, args: Args, argv: list[str], work: str) -> dict:
     caches = {"cold": os.path.join(work, f"{algo}-cache"), "programs": os.path.join(work, f"{algo}-programs-cache")}
     caches["warm"] = caches["cold"]
     result = {}
-    for part in PARTS:
+    for part in args.parts:
         out = os.path.join(work, f"{algo}-{part}.json")
         os.makedirs(caches[part], exist_ok=True)
         cmd = [*bench_command("compile_time"), *argv, "--child", f"{algo}:{part}:{caches[part]}:{out}"]
@@ -133,11 +135,13 @@ def main(args: Args, argv: list[str]) -> dict:
 
     for algo in args.algos:
         algos.get(algo)  # an unknown name fails here, before any process starts
+    if not args.parts or any(p not in PARTS for p in args.parts) or ("warm" in args.parts and "cold" not in args.parts):
+        raise ValueError(f"--parts {' '.join(args.parts)}: allowed: some of {', '.join(PARTS)}, warm only after cold")
     # the parent starts no backend (its children need the whole device); the device is the children's
     record = {**provenance.record(device=False), "preset": args.preset, "num_seeds": args.num_seeds, "algos": {}}
     with tempfile.TemporaryDirectory(prefix="jaxrl_cc_compile_time_") as work:
         for algo in args.algos:
             record["algos"][algo] = measure(algo, args, argv, work)
-            record["device"] = record["algos"][algo]["cold"]["device"]
+            record["device"] = next(iter(record["algos"][algo].values()))["device"]
             write_json(args.out, record)
     return record
