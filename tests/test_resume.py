@@ -17,9 +17,10 @@ from jaxrl_cc.algos import sac
 
 # cheap presets: one evaluation period is 1000 steps off-policy (after 256 warm-up), 4096 for PPO.
 # TD3 evaluates in the loop, in periods of 160 steps (40 per env: two cohorts of 50-step episodes in
-# flight), so that its resume also carries cohorts that are still running.
+# flight), so that its resume also carries cohorts that are still running; it writes its checkpoints
+# asynchronously (--async-checkpoint), and resumes from one of them.
 TOTALS = {"sac": (1256, 2256), "td3": (576, 1056), "ppo": (4096, 8192)}
-EXTRA = {"td3": dict(eval_in_loop=True, eval_every=160)}
+EXTRA = {"td3": dict(eval_in_loop=True, eval_every=160, async_checkpoint=True)}  # and saves in the background
 PERIODS = {"sac": 2, "td3": 5, "ppo": 2}
 PERIODS_AT_T1 = {"td3": 2}  # the checkpoint step written at t1
 
