@@ -446,6 +446,14 @@ def test_study_train_only_then_evaluate_with_per_algorithm_targets(tmp_path, mon
             run_study(StudyConfig(**{**args.__dict__, **bad}), argv=[])
 
 
+def test_study_eval_in_loop_reaches_the_runner(tmp_path, monkeypatch):
+    calls = _record_runs(monkeypatch, "eval_in_loop")
+    args = StudyConfig(algos=("td3", "ppo"), quick=True, run_root=str(tmp_path / "runs"), perturbations=("mass",),
+                       eval_in_loop=True, train_only=True)
+    assert run_study(args, argv=[]) == {}
+    assert calls == [("td3", True), ("ppo", True)]
+
+
 def test_study_buffer_size_per_algorithm_reaches_the_runner_and_is_never_silently_dropped(tmp_path, monkeypatch):
     calls = _record_runs(monkeypatch, "buffer_size")
     root = tmp_path / "runs"

@@ -40,6 +40,9 @@ class StudyConfig:
     physics_precision: str = "highest"
     """precision of the matrix products in Walker2d's physics: highest (true float32, Gymnasium's error on
     every backend) or default (the backend's, TF32 on tensor-core GPUs); runs found in RUN_ROOT must match"""
+    eval_in_loop: bool = False
+    """train with the evaluation episodes inside the training chunks (`experiments/run.py --eval-in-loop`):
+    no pause for evaluating; the curves sit at the env steps of the parameters each result scored"""
     train_only: bool = False
     """train (and --slim) the runs, then stop: no evaluation, no report (a later command without it
     reuses the finished runs and evaluates them)"""

@@ -165,7 +165,8 @@ def _train_one(config: StudyConfig, plan: StudyPlan, algo: str, run_dir: str) ->
     """Train (or reuse, or resume) RUN_ROOT/ALGO, then slim it with --slim."""
     how = train(algo, run_dir, plan.preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
                 plan.eval_cap.get(algo), config.checkpoint_every, config.retrain, stop_at_return=plan.stop_at.get(algo),
-                buffer_size=plan.buffer_cap.get(algo), physics_precision=config.physics_precision)
+                buffer_size=plan.buffer_cap.get(algo), physics_precision=config.physics_precision,
+                eval_in_loop=config.eval_in_loop)
     print(f"[{algo}] {how}: {run_dir}", flush=True)
     if config.slim:
         freed = slim(run_dir)
@@ -232,7 +233,7 @@ def run_sweeps(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> d
         try:
             how = train(algo, run_dir, plan.preset, plan.sweep_seeds, config.seed, config.budget_s,
                         plan.steps_cap.get(algo), plan.eval_cap.get(algo), config.checkpoint_every, config.retrain,
-                        sweep=spec, physics_precision=config.physics_precision)
+                        sweep=spec, physics_precision=config.physics_precision, eval_in_loop=config.eval_in_loop)
         except interface.NonFiniteError as err:
             study["sweep"]["skipped"][algo] = f"training stopped: {err}"
             print(f"[{algo}] sweep {spec}: {err}", flush=True)

@@ -65,13 +65,14 @@ def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, p
 def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budget_s: float | None,
           total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool,
           sweep: str | None = None, stop_at_return: float | None = None, buffer_size: int | None = None,
-          physics_precision: str = "highest") -> str:
+          physics_precision: str = "highest", eval_in_loop: bool = False) -> str:
     """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
 
     `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
     a run found in RUN_DIR must have been trained with the same sweep (else a ValueError), and with
     the same `buffer_size` (if given) and `physics_precision` (`check_trained_as`). `retrain`
-    deletes RUN_DIR first. A resumed run gets what is left of `budget_s` (at least 1 s).
+    deletes RUN_DIR first. A resumed run gets what is left of `budget_s` (at least 1 s); a new run
+    evaluates in the loop with `eval_in_loop` (a found one keeps how it was trained).
     """
     if retrain:
         shutil.rmtree(run_dir, ignore_errors=True)
@@ -88,7 +89,7 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
     interface.train_run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir,
                         time_budget_s=budget_s, eval_every=eval_every, sweep=sweep, buffer_size=buffer_size,
                         physics_precision=physics_precision, total_env_steps=total_env_steps,
-                        checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
+                        checkpoint_every=checkpoint_every, stop_at_return=stop_at_return, eval_in_loop=eval_in_loop)
     return "trained"
 
 
