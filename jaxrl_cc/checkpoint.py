@@ -209,8 +209,8 @@ def _latest(directory: str, step: int | None) -> int:
     return step
 
 
-def _read_meta(directory: str, step: int) -> dict[str, Any]:
-    path = os.path.join(directory, str(step), "meta", "metadata")
+def _read_json(path: str) -> dict[str, Any]:
+    """A checkpoint's meta file; one clear error if it cannot be read."""
     try:
         with open(path) as f:
             return json.load(f)
@@ -219,17 +219,35 @@ def _read_meta(directory: str, step: int) -> dict[str, Any]:
                               f"corrupt") from err
 
 
+def _read_state(state_dir: str, abstract: dict, where: str) -> dict:
+    """The arrays orbax saved in `state_dir`, restored into the ShapeDtypeStructs of `abstract`."""
+    import orbax.checkpoint as ocp
+
+    try:
+        with ocp.StandardCheckpointer() as ckptr:
+            return ckptr.restore(state_dir, abstract)
+    except Exception as err:  # orbax raises many types from deep inside; report one clear error
+        raise CheckpointError(f"checkpoint at {where} could not be read ({type(err).__name__}: "
+                              f"{str(err).splitlines()[0] if str(err) else ''}); it may be corrupt") from err
+
+
 def load_meta(directory: str, step: int | None = None) -> dict[str, Any]:
     """The meta of step `step` (default: the newest complete one) of `directory`, or of a format-1 checkpoint."""
     directory = os.path.abspath(directory)
     if not steps(directory) and (old := _legacy(directory)) is not None:
-        path = os.path.join(old, "meta.json")
-        try:
-            with open(path) as f:
-                return json.load(f)
-        except json.JSONDecodeError as err:
-            raise CheckpointError(f"{path} is not valid JSON ({err}); the checkpoint may be corrupt") from err
-    return _read_meta(directory, _latest(directory, step))
+        return _read_json(os.path.join(old, "meta.json"))
+    return _read_json(os.path.join(directory, str(_latest(directory, step)), "meta", "metadata"))
+
+
+def _saved_leaves(meta: dict[str, Any], where: str) -> dict[str, Any]:
+    """{path: (shape, dtype)} of the leaves a checkpoint's meta records, in either format."""
+    if "leaves" in meta:
+        return meta["leaves"]
+    paths, shapes, dtypes = meta.get("leaf_paths", []), meta.get("leaf_shapes", []), meta.get("leaf_dtypes", [])
+    if not (len(paths) == len(shapes) == len(dtypes)):
+        raise CheckpointError(f"{where}/meta.json lists {len(paths)} paths, {len(shapes)} shapes and "
+                              f"{len(dtypes)} dtypes; the checkpoint may be corrupt")
+    return {p: (s, d) for p, s, d in zip(paths, shapes, dtypes)}
 
 
 def check(directory: str, target: Any, step: int | None = None) -> None:
@@ -237,13 +255,7 @@ def check(directory: str, target: Any, step: int | None = None) -> None:
     leaves of `target` (paths, shapes, dtypes; arrays or ShapeDtypeStructs), reading only its meta:
     e.g. before compiling anything for a resumed run."""
     directory = os.path.abspath(directory)
-    meta = load_meta(directory, step)
-    if "leaves" in meta:
-        saved = meta["leaves"]
-    else:  # format 1
-        saved = {p: (s, d) for p, s, d in zip(meta.get("leaf_paths", []), meta.get("leaf_shapes", []),
-                                              meta.get("leaf_dtypes", []))}
-    check_leaves(saved, target, directory)
+    check_leaves(_saved_leaves(load_meta(directory, step), directory), target, directory)
 
 
 def restore(directory: str, target: Any, step: int | None = None) -> Any:
@@ -256,20 +268,13 @@ def restore(directory: str, target: Any, step: int | None = None) -> Any:
     if not steps(directory) and (old := _legacy(directory)) is not None:
         return _restore_v1(old, target)
     step = _latest(directory, step)
-    meta = _read_meta(directory, step)
+    meta = load_meta(directory, step)
     if meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"checkpoint at {directory}/{step} has format_version {meta.get('format_version')!r}; "
                               f"this jaxrl_cc reads {FORMAT_VERSION} and 1")
     check_leaves(meta.get("leaves", {}), target, f"{directory}/{step}")
-    import orbax.checkpoint as ocp
-
     abstract = _nested(target, lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype))
-    try:
-        with ocp.StandardCheckpointer() as ckptr:
-            restored = ckptr.restore(os.path.join(directory, str(step), "state"), abstract)
-    except Exception as err:  # orbax raises many types from deep inside; report one clear error
-        raise CheckpointError(f"checkpoint at {directory}/{step} could not be read ({type(err).__name__}: "
-                              f"{str(err).splitlines()[0] if str(err) else ''}); it may be corrupt") from err
+    restored = _read_state(os.path.join(directory, str(step), "state"), abstract, f"{directory}/{step}")
     flat, treedef = jax.tree_util.tree_flatten_with_path(target)
     out = [np.asarray(_pick(restored, p)) if int(np.prod(np.shape(x))) else np.zeros(np.shape(x), x.dtype)
            for p, x in flat]
@@ -278,28 +283,17 @@ def restore(directory: str, target: Any, step: int | None = None) -> Any:
 
 def _restore_v1(directory: str, target: Any) -> Any:
     """A format-1 checkpoint (leaves by position, `leaf_00000`, ...), checked by its recorded paths."""
-    import orbax.checkpoint as ocp
-
     meta = load_meta(directory)
     if meta.get("format_version") != 1:
         raise CheckpointError(f"checkpoint at {directory} has format_version {meta.get('format_version')!r}; "
                               f"this jaxrl_cc reads {FORMAT_VERSION} and 1")
-    paths, shapes, dtypes = meta.get("leaf_paths", []), meta.get("leaf_shapes", []), meta.get("leaf_dtypes", [])
-    if not (len(paths) == len(shapes) == len(dtypes)):
-        raise CheckpointError(f"{directory}/meta.json lists {len(paths)} paths, {len(shapes)} shapes and "
-                              f"{len(dtypes)} dtypes; the checkpoint may be corrupt")
-    check_leaves({p: (s, d) for p, s, d in zip(paths, shapes, dtypes)}, target, directory)
+    check_leaves(_saved_leaves(meta, directory), target, directory)
     leaves, treedef = jax.tree.flatten(target)
-    order = {p: i for i, p in enumerate(paths)}
+    order = {p: i for i, p in enumerate(meta["leaf_paths"])}
     index = [order[p] for p in leaf_table(target)]  # the saved position of each target leaf, by name
     abstract = {f"leaf_{index[i]:05d}": jax.ShapeDtypeStruct(np.shape(x), x.dtype)
                 for i, x in enumerate(leaves) if np.size(x) > 0}
-    try:
-        with ocp.StandardCheckpointer() as ckptr:
-            restored = ckptr.restore(os.path.join(directory, "state"), abstract)
-    except Exception as err:
-        raise CheckpointError(f"checkpoint at {directory} could not be read ({type(err).__name__}: "
-                              f"{str(err).splitlines()[0] if str(err) else ''}); it may be corrupt") from err
+    restored = _read_state(os.path.join(directory, "state"), abstract, directory)
     out = [np.asarray(restored[f"leaf_{index[i]:05d}"]) if np.size(x) > 0 else np.zeros(np.shape(x), x.dtype)
            for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, out)

@@ -393,11 +393,16 @@ def _restore(plan: Plan, ts: Any, programs: Programs) -> tuple[Any, jax.Array, P
     rows = [r for r in runs.read_metrics(plan.run_dir) if r.get("phase", runs.TRAIN) == runs.TRAIN][: start * n]
     prog = Progress(start, rows, train_s=meta["train_s"], wall0=meta["wall_s"], passes=start)
     for c in range(start):
-        block = rows[c * n:(c + 1) * n]
-        if (steps := runs.curve_point(block[0])) is not None:
-            prog.curve.append((steps, np.array([r["eval_return"] for r in block])))
-            prog.curve_wall_s.append(block[0]["wall_s"])
+        _add_curve_point(prog, rows[c * n:(c + 1) * n])
     return ts, eval_key, prog
+
+
+def _add_curve_point(prog: Progress, rows: list[dict[str, Any]]) -> None:
+    """The curve's point of one period's rows (one per program), once its evaluation has a result: at
+    the env steps of the parameters it scored, with the training clock of the period that reported it."""
+    if (steps := runs.curve_point(rows[0])) is not None:
+        prog.curve.append((steps, np.array([r["eval_return"] for r in rows])))
+        prog.curve_wall_s.append(rows[0]["wall_s"])
 
 
 def _eval_stats(result: Any, env_steps: int) -> dict[str, np.ndarray]:
@@ -448,9 +453,7 @@ def _record(plan: Plan, prog: Progress, metrics: dict[str, np.ndarray], env_step
     the curve (at the env steps of the parameters it scored)."""
     rows = _rows(plan, prog, metrics, env_steps, wall_s, phase)
     prog.rows.extend(rows)
-    if (steps := runs.curve_point(rows[0])) is not None:
-        prog.curve.append((steps, np.asarray(metrics["eval_return"])))
-        prog.curve_wall_s.append(wall_s)
+    _add_curve_point(prog, rows)
 
 
 def final_evaluation(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Progress,

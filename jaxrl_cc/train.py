@@ -28,8 +28,8 @@ from flax import struct
 from jaxrl_cc import buffer as rb
 from jaxrl_cc import inloop_eval
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.loops import (Schedule, agent_health, begin_chunk_evaluation, check_positive_ints, chunk_metrics, compose_train,
-                            end_chunk_evaluation, episode_metrics, make_evaluate)
+from jaxrl_cc.loops import (Schedule, agent_health, begin_chunk_evaluation, check_positive_ints, chunk_metrics,
+                            compose_train, end_chunk_evaluation, episode_metrics, make_evaluate)
 
 
 @struct.dataclass(kw_only=True)
@@ -161,7 +161,8 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
             (agent, _, _), metrics = jax.lax.scan(
                 update_body, (ts.agent, k_upd, ts.buffer), None, length=tc.updates_per_step
             )
-            metrics = {**jax.tree.map(jnp.mean, metrics), **episode_metrics(es.episode_done, es.last_return, es.nonfinite, es.obs, es.reward),
+            metrics = {**jax.tree.map(jnp.mean, metrics),
+                       **episode_metrics(es.episode_done, es.last_return, es.nonfinite, es.obs, es.reward),
                        **agent_health(agent)}
             return ts.replace(agent=agent), metrics
 

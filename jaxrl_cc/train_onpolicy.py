@@ -35,8 +35,8 @@ from flax import struct
 
 from jaxrl_cc import inloop_eval
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.loops import (Schedule, agent_health, begin_chunk_evaluation, check_positive_ints, chunk_metrics, compose_train,
-                            end_chunk_evaluation, episode_metrics, make_evaluate)
+from jaxrl_cc.loops import (Schedule, agent_health, begin_chunk_evaluation, check_positive_ints, chunk_metrics,
+                            compose_train, end_chunk_evaluation, episode_metrics, make_evaluate)
 
 
 @struct.dataclass(kw_only=True)
