@@ -12,9 +12,10 @@ from jaxrl_cc.bench import determinism
 def test_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
     # A (default flags) and C (deterministic ops): the pair across flags; the same-flag pairs
     # (A-B, C-D) are compared by the same code
-    argv = ["--preset", "cheap", "--num-seeds", "1", "--eval-every", "1000", "--work-dir", str(tmp_path / "w"),
+    # short evaluation periods (200 steps after the 256-step warm-up): the runs only need to be comparable
+    argv = ["--preset", "cheap", "--num-seeds", "1", "--eval-every", "200", "--work-dir", str(tmp_path / "w"),
             "--out", str(tmp_path / "det.json"), "--runs", "A", "C"]
-    args = determinism.Args(preset="cheap", num_seeds=1, eval_every=1000, work_dir=str(tmp_path / "w"),
+    args = determinism.Args(preset="cheap", num_seeds=1, eval_every=200, work_dir=str(tmp_path / "w"),
                             out=str(tmp_path / "det.json"), runs=("A", "C"))
     result = determinism.main(args, argv)
     assert all(r["status"] == "ok" for r in result["runs"].values()), result["runs"]
@@ -27,7 +28,7 @@ def test_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
     assert json.load(open(tmp_path / "det.json"))["total_env_steps_per_seed"] == result["total_env_steps_per_seed"]
     # a run trained with another seed differs, and the comparison names the leaves
     other = tmp_path / "w" / "other"
-    determinism.train_child(determinism.Args(preset="cheap", num_seeds=1, eval_every=1000, seed=1,
+    determinism.train_child(determinism.Args(preset="cheap", num_seeds=1, eval_every=200, seed=1,
                                              child=str(other)))
     diff = determinism.compare_states(str(tmp_path / "w" / "A"), str(other))
     assert not diff["identical"] and diff["actor_params_max_abs_diff"] > 0

@@ -15,12 +15,13 @@ from jaxrl_cc import checkpoint, policy_io, runner
 from jaxrl_cc import runs
 from jaxrl_cc.algos import sac
 
-# cheap presets: one evaluation period is 1000 steps off-policy (after 256 warm-up), 4096 for PPO.
-# TD3 evaluates in the loop, in periods of 160 steps (40 per env: two cohorts of 50-step episodes in
-# flight), so that its resume also carries cohorts that are still running; it writes its checkpoints
-# asynchronously (--async-checkpoint), and resumes from one of them.
-TOTALS = {"sac": (1256, 2256), "td3": (576, 1056), "ppo": (4096, 8192)}
-EXTRA = {"td3": dict(eval_in_loop=True, eval_every=160, async_checkpoint=True)}  # and saves in the background
+# cheap presets with short evaluation periods: 200 steps off-policy (after 256 warm-up: 200 updates),
+# 1024 for PPO (two iterations). TD3 evaluates in the loop, in periods of 160 steps (40 per env: two
+# cohorts of 50-step episodes in flight), so that its resume also carries cohorts that are still
+# running; it writes its checkpoints asynchronously (--async-checkpoint), and resumes from one of them.
+TOTALS = {"sac": (456, 656), "td3": (576, 1056), "ppo": (1024, 2048)}
+EXTRA = {"sac": dict(eval_every=200), "ppo": dict(eval_every=1024),
+         "td3": dict(eval_in_loop=True, eval_every=160, async_checkpoint=True)}  # and saves in the background
 PERIODS = {"sac": 2, "td3": 5, "ppo": 2}
 PERIODS_AT_T1 = {"td3": 2}  # the checkpoint step written at t1
 
@@ -36,8 +37,8 @@ async def finalize(self, *args, **kwargs):
         time.sleep(600)
     return await real(self, *args, **kwargs)
 atomicity.AtomicRenameTemporaryPath.finalize = finalize
-runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=2256, checkpoint_every=1, run_dir=sys.argv[2],
-           quiet=True)
+runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=656, eval_every=200, checkpoint_every=1,
+           run_dir=sys.argv[2], quiet=True)
 """
 
 
@@ -117,7 +118,7 @@ def test_resume_equals_uninterrupted_run(resumed, algo):
     assert cache["dir"] == jax.config.jax_compilation_cache_dir and cache["hits"] >= 1, cache
     _same_state(full, part)
     rows_full, rows_part = runs.read_metrics(full), runs.read_metrics(part)
-    final_rows = 2 if algo in EXTRA else 0  # the in-loop run's separate evaluation of its last parameters
+    final_rows = 2 if EXTRA[algo].get("eval_in_loop") else 0  # the in-loop run's separate evaluation of its last parameters
     assert len(rows_full) == len(rows_part) == 2 * periods + final_rows
     for key in ("phase", "env_steps", "eval_env_steps", "eval_valid", "eval_return", "eval_length"):
         np.testing.assert_array_equal([r[key] for r in rows_full], [r[key] for r in rows_part], err_msg=key)
@@ -176,7 +177,8 @@ def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp
         hook_ends.append(time.perf_counter())
 
     low = runner.run(algo="sac", preset="cheap", num_seeds=2, total_env_steps=t2, run_dir=str(tmp_path / "low"),
-                     quiet=True, stop_at_return=-1e9, checkpoint=False, on_compiled=on_compiled)
+                     eval_every=EXTRA["sac"]["eval_every"], quiet=True, stop_at_return=-1e9, checkpoint=False,
+                     on_compiled=on_compiled)
     returned = time.perf_counter()
     assert low["stopped_by"] == "return" and len(low["curve_env_steps"]) == 1 and low["stop_at_return"] == -1e9
     assert len(hook_ends) == 1 and low["wall_s_after_compile"] <= returned - hook_ends[0]
@@ -196,15 +198,16 @@ def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp
 def test_nan_stops_the_run_naming_step_and_component_and_keeps_last_checkpoint(tmp_path, monkeypatch):
     real_update = sac.update
 
-    def poisoned(state, batch, key, config):  # NaN critic loss once the first period (1000 updates) is done
+    def poisoned(state, batch, key, config):  # NaN critic loss once the first period (200 updates) is done
         state, metrics = real_update(state, batch, key, config)
-        metrics["critic_loss"] = jnp.where(state.step > 1000, jnp.nan, metrics["critic_loss"])
+        metrics["critic_loss"] = jnp.where(state.step > 200, jnp.nan, metrics["critic_loss"])
         return state, metrics
 
     monkeypatch.setattr(sac, "update", poisoned)
     run_dir = str(tmp_path / "nan")
-    with pytest.raises(runner.NonFiniteError, match=r"non-finite critic_loss at env step 2256 in seed=0"):
-        runner.run(algo="sac", preset="cheap", total_env_steps=3256, run_dir=run_dir, quiet=True, checkpoint_every=1)
+    with pytest.raises(runner.NonFiniteError, match=r"non-finite critic_loss at env step 656 in seed=0"):
+        runner.run(algo="sac", preset="cheap", total_env_steps=856, eval_every=200, run_dir=run_dir, quiet=True,
+                   checkpoint_every=1)
     meta = checkpoint.load_meta(os.path.join(run_dir, "checkpoint"))
     assert meta["chunks_done"] == 1  # the good state after the first period, not the poisoned one
 
