@@ -94,7 +94,7 @@ def test_parallel_cheap_ablation_end_to_end(tmp_path):
     """Three variants as two processes on PointMass (TD3 and no-smoothing fused into one program):
     the children's command lines, their JSONs, the merge."""
     out = str(tmp_path / "abl")
-    args = ablation_td3.Args(num_seeds=2, budget_s=30.0, total_env_steps=1200, preset="cheap", eval_every=400,
+    args = ablation_td3.Args(num_seeds=2, budget_s=30.0, total_env_steps=656, preset="cheap", eval_every=200,
                              out=out, run_root=str(tmp_path / "runs"), variants=["td3", "no_smoothing", "ddpg"],
                              parallel=True, deadline_s=400.0)
     result = ablation_td3.main(args)

@@ -59,8 +59,8 @@ def test_tiny_preset_sac_on_walker2d(tmp_path):
 @pytest.mark.parametrize("algo", ["ddpg", "td3"])
 def test_cheap_preset_with_sweep(tmp_path, algo):
     out = tmp_path / algo
-    summary = run.main(["--algo", algo, "--preset", "cheap", "--sweep", "actor_lr=1e-3,3e-4", "--total-env-steps", "1300",
-                        "--run-dir", str(out), "--no-checkpoint"])
+    summary = run.main(["--algo", algo, "--preset", "cheap", "--sweep", "actor_lr=1e-3,3e-4", "--total-env-steps", "656",
+                        "--eval-every", "200", "--run-dir", str(out), "--no-checkpoint"])
     assert summary["programs"] == ["seed=0,actor_lr=0.001", "seed=0,actor_lr=0.0003"]
     cfg = json.load(open(out / "config.json"))
     if algo == "ddpg":

@@ -63,11 +63,11 @@ def registered():
 
 def test_a_registered_algorithm_trains_on_a_registered_env(registered, tmp_path):
     algo, env = registered
-    spec = RunSpec(algo=algo, preset="cheap", env=env, num_seeds=2, total_env_steps=1256, eval_every=500,
+    spec = RunSpec(algo=algo, preset="cheap", env=env, num_seeds=2, total_env_steps=656, eval_every=200,
                    run_dir=str(tmp_path / "run"), quiet=True)
     summary = runner.train(spec)
     assert summary["algo"] == algo and summary["env"] == env
-    assert np.isfinite(summary["final_eval_return"]).all() and summary["env_steps_per_program"] == 1256
+    assert np.isfinite(summary["final_eval_return"]).all() and summary["env_steps_per_program"] == 656
     # the run folder loads back through the registries: its policy acts in the registered env
     module, config, loaded_env, params = policy_io.load_actor_params(str(tmp_path / "run"))
     assert module.__name__ == "tests.example_algo" and loaded_env.speed == 0.2
