@@ -3,9 +3,10 @@
     result = render_run("runs/sac-default-...", program=0, perturbation="mass", severity=0.5)
     result.video, result.filmstrip, result.episode_return, result.episode_length
 
-Pipeline: `rollout` runs the deterministic policy for up to `num_steps` steps in one jitted
-`lax.scan` on the MJX environment (the same physics the agent trained on, optionally under a
-named perturbation), keeping qpos/qvel of every step; the host copies each kept state into
+Pipeline: `rollout` runs the deterministic policy for up to `num_steps` steps on the MJX
+environment (the same physics the agent trained on, optionally under a named perturbation),
+one compiled env step and one compiled policy call per step, until the episode ends, keeping
+qpos/qvel of every step; the host copies each kept state into
 a `mujoco.MjData`, calls `mj_forward`, and renders it with MuJoCo's own OpenGL renderer from
 the model's tracking camera ("track"). Perturbations change masses, frictions, gears and
 noise, none of which is visible, so the nominal model draws every frame.
@@ -81,54 +82,61 @@ class Trajectory(NamedTuple):
     terminated: bool  # the episode ended by falling, not by time
 
 
+def _reset(env: Any, key: jax.Array, perturbation: Perturbation) -> Any:
+    return env.reset(key, perturbation)
+
+
+def _act(policy: Callable[[jax.Array], jax.Array], obs: jax.Array) -> jax.Array:
+    return policy(obs)
+
+
+_reset_jit = jax.jit(_reset, static_argnums=0)
+_act_jit = jax.jit(_act)
+
+
 def rollout(env: Any, policy: Callable[[jax.Array], jax.Array], key: jax.Array, num_steps: int,
-            perturbation: Perturbation | None = None) -> dict[str, jax.Array]:
-    """Pure, jittable: `num_steps` steps of `policy(obs) -> action` from `env.reset(key, perturbation)`.
+            perturbation: Perturbation) -> dict[str, np.ndarray]:
+    """Up to `num_steps` steps of `policy(obs) -> action` from `env.reset(key, perturbation)`, stepped from the host.
 
-    Returns qpos [num_steps + 1, nq], qvel [num_steps + 1, nv], reward/alive/terminated [num_steps]:
-    `alive[t]` is 1 while step t belongs to the episode (up to and including the step that
-    terminated or truncated it), as in `jaxrl_cc.evaluate`.
+    Each step is one call of `env.step` (on Walker2d its own compiled step program, the one every
+    caller with unbatched states of these shapes shares) and one compiled call of `policy` (a
+    `jax.tree_util.Partial`). The loop ends with the step that terminates or truncates the episode,
+    or after `num_steps`. Returns host arrays: qpos [T + 1, nq] and qvel [T + 1, nv] (the start state
+    first), reward, terminated and truncated [T], with T <= num_steps.
     """
-    state = env.reset(key, perturbation)
-
-    def body(carry, _):
-        state, alive = carry
-        state = env.step(state, policy(state.obs))
-        out = {"qpos": state.data.qpos, "qvel": state.data.qvel, "reward": state.reward, "alive": alive,
-               "terminated": state.terminated}
-        return (state, alive * (1.0 - jnp.maximum(state.terminated, state.truncated))), out
-
-    _, out = jax.lax.scan(body, (state, jnp.float32(1.0)), None, length=num_steps)
-    out["qpos"] = jnp.concatenate([state.data.qpos[None], out["qpos"]])
-    out["qvel"] = jnp.concatenate([state.data.qvel[None], out["qvel"]])
-    return out
-
-
-_rollout_jit = jax.jit(rollout, static_argnames=("env", "num_steps"))
+    # committed to the device, as every state a step returns is: one compiled step for the whole episode
+    state = jax.device_put(_reset_jit(env, key, perturbation), jax.devices()[0])
+    kept = [(state.data.qpos, state.data.qvel)]
+    steps = []
+    for _ in range(num_steps):
+        state = env.step(state, _act_jit(policy, state.obs))
+        kept.append((state.data.qpos, state.data.qvel))
+        steps.append((state.reward, state.terminated, state.truncated))
+        if float(jnp.maximum(state.terminated, state.truncated)) > 0:  # the episode's last step
+            break
+    (qpos, qvel), (reward, terminated, truncated) = (map(np.stack, zip(*jax.device_get(x))) for x in (kept, steps))
+    return {"qpos": qpos, "qvel": qvel, "reward": reward, "terminated": terminated, "truncated": truncated}
 
 
 def run_episode(env: Any, policy: Callable[[jax.Array], jax.Array], num_steps: int = 1000, seed: int = 0,
                 perturbation: Perturbation | None = None) -> Trajectory:
-    """Run the jitted `rollout` and cut the trajectory at the end of the episode (host arrays).
+    """One episode of `rollout` (at most `num_steps` steps) as a `Trajectory` of host arrays.
 
     `policy` may be a `jax.tree_util.Partial` (as `policy_io.load_policy` returns): its
-    parameters are then arguments of the compiled rollout, which is reused for every policy
-    of the same shapes on the same `env` object, nominal and under every perturbation.
+    parameters are then arguments of the compiled policy call, which is reused for every policy
+    of the same shapes, nominal and under every perturbation.
     """
     if isinstance(num_steps, bool) or not isinstance(num_steps, int) or num_steps < 1:
         raise ValueError(f"num_steps must be a positive int, got {num_steps!r}")
     if not isinstance(policy, jax.tree_util.Partial):
         policy = jax.tree_util.Partial(policy)  # a plain function: compiled once per function object
     # Nominal runs under the neutral perturbation: the same numbers as none (multiplications by 1,
-    # added zeros) and one compilation for nominal and perturbed rollouts alike.
+    # added zeros) and one step program for nominal and perturbed rollouts alike.
     pert = neutral() if perturbation is None else jax.tree.map(jnp.float32, perturbation)
-    out = jax.device_get(_rollout_jit(env, policy, jax.random.PRNGKey(seed), num_steps, pert))
-    alive = np.asarray(out["alive"]) > 0
-    length = int(alive.sum())  # alive is 1..1 0..0, and alive[0] = 1
-    rewards = np.asarray(out["reward"])[:length]
-    return Trajectory(qpos=np.asarray(out["qpos"])[: length + 1], qvel=np.asarray(out["qvel"])[: length + 1],
-                      rewards=rewards, episode_return=float(rewards.sum()), episode_length=length,
-                      terminated=bool(np.asarray(out["terminated"])[length - 1] > 0))
+    out = rollout(env, policy, jax.random.PRNGKey(seed), num_steps, pert)
+    rewards = out["reward"]
+    return Trajectory(qpos=out["qpos"], qvel=out["qvel"], rewards=rewards, episode_return=float(rewards.sum()),
+                      episode_length=len(rewards), terminated=bool(out["terminated"][-1] > 0))
 
 
 # ------------------------------------------------------------------ rendering (host, OpenGL)

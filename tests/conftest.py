@@ -23,9 +23,10 @@ import pytest  # noqa: E402
 
 @pytest.fixture(scope="session")
 def walker():
-    from jaxrl_cc.envs.walker2d import Walker2d
+    """`make_env("walker2d")`: the one instance per process that the runner, `policy_io` and `render` use too."""
+    from jaxrl_cc.envs import make_env
 
-    return Walker2d()
+    return make_env("walker2d")
 
 
 TRACES: dict[str, int] = {}
@@ -58,27 +59,28 @@ def batched_step(walker):
 
 @pytest.fixture(scope="session")
 def single_step(walker):
-    """One compiled unbatched Walker2d step (inputs committed, as in `batched_step`), shared by the
-    tests that compare single trajectories (per-env steps, Gymnasium rollouts)."""
-    jitted, device = jax.jit(walker.step), jax.devices()[0]
+    """The unbatched Walker2d step, `walker.step` (its own compiled program, `walker._step_jit`), inputs
+    committed as in `batched_step`: shared by the tests that compare single trajectories (per-env steps,
+    Gymnasium rollouts) and by `render.rollout`, which commits its start state (a step's outputs are)."""
+    device = jax.devices()[0]
 
     def committed(state, action):
-        return jitted(*jax.device_put((state, action), device))
+        return walker.step(*jax.device_put((state, action), device))
 
-    committed.jitted = jitted  # for `_cache_size()`: one compiled program across the tests using it
+    committed.jitted = walker._step_jit  # for `_cache_size()`: one compiled program across the tests using it
     return committed
 
 
 # With `--dist loadgroup` (pyproject.toml) every file is one unit of work for the xdist workers, as
 # with loadfile, except that these files form one unit: they step the walker through the session's
-# `batched_step` and `single_step`, compiled once in the worker that runs them all.
-SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extras.py"}
+# `batched_step` and `single_step`, compiled once in the worker that runs them all (test_render.py
+# through `render.rollout`, which steps the same instance with the same unbatched program).
+SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extras.py", "test_render.py"}
 
 
 # The units of work that take longest on a 2-core CPU, longest first (rough seconds). They are
 # handed out first, so that the workers end together instead of one waiting for the other.
-LONGEST_FIRST = {"test_resume.py": 90, "walker_programs": 95, "test_notebooks_a.py": 55, "test_render.py": 45,
-                 "test_sharding.py": 40, "test_notebooks_b.py": 40, "test_train.py": 35, "test_cli.py": 35,
+LONGEST_FIRST = {"walker_programs": 110, "test_resume.py": 70, "test_notebooks_a.py": 55, "test_sharding.py": 50, "test_notebooks_b.py": 40, "test_train.py": 35, "test_cli.py": 35,
                  "test_determinism.py": 30, "test_ablation.py": 27, "test_ppo.py": 21, "test_soak.py": 19}
 
 
