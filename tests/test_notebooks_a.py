@@ -1,7 +1,7 @@
 """Execute the notebooks under notebooks/ top to bottom (CPU, small sizes); a failing cell fails the test.
 
-The notebooks are split over two test files so that `pytest -n 2 --dist loadfile` runs them on both
-workers (this file: about 65 s on one core; `test_notebooks_b.py`: about 45 s). `NOTEBOOKS_A` and
+The notebooks are split over two test files so that `pytest -n 2 --dist loadgroup` runs them on both
+workers (this file: about 60 s on one core; `test_notebooks_b.py`: about 45 s), each file in one kernel. `NOTEBOOKS_A` and
 `NOTEBOOKS_B` together must name every notebook (checked in `test_notebooks_b.py`).
 """
 
@@ -37,18 +37,37 @@ def kernel_env() -> dict[str, str]:
     return env
 
 
-def execute_notebook(name: str) -> nbformat.NotebookNode:
-    """Run every cell of notebooks/NAME in a fresh kernel with notebooks/ as working directory.
+class Kernel:
+    """One kernel for the notebooks of a test file, each notebook run in a fresh namespace (`%reset -f`
+    first): the kernel's start and the imports of jax, MJX and matplotlib happen once per file."""
 
-    Returns the executed notebook; the file on disk is not touched.
-    """
-    nb = nbformat.read(os.path.join(NOTEBOOK_DIR, name), as_version=4)
-    client = NotebookClient(nb, timeout=600, kernel_name="python3", record_timing=False,
-                            resources={"metadata": {"path": NOTEBOOK_DIR}})
-    client.execute(env=kernel_env())
-    return nb
+    def __init__(self):
+        self.client = None
+
+    def execute(self, name: str) -> nbformat.NotebookNode:
+        """Run every cell of notebooks/NAME with notebooks/ as working directory; the file on disk is not
+        touched. Raises nbclient's CellExecutionError, with the cell and its traceback, on any error."""
+        nb = nbformat.read(os.path.join(NOTEBOOK_DIR, name), as_version=4)
+        nb.cells.insert(0, nbformat.v4.new_code_cell("%reset -f"))
+        if self.client is None:
+            self.client = NotebookClient(nb, timeout=600, kernel_name="python3", record_timing=False,
+                                         resources={"metadata": {"path": NOTEBOOK_DIR}})
+        self.client.nb = nb
+        self.client.execute(cleanup_kc=False, env=kernel_env())
+        return nb
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client._cleanup_kernel()
+
+
+@pytest.fixture(scope="module")
+def kernel():
+    k = Kernel()
+    yield k
+    k.close()
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS_A)
-def test_notebook_runs(name):
-    execute_notebook(name)  # raises nbclient's CellExecutionError, with the cell and its traceback, on any error
+def test_notebook_runs(kernel, name):
+    kernel.execute(name)

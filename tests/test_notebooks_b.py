@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from tests.test_notebooks_a import NOTEBOOK_DIR, NOTEBOOKS_A, execute_notebook
+from tests.test_notebooks_a import NOTEBOOK_DIR, NOTEBOOKS_A, kernel  # noqa: F401  (the fixture)
 
 NOTEBOOKS_B = ["03_clipped_double_q.ipynb", "05_sweeps_with_vmap.ipynb"]
 
@@ -18,5 +18,5 @@ def test_every_notebook_is_executed_by_a_test():
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS_B)
-def test_notebook_runs(name):
-    execute_notebook(name)
+def test_notebook_runs(kernel, name):  # noqa: F811
+    kernel.execute(name)
