@@ -2,6 +2,9 @@ import os
 
 # Keep CPU tests small and single-threaded-friendly; never preallocate.
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+# The suite runs on the CPU: naming the platform spares every process (pytest's workers and the
+# subprocesses the tests start) JAX's search for other backends, about 0.8 s each.
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # CPU compile time dominates the suite (MJX steps are large programs); cheaper backend passes
 # cut it by a third to a half without changing what the tests check; the legacy (non-emitter)
 # fusion path and a single codegen split compile MJX programs another 2-4x faster on CPU.

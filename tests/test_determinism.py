@@ -4,8 +4,10 @@ flags; deterministic ops) agree bit for bit, and the comparison reports a real d
 import json
 import shutil
 
-import numpy as np
+import jax
+import pytest
 
+from jaxrl_cc import checkpoint, policy_io, runs
 from jaxrl_cc.bench import determinism
 
 
@@ -26,20 +28,23 @@ def test_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
     assert result["device"] and result["device"] == result["runs"]["C"]["device"]  # read from the runs
     assert result["runs"]["A"]["curve_eval_return"] == result["runs"]["C"]["curve_eval_return"]
     assert json.load(open(tmp_path / "det.json"))["total_env_steps_per_seed"] == result["total_env_steps_per_seed"]
-    # a run trained with another seed differs, and the comparison names the leaves
+    # a state that differs (A's checkpoint with its actor moved by 1e-3): the comparison names the leaves
     other = tmp_path / "w" / "other"
-    determinism.train_child(determinism.Args(preset="cheap", num_seeds=1, eval_every=200, seed=1,
-                                             child=str(other)))
+    shutil.copytree(tmp_path / "w" / "A", other)
+    ck = str(other / runs.CHECKPOINT)
+    step = checkpoint.steps(ck)[-1]
+    *_, template = policy_io.load_run(str(other))
+    ts, eval_key = checkpoint.restore_train_state(ck, template, step)
+    agent = ts.agent.replace(actor_params=jax.tree.map(lambda x: x + 1e-3, ts.agent.actor_params))
+    checkpoint.save_train_state(ck, ts.replace(agent=agent), eval_key, meta=checkpoint.load_meta(ck, step), step=step)
     diff = determinism.compare_states(str(tmp_path / "w" / "A"), str(other))
-    assert not diff["identical"] and diff["actor_params_max_abs_diff"] > 0
-    assert any("actor_params" in d["leaf"] for d in diff["differing"])
-    assert np.isfinite(diff["actor_params_max_abs_diff"])
+    assert not diff["identical"] and diff["actor_params_max_abs_diff"] == pytest.approx(1e-3, rel=1e-2)
+    assert diff["differing"] and all("actor_params" in d["leaf"] for d in diff["differing"])
+    assert diff["differing_leaves"] == len(jax.tree.leaves(agent.actor_params))
     shutil.rmtree(tmp_path / "w")
 
 
 def test_runs_are_validated(tmp_path):
-    import pytest
-
     for runs in [("A", "E"), ("A", "A"), ()]:
         with pytest.raises(ValueError, match="runs must be distinct names out of A, B, C, D"):
             determinism.main(determinism.Args(runs=runs, out=str(tmp_path / "x.json")), [])
