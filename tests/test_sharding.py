@@ -172,9 +172,10 @@ def _multi_gpu_check(out_dir: str) -> dict:
     """jaxrl_cc.bench.multi_gpu (experiments/bench_multi_gpu.py) on 1 and 4 devices: same seeds, the scaling record."""
     from jaxrl_cc.bench import multi_gpu as bench_multi_gpu
 
+    # the sizes of `_cli_check`'s runs: the same programs, read from the compilation cache
     args = bench_multi_gpu.Args(preset="cheap", num_seeds=4, device_counts=[1, 4], total_env_steps=384,
-                                eval_every=64, run_root=os.path.join(out_dir, "multi"),
-                                out=os.path.join(out_dir, "multi.json"))
+                                eval_every=64, num_envs=4, updates_per_step=1, batch_size=32, buffer_size=512,
+                                run_root=os.path.join(out_dir, "multi"), out=os.path.join(out_dir, "multi.json"))
     return bench_multi_gpu.main(args, argv=[])
 
 
@@ -372,7 +373,7 @@ def test_bench_multi_gpu_on_four_devices_matches_one_device(result):
     assert one["state_devices"] == [0] and four["state_devices"] == [0, 1, 2, 3]
     assert one["scaling_efficiency"] == 1.0 and four["scaling_efficiency"] > 0
     assert four["curve_env_steps"] == one["curve_env_steps"] and len(one["curve_env_steps"]) == 2
-    # same seeds; only float rounding differs (another partitioning), grown over 128 updates
+    # same seeds; only float rounding differs (another partitioning), grown over 32 updates
     assert four["max_rel_eval_return_diff_vs_1"] < 1e-3, four["max_abs_eval_return_diff_vs_1"]
 
 

@@ -43,6 +43,14 @@ class Args:
     """env steps per seed (default: the preset's warm-up + 2 evaluation periods of --eval-every)"""
     eval_every: int | None = 102_400
     """transitions per seed between evaluations (None: the preset's)"""
+    num_envs: int | None = None
+    """parallel environments per seed (None: the preset's)"""
+    updates_per_step: int | None = None
+    """gradient updates per vectorized environment step (None: the preset's)"""
+    batch_size: int | None = None
+    """minibatch size (None: the preset's)"""
+    buffer_size: int | None = None
+    """replay capacity per seed (None: the preset's)"""
     run_root: str | None = None
     out: str = "benchmarks/multi_gpu.json"
 
@@ -104,8 +112,9 @@ def main(args: Args, argv: list[str] | None = None) -> dict:
               "args": vars(args), "total_env_steps_per_seed": total, "entries": []}
     for d in counts:
         s = runner.run(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, total_env_steps=total,
-                       eval_every=args.eval_every, devices=d, run_dir=os.path.join(root, f"d{d}"),
-                       checkpoint=False, quiet=True)
+                       eval_every=args.eval_every, num_envs=args.num_envs, updates_per_step=args.updates_per_step,
+                       batch_size=args.batch_size, buffer_size=args.buffer_size, devices=d,
+                       run_dir=os.path.join(root, f"d{d}"), checkpoint=False, quiet=True)
         result["entries"].append(_entry(args, d, s))
         scaling(result["entries"])
         write_json(args.out, result)
