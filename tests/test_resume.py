@@ -23,7 +23,7 @@ TOTALS = {"sac": (456, 656), "td3": (576, 1056), "ppo": (1024, 2048)}
 EXTRA = {"sac": dict(eval_every=200), "ppo": dict(eval_every=1024),
          "td3": dict(eval_in_loop=True, eval_every=160, async_checkpoint=True)}  # and saves in the background
 PERIODS = {"sac": 2, "td3": 5, "ppo": 2}
-PERIODS_AT_T1 = {"td3": 2}  # the checkpoint step written at t1
+PERIODS_AT_T1 = {"td3": 2, "ppo": 1}  # the checkpoint step written at t1
 
 # Kills the process as it commits the checkpoint of step 2 (written, not yet renamed into place).
 KILLED_CHILD = """
@@ -70,20 +70,15 @@ def _from_step(full: str, part: str, step: int) -> None:
 def resumed(tmp_path_factory):
     """For each algorithm, an uninterrupted run of t2 steps and a run resumed from t1 to t2 in one fresh
     process (all of them there: one interpreter start). SAC's is a run killed while saving its last
-    checkpoint; TD3's resumes from the checkpoint its uninterrupted run wrote at t1 (kept:
-    `keep_checkpoints`); PPO's from a run of t1 steps, extended."""
+    checkpoint; TD3's and PPO's resume from the checkpoint their uninterrupted run wrote at t1 (kept:
+    `keep_checkpoints`)."""
     root, out = tmp_path_factory.mktemp("resume"), {}
     for algo, (t1, t2) in TOTALS.items():
         full, part = str(root / f"{algo}-full"), str(root / f"{algo}-part")
         kw = dict(algo=algo, preset="cheap", num_seeds=2, quiet=True, **EXTRA.get(algo, {}))
-        if algo == "ppo":
-            summary = runner.run(total_env_steps=t2, run_dir=full, **kw)
-            runner.run(total_env_steps=t1, run_dir=part, **kw)
-        else:
-            summary = runner.run(total_env_steps=t2, run_dir=full, checkpoint_every=1, keep_checkpoints=PERIODS[algo],
-                                 **kw)
-            if algo == "td3":
-                _from_step(full, part, step=PERIODS_AT_T1[algo])
+        summary = runner.run(total_env_steps=t2, run_dir=full, checkpoint_every=1, keep_checkpoints=PERIODS[algo], **kw)
+        if algo != "sac":
+            _from_step(full, part, step=PERIODS_AT_T1[algo])
         out[algo] = (full, part, summary)
     # SAC's resumed run is one killed with SIGKILL while saving its final checkpoint (step 2): it
     # resumes from step 1, as a run of t1 steps would
