@@ -83,8 +83,10 @@ SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extra
 
 # The units of work that take longest on a 2-core CPU, longest first (rough seconds). They are
 # handed out first, so that the workers end together instead of one waiting for the other.
-LONGEST_FIRST = {"walker_programs": 110, "test_resume.py": 70, "test_notebooks_a.py": 55, "test_sharding.py": 50, "test_notebooks_b.py": 40, "test_train.py": 35, "test_cli.py": 35,
-                 "test_determinism.py": 30, "test_ablation.py": 27, "test_ppo.py": 21, "test_soak.py": 19}
+LONGEST_FIRST = {"walker_programs": 100, "test_resume.py": 57, "test_notebooks_a.py": 43, "test_sharding.py": 43,
+                 "test_notebooks_b.py": 33, "test_train.py": 33, "test_ablation.py": 25, "test_cli.py": 25,
+                 "test_inloop_eval.py": 23, "test_determinism.py": 20, "test_ppo.py": 19, "test_soak.py": 17,
+                 "test_readme.py": 16}
 
 
 def pytest_collection_modifyitems(config, items):

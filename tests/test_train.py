@@ -25,6 +25,12 @@ def trainer():
     return make_train(sac, PointMass())
 
 
+@pytest.fixture(scope="module")
+def train(trainer):
+    """One seed's whole training, compiled once for the tests below."""
+    return jax.jit(trainer.train, static_argnums=2)
+
+
 def test_scan_chunk_equals_python_loop(trainer):
     ts = jax.jit(trainer.warmup, static_argnums=2)(trainer.init(jax.random.PRNGKey(0), CFG, TC), CFG, TC)
     chunk = jax.jit(trainer.run_chunk, static_argnums=(2, 3))
@@ -36,8 +42,7 @@ def test_scan_chunk_equals_python_loop(trainer):
     assert int(scanned.env_steps) == int(ts.env_steps) + 4 * TC.num_envs
 
 
-def test_vmapped_seeds_equal_separate_runs(trainer):
-    train = jax.jit(trainer.train, static_argnums=2)
+def test_vmapped_seeds_equal_separate_runs(trainer, train):
     keys = jax.random.split(jax.random.PRNGKey(1), 2)
     ts_v, m_v = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)), static_argnums=2)(keys, CFG, TC)
     for i in range(2):
@@ -48,9 +53,8 @@ def test_vmapped_seeds_equal_separate_runs(trainer):
     assert not np.allclose(np.asarray(m_v["critic_loss"][0]), np.asarray(m_v["critic_loss"][1]))
 
 
-def test_same_seed_gives_identical_parameters_and_different_seeds_differ(trainer):
+def test_same_seed_gives_identical_parameters_and_different_seeds_differ(train):
     """Determinism on CPU: two runs of one seed agree bit for bit, in parameters, optimizer and buffer."""
-    train = jax.jit(trainer.train, static_argnums=2)
     a, ma = train(jax.random.PRNGKey(7), CFG, TC)
     b, mb = train(jax.random.PRNGKey(7), CFG, TC)
     paths = jax.tree_util.tree_flatten_with_path(a)[0]
