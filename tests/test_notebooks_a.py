@@ -57,8 +57,11 @@ class Kernel:
         return nb
 
     def close(self) -> None:
-        if self.client is not None:
-            self.client._cleanup_kernel()
+        if self.client is not None:  # the kernel is stopped at once: nothing in it needs a clean exit
+            from jupyter_core.utils import run_sync
+
+            self.client.kc.stop_channels()
+            run_sync(self.client.km.shutdown_kernel)(now=True)
 
 
 @pytest.fixture(scope="module")
