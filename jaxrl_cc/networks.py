@@ -50,11 +50,13 @@ class MLP(nn.Module):
 class QEnsemble(nn.Module):
     """`num_critics` independent Q-networks Q_i(s, a), parameters stacked on a leading axis.
 
-    `__call__(obs [..., obs_dim], action [..., act_dim]) -> q [num_critics, ...]`.
+    `__call__(obs [..., obs_dim], action [..., act_dim]) -> q [num_critics, ...]`, or with
+    `num_outputs` N > 1 (a categorical critic's logits over N atoms) `[num_critics, ..., N]`.
     """
 
     hidden_sizes: Sequence[int]
     num_critics: int = 2
+    num_outputs: int = 1
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -67,7 +69,8 @@ class QEnsemble(nn.Module):
             axis_size=self.num_critics,
         )
         x = jnp.concatenate([obs, action], axis=-1)
-        return ensemble(self.hidden_sizes, 1)(x)[..., 0]
+        out = ensemble(self.hidden_sizes, self.num_outputs)(x)
+        return out[..., 0] if self.num_outputs == 1 else out
 
 
 class GaussianActor(nn.Module):

@@ -32,3 +32,11 @@ def check_numeric(config: Any, rules: Rules) -> None:
         x = np.asarray(value)
         if not (np.issubdtype(x.dtype, np.number) and np.all(np.isfinite(x)) and np.all(ok(x))):
             raise ValueError(f"Config.{name}={value!r} is invalid: must be {allowed}")
+
+
+def check_support(config: Any) -> None:
+    """A categorical critic's support (`num_atoms` >= 2) needs `v_max > v_min`, checked where both are concrete."""
+    if not config.num_atoms or any(isinstance(v, jax.core.Tracer) for v in (config.v_min, config.v_max)):
+        return
+    if not np.all(np.asarray(config.v_max) > np.asarray(config.v_min)):
+        raise ValueError(f"Config.v_max={config.v_max!r} is invalid: must be > v_min={config.v_min!r}")

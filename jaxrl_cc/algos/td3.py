@@ -10,6 +10,11 @@ The three fixes, each a `Config` field:
      `target_noise=0` switches it off.
 `ddpg_config()` turns all three off ("OurDDPG" of the paper: Adam, tau=0.005, no delay).
 
+A categorical critic (C51, Bellemare et al. 2017; FastTD3, Seo et al. 2025) replaces the scalar
+one with `num_atoms` N >= 2: logits over N atoms from `v_min` to `v_max`, trained with the cross
+entropy to the projected target distribution (`distributional_target`); Q is the distribution's
+mean. `num_atoms=0` (the default) keeps the scalar critic of the paper.
+
 Shapes: `batch` is a `jaxrl_cc.buffer.Transition` with `obs [B, obs_dim]`,
 `action [B, act_dim]`, `reward [B]`, `next_obs [B, obs_dim]`, `terminated [B]`, `truncated [B]`.
 """
@@ -20,11 +25,13 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
+from jaxrl_cc import distributional
 from jaxrl_cc.algos._offpolicy import fresh_actor_critic
-from jaxrl_cc.algos._validate import check_numeric, is_int, is_sizes
+from jaxrl_cc.algos._validate import check_numeric, check_support, is_int, is_sizes
 from jaxrl_cc.buffer import Transition
 from jaxrl_cc.networks import DeterministicActor, QEnsemble
 
@@ -44,9 +51,12 @@ class Config:
     target_noise: float = 0.2  # std of target policy smoothing noise (fix 3); 0 switches it off
     target_noise_clip: float = 0.5  # smoothing noise is clipped to [-c, c]
     reward_scale: float = 1.0  # rewards are multiplied by this in the critic target
+    v_min: float = -10.0  # categorical critic: the lowest atom (with num_atoms >= 2)
+    v_max: float = 10.0  # categorical critic: the highest atom
     hidden_sizes: tuple[int, ...] = struct.field(pytree_node=False, default=(256, 256))
     twin_critics: bool = struct.field(pytree_node=False, default=True)  # fix 1: clipped double-Q
     policy_delay: int = struct.field(pytree_node=False, default=2)  # fix 2: 1 = update actor every step
+    num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critic; N >= 2: categorical (C51)
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the field, its value and what is allowed; return `self` if all are valid.
@@ -63,6 +73,10 @@ class Config:
         delay = self.policy_delay
         if not (is_int(delay) and delay >= 1):
             raise ValueError(f"Config.policy_delay={delay!r} is not allowed: must be an int >= 1")
+        atoms = self.num_atoms
+        if not (is_int(atoms) and (atoms == 0 or atoms >= 2)):
+            raise ValueError(f"Config.num_atoms={atoms!r} is not allowed: must be 0 (a scalar critic) or an int >= 2")
+        check_support(self)
         return self
 
 
@@ -80,6 +94,8 @@ _ALLOWED = {
     "target_noise": (lambda v: v >= 0, ">= 0"),
     "target_noise_clip": (lambda v: v >= 0, ">= 0"),
     "reward_scale": (lambda v: v > 0, "> 0"),
+    "v_min": (np.isfinite, "a finite number"),
+    "v_max": (np.isfinite, "a finite number"),
 }
 
 
@@ -99,7 +115,15 @@ def _actor(config: Config, act_dim: int) -> DeterministicActor:
 
 
 def _critic(config: Config) -> QEnsemble:
-    return QEnsemble(config.hidden_sizes, num_critics=2 if config.twin_critics else 1)
+    return QEnsemble(config.hidden_sizes, num_critics=2 if config.twin_critics else 1,
+                     num_outputs=max(1, config.num_atoms))
+
+
+def _q_values(critic_out: jax.Array, config: Config) -> jax.Array:
+    """Q [num_critics, B] from the critic's output: itself, or the mean of each categorical distribution."""
+    if not config.num_atoms:
+        return critic_out
+    return distributional.mean(critic_out, distributional.support(config.num_atoms, config.v_min, config.v_max))
 
 
 def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
@@ -120,26 +144,53 @@ def critic_target(state: State, batch: Transition, key: jax.Array, config: Confi
     With one critic the minimum is over one. A truncated transition still bootstraps from
     its final `next_obs`; only `terminated` stops bootstrapping.
     """
-    act_dim = batch.action.shape[-1]
-    next_action = _actor(config, act_dim).apply(state.target_actor_params, batch.next_obs)
+    next_q = _critic(config).apply(state.target_critic_params, batch.next_obs,
+                                   _smoothed_target_action(state, batch, key, config)).min(axis=0)
+    return config.reward_scale * batch.reward + config.gamma * (1.0 - batch.terminated) * next_q
+
+
+def _smoothed_target_action(state: State, batch: Transition, key: jax.Array, config: Config) -> jax.Array:
+    """a' [B, act_dim] = clip(mu_targ(s') + clip(target_noise * N(0, I), -c, c), -1, 1) (Eq. 15)."""
+    next_action = _actor(config, batch.action.shape[-1]).apply(state.target_actor_params, batch.next_obs)
     eps = config.target_noise * jax.random.normal(key, next_action.shape, next_action.dtype)
     eps = jnp.clip(eps, -config.target_noise_clip, config.target_noise_clip)
-    next_action = jnp.clip(next_action + eps, -1.0, 1.0)
-    next_q = _critic(config).apply(state.target_critic_params, batch.next_obs, next_action).min(axis=0)
-    return config.reward_scale * batch.reward + config.gamma * (1.0 - batch.terminated) * next_q
+    return jnp.clip(next_action + eps, -1.0, 1.0)
+
+
+def distributional_target(state: State, batch: Transition, key: jax.Array, config: Config) -> jax.Array:
+    """The categorical critic's target distribution `[B, num_atoms]` (C51's Phi T z, FastTD3's clipped double Q).
+
+    With a' as in `critic_target`, each target critic gives a distribution over the atoms z at
+    (s', a'); per sample the one with the lower mean is kept (clipped double Q over the
+    distributions), its atoms moved to reward_scale * r + gamma * (1 - terminated) * z and
+    projected back onto z (`distributional.project`). Only `terminated` stops bootstrapping.
+    """
+    logits = _critic(config).apply(state.target_critic_params, batch.next_obs,
+                                   _smoothed_target_action(state, batch, key, config))  # [C, B, N]
+    z = distributional.support(config.num_atoms, config.v_min, config.v_max)
+    lower = jnp.argmin(distributional.mean(logits, z), axis=0)  # [B]
+    probs = jnp.take_along_axis(jax.nn.softmax(logits, axis=-1), lower[None, :, None], axis=0)[0]  # [B, N]
+    discount = config.gamma * (1.0 - batch.terminated)
+    return distributional.project(probs, config.reward_scale * batch.reward, discount, z)
 
 
 def critic_loss(
     critic_params: Params, state: State, batch: Transition, key: jax.Array, config: Config
 ) -> tuple[jax.Array, Metrics]:
-    """Sum over critics of the mean squared error to `critic_target` (`key` is its smoothing noise).
+    """Sum over critics of the mean squared error to `critic_target` (`key` is its smoothing noise),
+    or with a categorical critic of the mean cross entropy to `distributional_target`.
 
     The target uses only target networks, so no gradient flows into it.
     """
+    out = _critic(config).apply(critic_params, batch.obs, batch.action)  # [num_critics, B] or [num_critics, B, N]
+    if config.num_atoms:
+        target = distributional_target(state, batch, key, config)  # [B, N]
+        loss = jnp.sum(jnp.mean(distributional.cross_entropy(out, target), axis=-1))
+        z = distributional.support(config.num_atoms, config.v_min, config.v_max)
+        return loss, {"critic_loss": loss, "q": jnp.mean(_q_values(out, config)), "target_q": jnp.mean(target @ z)}
     y = critic_target(state, batch, key, config)
-    q = _critic(config).apply(critic_params, batch.obs, batch.action)  # [num_critics, B]
-    loss = jnp.sum(jnp.mean((q - y) ** 2, axis=-1))
-    return loss, {"critic_loss": loss, "q": jnp.mean(q), "target_q": jnp.mean(y)}
+    loss = jnp.sum(jnp.mean((out - y) ** 2, axis=-1))
+    return loss, {"critic_loss": loss, "q": jnp.mean(out), "target_q": jnp.mean(y)}
 
 
 def actor_loss(
@@ -151,7 +202,7 @@ def actor_loss(
     losses take `(params, state, batch, key, config)` in the same order.
     """
     action = _actor(config, batch.action.shape[-1]).apply(actor_params, batch.obs)
-    q1 = _critic(config).apply(state.critic_params, batch.obs, action)[0]
+    q1 = _q_values(_critic(config).apply(state.critic_params, batch.obs, action), config)[0]
     loss = -jnp.mean(q1)
     return loss, {"actor_loss": loss}
 
