@@ -29,6 +29,13 @@ def mean(logits: jax.Array, z: jax.Array) -> jax.Array:
     return jnp.sum(jax.nn.softmax(logits, axis=-1) * z, axis=-1)
 
 
+def lower_mean_probs(logits: jax.Array, z: jax.Array) -> jax.Array:
+    """Clipped double Q over distributions (FastTD3): per sample, the probabilities `[B, N]` of the
+    critic whose distribution has the lower mean, from the critics' `logits [C, B, N]`."""
+    lower = jnp.argmin(mean(logits, z), axis=0)  # [B]
+    return jnp.take_along_axis(jax.nn.softmax(logits, axis=-1), lower[None, :, None], axis=0)[0]
+
+
 def project(next_probs: jax.Array, reward: jax.Array, discount: jax.Array, z: jax.Array) -> jax.Array:
     """Phi T z: the target distribution `[B, N]` on the support `z [N]` (Eq. 7, Algorithm 1).
 

@@ -9,7 +9,7 @@ import optax
 import pytest
 
 from jaxrl_cc import distributional as dist
-from jaxrl_cc.algos import td3
+from jaxrl_cc.algos import sac, td3
 from jaxrl_cc.buffer import Transition
 
 Z = dist.support(5, -2.0, 2.0)  # atoms -2, -1, 0, 1, 2 (spacing 1)
@@ -126,3 +126,28 @@ def test_distributional_td3_updates_and_validates():
                          (dict(num_atoms=11, v_min=1.0, v_max=1.0), "v_max=1.0 is invalid: must be > v_min")]:
         with pytest.raises(ValueError, match=pattern):
             td3.Config(**bad).validate()
+
+
+def test_sac_distributional_target_shifts_the_atoms_by_the_entropy_term():
+    """SAC's soft target: atoms moved to r + gamma (1 - d) (z - alpha log pi(a'|s')), from the target
+    critic with the lower mean at a' ~ pi(.|s') (drawn with the same key)."""
+    config = sac.Config(hidden_sizes=(8,), num_atoms=5, v_min=-2.0, v_max=2.0, gamma=0.5, init_alpha=0.2)
+    state = sac.init(jax.random.PRNGKey(4), config, 3, 2)
+    batch = Transition(jnp.zeros((2, 3)), jnp.zeros((2, 2)), jnp.array([0.25, -0.5]), jnp.ones((2, 3)),
+                       jnp.array([0.0, 1.0]), jnp.zeros(2))
+    key = jax.random.PRNGKey(5)
+    target = sac.distributional_target(state, batch, key, config)
+    mean, log_std = sac._actor(config, 2).apply(state.actor_params, batch.next_obs)
+    next_action, log_pi = sac.networks.tanh_gaussian_sample(mean, log_std, key)
+    logits = sac._critic(config).apply(state.target_critic_params, batch.next_obs, next_action)  # [2, 2, 5]
+    for i, (r, d) in enumerate([(0.25, 0.0), (-0.5, 1.0)]):
+        k = int(np.argmin(dist.mean(logits[:, i], Z)))
+        discount = 0.5 * (1.0 - d)
+        shift = r - discount * 0.2 * float(log_pi[i])
+        expected = dist.project(jax.nn.softmax(logits[k, i])[None], jnp.array([shift]), jnp.array([discount]), Z)
+        np.testing.assert_allclose(target[i], expected[0], atol=1e-5)
+    np.testing.assert_allclose(target[1], [0.0, 0.5, 0.5, 0.0, 0.0], atol=1e-6)  # terminated: all at r = -0.5
+    new, metrics = jax.jit(sac.update)(state, batch, key, config)
+    assert np.isfinite(float(metrics["critic_loss"])) and int(new.step) == 1
+    with pytest.raises(ValueError, match="v_max=-3.0 is invalid: must be > v_min"):
+        sac.Config(num_atoms=11, v_min=-2.0, v_max=-3.0).validate()

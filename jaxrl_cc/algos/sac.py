@@ -8,6 +8,10 @@ References (equation numbers as cited below):
 One `update` does a critic step (clipped double-Q soft TD, [SAC2] Eq. 5 / [SAC1] Eq. 7), an actor
 step (reparameterized, [SAC1] Eq. 12 / [SAC2] Eq. 9), a temperature step ([SAC2] Eq. 18) and a
 Polyak update of the target critics. Shapes: B is the batch size, N = `config.num_critics`.
+
+`num_atoms` >= 2 makes the critics categorical (C51, Bellemare et al. 2017; as in FastSAC): logits
+over atoms from `v_min` to `v_max`, trained by cross entropy to `distributional_target`; Q is each
+distribution's mean. The default 0 keeps the scalar critics.
 """
 
 from __future__ import annotations
@@ -20,9 +24,9 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxrl_cc import networks
+from jaxrl_cc import distributional, networks
 from jaxrl_cc.algos._offpolicy import fresh_actor_critic
-from jaxrl_cc.algos._validate import check_numeric, is_int, is_sizes
+from jaxrl_cc.algos._validate import check_numeric, check_support, is_int, is_sizes
 from jaxrl_cc.buffer import Transition
 
 Metrics = dict[str, jax.Array]
@@ -40,8 +44,11 @@ class Config:
     init_alpha: float = 1.0
     target_entropy_scale: float = 1.0  # target entropy H_bar = -target_entropy_scale * act_dim
     reward_scale: float = 1.0
+    v_min: float = -10.0  # categorical critic: the lowest atom (with num_atoms >= 2)
+    v_max: float = 10.0  # categorical critic: the highest atom
     hidden_sizes: tuple[int, ...] = struct.field(pytree_node=False, default=(256, 256))
     num_critics: int = struct.field(pytree_node=False, default=2)
+    num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critics; N >= 2: categorical (C51)
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the first invalid field; return `self` if all are valid.
@@ -57,6 +64,8 @@ class Config:
             "init_alpha": (lambda x: x > 0, "> 0"),
             "target_entropy_scale": (np.isfinite, "a finite number"),
             "reward_scale": (lambda x: x > 0, "> 0"),
+            "v_min": (np.isfinite, "a finite number"),
+            "v_max": (np.isfinite, "a finite number"),
         }
         check_numeric(self, rules)
         sizes = self.hidden_sizes
@@ -66,6 +75,10 @@ class Config:
             )
         if not (is_int(self.num_critics) and self.num_critics >= 1):
             raise ValueError(f"Config.num_critics={self.num_critics!r} is invalid: must be an int >= 1")
+        atoms = self.num_atoms
+        if not (is_int(atoms) and (atoms == 0 or atoms >= 2)):
+            raise ValueError(f"Config.num_atoms={atoms!r} is not allowed: must be 0 (scalar critics) or an int >= 2")
+        check_support(self)
         return self
 
 
@@ -86,7 +99,16 @@ def _actor(config: Config, act_dim: int) -> networks.GaussianActor:
 
 
 def _critic(config: Config) -> networks.QEnsemble:
-    return networks.QEnsemble(config.hidden_sizes, config.num_critics)
+    return networks.QEnsemble(config.hidden_sizes, config.num_critics, num_outputs=max(1, config.num_atoms))
+
+
+def _support(config: Config) -> jax.Array:
+    return distributional.support(config.num_atoms, config.v_min, config.v_max)
+
+
+def _q_values(critic_out: jax.Array, config: Config) -> jax.Array:
+    """Q [N, B] from the critics' output: itself, or the mean of each categorical distribution."""
+    return distributional.mean(critic_out, _support(config)) if config.num_atoms else critic_out
 
 
 def target_entropy(config: Config, act_dim: int) -> jax.Array | float:
@@ -127,10 +149,33 @@ def critic_loss(
     loss = sum_i mean_B 0.5 * (Q_i(s, a) - y)^2 with Q `[N, B]` and y `[B]` from `soft_td_target`
     (no gradient through y). Summing keeps each critic's gradient independent of N.
     """
+    out = _critic(config).apply(critic_params, batch.obs, batch.action)  # [N, B], or [N, B, atoms]
+    if config.num_atoms:
+        target = distributional_target(state, batch, key, config)  # [B, atoms]
+        loss = jnp.sum(jnp.mean(distributional.cross_entropy(out, target), axis=-1))
+        return loss, {"critic_loss": loss, "q_mean": jnp.mean(_q_values(out, config)),
+                      "target_q_mean": jnp.mean(target @ _support(config))}
     y = soft_td_target(state, batch, key, config)
-    q = _critic(config).apply(critic_params, batch.obs, batch.action)  # [N, B]
-    loss = jnp.sum(jnp.mean(0.5 * (q - y) ** 2, axis=-1))
-    return loss, {"critic_loss": loss, "q_mean": jnp.mean(q), "target_q_mean": jnp.mean(y)}
+    loss = jnp.sum(jnp.mean(0.5 * (out - y) ** 2, axis=-1))
+    return loss, {"critic_loss": loss, "q_mean": jnp.mean(out), "target_q_mean": jnp.mean(y)}
+
+
+def distributional_target(state: State, batch: Transition, key: jax.Array, config: Config) -> jax.Array:
+    """The categorical critics' soft target distribution `[B, num_atoms]` (C51's Phi T z with SAC's entropy term).
+
+    With a' ~ pi(.|s') drawn with `key` as in `soft_td_target`, the target critic whose distribution
+    at (s', a') has the lower mean is kept per sample (`distributional.lower_mean_probs`), its atoms
+    moved to reward_scale * r + gamma * (1 - terminated) * (z - alpha * log pi(a'|s')) and projected
+    back onto the support. Only `terminated` stops bootstrapping.
+    """
+    mean, log_std = _actor(config, batch.action.shape[-1]).apply(state.actor_params, batch.next_obs)
+    next_action, next_log_prob = networks.tanh_gaussian_sample(mean, log_std, key)
+    logits = _critic(config).apply(state.target_critic_params, batch.next_obs, next_action)  # [N, B, atoms]
+    discount = config.gamma * (1.0 - batch.terminated)
+    shifted = config.reward_scale * batch.reward - discount * jnp.exp(state.log_alpha) * next_log_prob
+    z = _support(config)
+    return distributional.project(distributional.lower_mean_probs(logits, z), jax.lax.stop_gradient(shifted),
+                                  discount, z)
 
 
 def actor_loss(
@@ -145,7 +190,7 @@ def actor_loss(
     """
     mean, log_std = _actor(config, batch.action.shape[-1]).apply(actor_params, batch.obs)
     action, log_prob = networks.tanh_gaussian_sample(mean, log_std, key)  # [B, act_dim], [B]
-    q = _critic(config).apply(state.critic_params, batch.obs, action)  # [N, B]
+    q = _q_values(_critic(config).apply(state.critic_params, batch.obs, action), config)  # [N, B]
     alpha = jax.lax.stop_gradient(jnp.exp(state.log_alpha))
     loss = jnp.mean(alpha * log_prob - jnp.min(q, axis=0))
     return loss, {"actor_loss": loss, "entropy": -jnp.mean(log_prob)}

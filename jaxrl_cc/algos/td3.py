@@ -168,10 +168,9 @@ def distributional_target(state: State, batch: Transition, key: jax.Array, confi
     logits = _critic(config).apply(state.target_critic_params, batch.next_obs,
                                    _smoothed_target_action(state, batch, key, config))  # [C, B, N]
     z = distributional.support(config.num_atoms, config.v_min, config.v_max)
-    lower = jnp.argmin(distributional.mean(logits, z), axis=0)  # [B]
-    probs = jnp.take_along_axis(jax.nn.softmax(logits, axis=-1), lower[None, :, None], axis=0)[0]  # [B, N]
     discount = config.gamma * (1.0 - batch.terminated)
-    return distributional.project(probs, config.reward_scale * batch.reward, discount, z)
+    return distributional.project(distributional.lower_mean_probs(logits, z), config.reward_scale * batch.reward,
+                                  discount, z)
 
 
 def critic_loss(
