@@ -24,26 +24,34 @@ _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
 class MLP(nn.Module):
-    """Fully connected network: `hidden_sizes` ReLU layers then a linear output of `out_dim`."""
+    """Fully connected network: `hidden_sizes` ReLU layers then a linear output of `out_dim`.
+
+    With `layer_norm`, each hidden layer normalizes its pre-activations (LayerNorm: Ba, Kiros &
+    Hinton 2016, arXiv:1607.06450, with a learned scale and offset) before the ReLU, as the critics
+    of FastTD3 and FastSAC do.
+    """
 
     hidden_sizes: Sequence[int]
     out_dim: int
     activation: str = "relu"
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         act = getattr(nn, self.activation)
         for size in self.hidden_sizes:
-            x = act(nn.Dense(size)(x))
+            x = nn.Dense(size)(x)
+            x = act(nn.LayerNorm()(x) if self.layer_norm else x)
         return nn.Dense(self.out_dim)(x)
 
     @staticmethod
     def output_size(params: dict) -> int:
         """`out_dim` of an MLP from its own parameters (`{"Dense_0": ..., ..., "Dense_L": ...}`).
 
-        The output layer is the one with the highest index; the width of its bias is `out_dim`.
+        The output layer is the Dense layer with the highest index; the width of its bias is `out_dim`.
         """
-        last = max(params, key=lambda name: int(name.rsplit("_", 1)[1]))
+        dense = [name for name in params if name.startswith("Dense_")]
+        last = max(dense, key=lambda name: int(name.rsplit("_", 1)[1]))
         return int(params[last]["bias"].shape[-1])
 
 
@@ -57,6 +65,7 @@ class QEnsemble(nn.Module):
     hidden_sizes: Sequence[int]
     num_critics: int = 2
     num_outputs: int = 1
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -69,7 +78,7 @@ class QEnsemble(nn.Module):
             axis_size=self.num_critics,
         )
         x = jnp.concatenate([obs, action], axis=-1)
-        out = ensemble(self.hidden_sizes, self.num_outputs)(x)
+        out = ensemble(self.hidden_sizes, self.num_outputs, layer_norm=self.layer_norm)(x)
         return out[..., 0] if self.num_outputs == 1 else out
 
 
@@ -81,10 +90,11 @@ class GaussianActor(nn.Module):
 
     hidden_sizes: Sequence[int]
     act_dim: int
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        out = MLP(self.hidden_sizes, 2 * self.act_dim)(obs)
+        out = MLP(self.hidden_sizes, 2 * self.act_dim, layer_norm=self.layer_norm)(obs)
         mean, log_std = jnp.split(out, 2, axis=-1)
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (jnp.tanh(log_std) + 1.0)
         return mean, log_std
@@ -100,10 +110,11 @@ class DeterministicActor(nn.Module):
 
     hidden_sizes: Sequence[int]
     act_dim: int
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return jnp.tanh(MLP(self.hidden_sizes, self.act_dim)(obs))
+        return jnp.tanh(MLP(self.hidden_sizes, self.act_dim, layer_norm=self.layer_norm)(obs))
 
     @staticmethod
     def action_size(params: dict) -> int:

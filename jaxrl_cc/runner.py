@@ -62,9 +62,50 @@ def numeric_fields(config: Any) -> list[str]:
     return [f.name for f in dataclasses.fields(config) if f.metadata.get("pytree_node", True)]
 
 
+def _static_parser(annotation: str) -> Any:
+    """How `--set` reads a static (structural) field from its type: a bool, an int, or layer sizes
+    "256,256" (and "none" where the field may be None); None for a type it cannot set."""
+    kind = annotation.replace(" ", "")
+    if kind == "bool":
+        def parse(text: str) -> bool:
+            if text.lower() not in ("true", "false"):
+                raise ValueError(f"expected true or false, got {text!r}")
+            return text.lower() == "true"
+        return parse
+    if kind == "int":
+        def parse(text: str) -> int:
+            try:
+                return int(text)
+            except ValueError:
+                raise ValueError(f"expected an int, got {text!r}") from None
+        return parse
+    if kind.startswith("tuple[int,...]"):
+        def parse(text: str) -> tuple[int, ...] | None:
+            if text.lower() == "none" and kind.endswith("|None"):
+                return None
+            try:
+                return tuple(int(v) for v in text.split(","))
+            except ValueError:
+                raise ValueError(f"expected sizes like 256,256{' or none' if kind.endswith('|None') else ''}, "
+                                 f"got {text!r}") from None
+        return parse
+    return None
+
+
+def settable_fields(config: Any) -> dict[str, Any]:
+    """The fields `--set` can change, each with its parser: every numeric field, and the static ones
+    that are bools, ints or layer sizes (each change of those is another compiled program)."""
+    out = {}
+    for f in dataclasses.fields(config):
+        parser = parse_value if f.metadata.get("pytree_node", True) else _static_parser(str(f.type))
+        if parser is not None:
+            out[f.name] = parser
+    return out
+
+
 def apply_overrides(config: Any, assignments: list[str]) -> Any:
-    """`FIELD=VALUE` strings applied to a config; unknown or static fields are rejected by name."""
-    allowed = numeric_fields(config)
+    """`FIELD=VALUE` strings applied to a config; unknown fields and unreadable values are rejected by name."""
+    allowed = settable_fields(config)
     changes = {}
     for item in assignments:
         if "=" not in item:
@@ -72,7 +113,10 @@ def apply_overrides(config: Any, assignments: list[str]) -> Any:
         name, value = item.split("=", 1)
         if name not in allowed:
             raise ValueError(f"--set {name}: unknown hyperparameter for {type(config).__module__}; allowed: {', '.join(allowed)}")
-        changes[name] = parse_value(value)
+        try:
+            changes[name] = allowed[name](value)
+        except ValueError as err:
+            raise ValueError(f"--set {name}={value}: {err}") from None
     return config.replace(**changes)
 
 

@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import tyro
+
 
 def check_seconds(name: str, value: Any) -> None:
     """Raise unless `value` is None or a positive finite number of seconds (bools refused)."""
@@ -58,8 +60,8 @@ class RunSpec:
     """step the evaluation episodes as extra rows of the training chunks (jaxrl_cc.inloop_eval) instead of
     pausing training to evaluate after each one; a result arrives `eval_cohorts` chunks after its parameters,
     and the final parameters get one separate evaluation at the end"""
-    set: tuple[str, ...] = field(default_factory=tuple)
-    """algorithm hyperparameters, FIELD=VALUE (repeatable), e.g. --set actor_lr=1e-3"""
+    set: tyro.conf.UseAppendAction[tuple[str, ...]] = field(default_factory=tuple)
+    """algorithm hyperparameters, FIELD=VALUE, one per --set (repeat it), e.g. --set actor_lr=1e-3 --set layer_norm=true"""
     sweep: str | None = None
     """FIELD=V1,V2,... (or FIELD1+FIELD2=V1,...): train every value (x num_seeds) in the same vmapped program"""
     devices: str = "1"

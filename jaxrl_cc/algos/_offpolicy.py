@@ -19,14 +19,28 @@ def fresh_actor_critic(
 
     `actor_params` and `critic_params` from `init_actor_critic` (`key` split once), target critics
     equal to the critics, the Adam states `actor_opt_state` and `critic_opt_state`, and `step` 0
-    (int32 []). Adam's state does not depend on the learning rate, so the rates may be traced leaves.
+    (int32 []). The optimizer's state does not depend on the learning rate or the weight decay, so
+    they may be traced leaves.
     """
     actor_params, critic_params = init_actor_critic(actor, critic, key, obs_dim, act_dim)
     return {
         "actor_params": actor_params,
         "critic_params": critic_params,
         "target_critic_params": critic_params,
-        "actor_opt_state": optax.adam(actor_lr).init(actor_params),
-        "critic_opt_state": optax.adam(critic_lr).init(critic_params),
+        "actor_opt_state": optimizer(actor_lr, 0.0).init(actor_params),
+        "critic_opt_state": optimizer(critic_lr, 0.0).init(critic_params),
         "step": jnp.int32(0),
     }
+
+
+def optimizer(lr: Any, weight_decay: Any) -> optax.GradientTransformation:
+    """Adam with decoupled weight decay (AdamW: Loshchilov & Hutter 2019, arXiv:1711.05101):
+    p <- p - lr * (adam_direction + weight_decay * p), on every parameter. `weight_decay=0` is Adam
+    (the decay adds no state, so the state is Adam's whatever the decay)."""
+    return optax.adamw(lr, weight_decay=weight_decay)
+
+
+def optimizer_step(params: Any, grads: Any, opt_state: optax.OptState, lr: Any, weight_decay: Any) -> tuple[Any, Any]:
+    """One `optimizer(lr, weight_decay)` step: `(new_params, new_opt_state)`."""
+    updates, opt_state = optimizer(lr, weight_decay).update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state

@@ -40,3 +40,17 @@ def check_support(config: Any) -> None:
         return
     if not np.all(np.asarray(config.v_max) > np.asarray(config.v_min)):
         raise ValueError(f"Config.v_max={config.v_max!r} is invalid: must be > v_min={config.v_min!r}")
+
+
+def check_networks(config: Any) -> None:
+    """`hidden_sizes` (and `critic_hidden_sizes`, None for the same) are non-empty tuples of positive ints;
+    `layer_norm` is a bool."""
+    if not is_sizes(config.hidden_sizes):
+        raise ValueError(f"Config.hidden_sizes={config.hidden_sizes!r} is not allowed: must be a non-empty tuple "
+                         "of positive ints")
+    critic = config.critic_hidden_sizes
+    if critic is not None and not is_sizes(critic):
+        raise ValueError(f"Config.critic_hidden_sizes={critic!r} is not allowed: must be None (hidden_sizes) or a "
+                         "non-empty tuple of positive ints")
+    if not isinstance(config.layer_norm, bool):
+        raise ValueError(f"Config.layer_norm={config.layer_norm!r} is not allowed: must be a bool")

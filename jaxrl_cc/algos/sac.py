@@ -25,8 +25,8 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional, networks
-from jaxrl_cc.algos._offpolicy import fresh_actor_critic
-from jaxrl_cc.algos._validate import check_numeric, check_support, is_int, is_sizes
+from jaxrl_cc.algos._offpolicy import fresh_actor_critic, optimizer_step
+from jaxrl_cc.algos._validate import check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 
 Metrics = dict[str, jax.Array]
@@ -44,11 +44,14 @@ class Config:
     init_alpha: float = 1.0
     target_entropy_scale: float = 1.0  # target entropy H_bar = -target_entropy_scale * act_dim
     reward_scale: float = 1.0
+    weight_decay: float = 0.0  # AdamW's decoupled weight decay of actor and critics (not of alpha); 0 is Adam
     v_min: float = -10.0  # categorical critic: the lowest atom (with num_atoms >= 2)
     v_max: float = 10.0  # categorical critic: the highest atom
     hidden_sizes: tuple[int, ...] = struct.field(pytree_node=False, default=(256, 256))
     num_critics: int = struct.field(pytree_node=False, default=2)
     num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critics; N >= 2: categorical (C51)
+    critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
+    layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the first invalid field; return `self` if all are valid.
@@ -64,15 +67,12 @@ class Config:
             "init_alpha": (lambda x: x > 0, "> 0"),
             "target_entropy_scale": (np.isfinite, "a finite number"),
             "reward_scale": (lambda x: x > 0, "> 0"),
+            "weight_decay": (lambda x: x >= 0, ">= 0"),
             "v_min": (np.isfinite, "a finite number"),
             "v_max": (np.isfinite, "a finite number"),
         }
         check_numeric(self, rules)
-        sizes = self.hidden_sizes
-        if not is_sizes(sizes):
-            raise ValueError(
-                f"Config.hidden_sizes={sizes!r} is invalid: must be a non-empty tuple of positive ints"
-            )
+        check_networks(self)
         if not (is_int(self.num_critics) and self.num_critics >= 1):
             raise ValueError(f"Config.num_critics={self.num_critics!r} is invalid: must be an int >= 1")
         atoms = self.num_atoms
@@ -95,11 +95,12 @@ class State:
 
 
 def _actor(config: Config, act_dim: int) -> networks.GaussianActor:
-    return networks.GaussianActor(config.hidden_sizes, act_dim)
+    return networks.GaussianActor(config.hidden_sizes, act_dim, layer_norm=config.layer_norm)
 
 
 def _critic(config: Config) -> networks.QEnsemble:
-    return networks.QEnsemble(config.hidden_sizes, config.num_critics, num_outputs=max(1, config.num_atoms))
+    return networks.QEnsemble(config.critic_hidden_sizes or config.hidden_sizes, config.num_critics,
+                              num_outputs=max(1, config.num_atoms), layer_norm=config.layer_norm)
 
 
 def _support(config: Config) -> jax.Array:
@@ -224,16 +225,16 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
     critic_grads, critic_metrics = jax.grad(critic_loss, has_aux=True)(
         state.critic_params, state, batch, critic_key, config
     )
-    critic_params, critic_opt_state = _adam_step(
-        state.critic_params, critic_grads, state.critic_opt_state, config.critic_lr
+    critic_params, critic_opt_state = optimizer_step(
+        state.critic_params, critic_grads, state.critic_opt_state, config.critic_lr, config.weight_decay
     )
     state = state.replace(critic_params=critic_params, critic_opt_state=critic_opt_state)
 
     actor_grads, actor_metrics = jax.grad(actor_loss, has_aux=True)(
         state.actor_params, state, batch, actor_key, config
     )
-    actor_params, actor_opt_state = _adam_step(
-        state.actor_params, actor_grads, state.actor_opt_state, config.actor_lr
+    actor_params, actor_opt_state = optimizer_step(
+        state.actor_params, actor_grads, state.actor_opt_state, config.actor_lr, config.weight_decay
     )
 
     h_bar = target_entropy(config, batch.action.shape[-1])

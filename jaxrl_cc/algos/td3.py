@@ -30,8 +30,8 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional
-from jaxrl_cc.algos._offpolicy import fresh_actor_critic
-from jaxrl_cc.algos._validate import check_numeric, check_support, is_int, is_sizes
+from jaxrl_cc.algos._offpolicy import fresh_actor_critic, optimizer_step
+from jaxrl_cc.algos._validate import check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 from jaxrl_cc.networks import DeterministicActor, QEnsemble
 
@@ -51,12 +51,15 @@ class Config:
     target_noise: float = 0.2  # std of target policy smoothing noise (fix 3); 0 switches it off
     target_noise_clip: float = 0.5  # smoothing noise is clipped to [-c, c]
     reward_scale: float = 1.0  # rewards are multiplied by this in the critic target
+    weight_decay: float = 0.0  # AdamW's decoupled weight decay of actor and critics; 0 is Adam
     v_min: float = -10.0  # categorical critic: the lowest atom (with num_atoms >= 2)
     v_max: float = 10.0  # categorical critic: the highest atom
     hidden_sizes: tuple[int, ...] = struct.field(pytree_node=False, default=(256, 256))
     twin_critics: bool = struct.field(pytree_node=False, default=True)  # fix 1: clipped double-Q
     policy_delay: int = struct.field(pytree_node=False, default=2)  # fix 2: 1 = update actor every step
     num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critic; N >= 2: categorical (C51)
+    critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
+    layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the field, its value and what is allowed; return `self` if all are valid.
@@ -65,9 +68,7 @@ class Config:
         a concrete array (a sweep over seeds) must be valid in every entry.
         """
         check_numeric(self, _ALLOWED)
-        sizes = self.hidden_sizes
-        if not is_sizes(sizes):
-            raise ValueError(f"Config.hidden_sizes={sizes!r} is not allowed: must be a non-empty tuple of positive ints")
+        check_networks(self)
         if not isinstance(self.twin_critics, bool):
             raise ValueError(f"Config.twin_critics={self.twin_critics!r} is not allowed: must be a bool")
         delay = self.policy_delay
@@ -94,6 +95,7 @@ _ALLOWED = {
     "target_noise": (lambda v: v >= 0, ">= 0"),
     "target_noise_clip": (lambda v: v >= 0, ">= 0"),
     "reward_scale": (lambda v: v > 0, "> 0"),
+    "weight_decay": (lambda v: v >= 0, ">= 0"),
     "v_min": (np.isfinite, "a finite number"),
     "v_max": (np.isfinite, "a finite number"),
 }
@@ -111,11 +113,12 @@ class State:
 
 
 def _actor(config: Config, act_dim: int) -> DeterministicActor:
-    return DeterministicActor(config.hidden_sizes, act_dim)
+    return DeterministicActor(config.hidden_sizes, act_dim, layer_norm=config.layer_norm)
 
 
 def _critic(config: Config) -> QEnsemble:
-    return QEnsemble(config.hidden_sizes, num_critics=2 if config.twin_critics else 1,
+    return QEnsemble(config.critic_hidden_sizes or config.hidden_sizes, num_critics=2 if config.twin_critics else 1,
+                     layer_norm=config.layer_norm,
                      num_outputs=max(1, config.num_atoms))
 
 
@@ -207,10 +210,10 @@ def actor_loss(
 
 
 def _actor_and_target_step(state: State, batch: Transition, key: jax.Array, config: Config) -> tuple[State, Metrics]:
-    """One actor Adam step on `actor_loss`, then Polyak updates of both target networks."""
+    """One actor Adam(W) step on `actor_loss`, then Polyak updates of both target networks."""
     grads, metrics = jax.grad(actor_loss, has_aux=True)(state.actor_params, state, batch, key, config)
-    updates, actor_opt_state = optax.adam(config.actor_lr).update(grads, state.actor_opt_state)
-    actor_params = optax.apply_updates(state.actor_params, updates)
+    actor_params, actor_opt_state = optimizer_step(state.actor_params, grads, state.actor_opt_state, config.actor_lr,
+                                                   config.weight_decay)
     state = state.replace(
         actor_params=actor_params,
         actor_opt_state=actor_opt_state,
@@ -243,9 +246,10 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
     # draws nothing), so the noise stream is the same as with a critic-only key
     k_actor = jax.random.fold_in(key, 1)
     grads, critic_metrics = jax.grad(critic_loss, has_aux=True)(state.critic_params, state, batch, key, config)
-    updates, critic_opt_state = optax.adam(config.critic_lr).update(grads, state.critic_opt_state)
+    critic_params, critic_opt_state = optimizer_step(state.critic_params, grads, state.critic_opt_state,
+                                                     config.critic_lr, config.weight_decay)
     state = state.replace(
-        critic_params=optax.apply_updates(state.critic_params, updates),
+        critic_params=critic_params,
         critic_opt_state=critic_opt_state,
         step=state.step + 1,
     )

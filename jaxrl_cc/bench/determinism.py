@@ -26,6 +26,7 @@ import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
+import tyro
 
 from jaxrl_cc import provenance
 from jaxrl_cc.bench import common
@@ -48,7 +49,7 @@ class Args:
     seed: int = 0
     eval_every: int | None = 102_400
     """transitions per seed between evaluations (None: the preset's)"""
-    set: list[str] = field(default_factory=list)
+    set: tyro.conf.UseAppendAction[list[str]] = field(default_factory=list)
     work_dir: str | None = None
     """where the run folders go (default: a fresh temporary folder)"""
     out: str = "benchmarks/determinism.json"

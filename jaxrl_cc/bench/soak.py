@@ -30,6 +30,7 @@ import traceback
 from dataclasses import dataclass, field
 
 import numpy as np
+import tyro
 
 from jaxrl_cc import provenance, runner
 from jaxrl_cc.bench.common import device_memory, write_json, xla_env
@@ -65,7 +66,7 @@ class Args:
     """seconds between memory samples"""
     write_every: int = 6
     """rewrite the JSON (status "running") every this many memory samples"""
-    set: list[str] = field(default_factory=list)
+    set: tyro.conf.UseAppendAction[list[str]] = field(default_factory=list)
     run_dir: str = "/tmp/soak_run"
     resume: bool = False
     """continue the soak in `run_dir` from its last checkpoint (its saved config; the size options

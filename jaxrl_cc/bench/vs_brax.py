@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import jax
 import numpy as np
+import tyro
 
 from jaxrl_cc import provenance, runner
 from jaxrl_cc.bench.common import write_json
@@ -52,13 +53,13 @@ class Args:
     """Brax's trainers train one seed per call: seeds run one after the other, each with the budget"""
     total_env_steps: int | None = None
     """env-step cap per seed (default: 5M off-policy, 200M on-policy; the budget stops it first)"""
-    set: list[str] = field(default_factory=list)
+    set: tyro.conf.UseAppendAction[list[str]] = field(default_factory=list)
     """overrides of our algorithm's settings, KEY=VALUE; and of our preset:"""
     num_envs: int | None = None
     updates_per_step: int | None = None
     batch_size: int | None = None
     eval_every: int | None = None
-    brax_set: list[str] = field(default_factory=list)
+    brax_set: tyro.conf.UseAppendAction[list[str]] = field(default_factory=list)
     """overrides of Brax's settings, KEY=VALUE (ints/floats), e.g. num_envs=8 for a CPU smoke run"""
     run_dir: str = "/tmp/bench_run"
     out: str = "benchmarks/sac_walker2d.json"
