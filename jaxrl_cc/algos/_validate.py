@@ -35,8 +35,12 @@ def check_numeric(config: Any, rules: Rules) -> None:
 
 
 def check_support(config: Any) -> None:
-    """A categorical critic's support (`num_atoms` >= 2) needs `v_max > v_min`, checked where both are concrete."""
-    if not config.num_atoms or any(isinstance(v, jax.core.Tracer) for v in (config.v_min, config.v_max)):
+    """`num_atoms` is 0 (scalar critics) or an int >= 2 (a categorical support), which needs
+    `v_max > v_min`, checked where both are concrete."""
+    atoms = config.num_atoms
+    if not (is_int(atoms) and (atoms == 0 or atoms >= 2)):
+        raise ValueError(f"Config.num_atoms={atoms!r} is not allowed: must be 0 (scalar critics) or an int >= 2")
+    if not atoms or any(isinstance(v, jax.core.Tracer) for v in (config.v_min, config.v_max)):
         return
     if not np.all(np.asarray(config.v_max) > np.asarray(config.v_min)):
         raise ValueError(f"Config.v_max={config.v_max!r} is invalid: must be > v_min={config.v_min!r}")

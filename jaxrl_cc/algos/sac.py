@@ -75,9 +75,6 @@ class Config:
         check_networks(self)
         if not (is_int(self.num_critics) and self.num_critics >= 1):
             raise ValueError(f"Config.num_critics={self.num_critics!r} is invalid: must be an int >= 1")
-        atoms = self.num_atoms
-        if not (is_int(atoms) and (atoms == 0 or atoms >= 2)):
-            raise ValueError(f"Config.num_atoms={atoms!r} is not allowed: must be 0 (scalar critics) or an int >= 2")
         check_support(self)
         return self
 

@@ -74,9 +74,6 @@ class Config:
         delay = self.policy_delay
         if not (is_int(delay) and delay >= 1):
             raise ValueError(f"Config.policy_delay={delay!r} is not allowed: must be an int >= 1")
-        atoms = self.num_atoms
-        if not (is_int(atoms) and (atoms == 0 or atoms >= 2)):
-            raise ValueError(f"Config.num_atoms={atoms!r} is not allowed: must be 0 (a scalar critic) or an int >= 2")
         check_support(self)
         return self
 
