@@ -52,19 +52,14 @@ def test_soak_json_is_written_while_the_run_goes_and_a_failure_is_recorded(tmp_p
     assert not os.path.exists(str(tmp_path / "soak.json") + ".tmp")
 
 
-def test_soak_cheap_run_end_to_end(tmp_path):
-    # the step count, not the clock, ends the run: 3 chunks of 256 after the warm-up, however slow the machine
-    out = soak.main(_args(tmp_path, write_every=10**6, eval_every=256, total_env_steps=1024, budget_s=60.0))
-    assert out["status"] == "finished" and out["failure"] is None and out["summary"]["stopped_by"] == "total_env_steps"
-    assert out["summary"]["traces"]["chunk"] == 1 and len(out["chunks"]) >= 2  # throughput of every chunk after the first
-    assert out["wall_s_total"] >= out["summary"]["train_s"]
-
-
 def test_a_resumed_soak_continues_the_run_and_its_throughput_series(tmp_path):
-    # part one ends by its step count (3 chunks, whatever the machine's speed), part two by the clock
+    # part one, a cheap soak end to end, ends by its step count (3 chunks of 256 after the warm-up,
+    # however slow the machine), part two by the clock
     first = soak.main(_args(tmp_path, write_every=10**6, eval_every=256, total_env_steps=1024, budget_s=60.0,
                             out=str(tmp_path / "a.json")))
-    assert first["status"] == "finished" and len(first["chunks"]) == 3
+    assert first["status"] == "finished" and first["failure"] is None and len(first["chunks"]) == 3
+    assert first["summary"]["stopped_by"] == "total_env_steps" and first["summary"]["traces"]["chunk"] == 1
+    assert first["wall_s_total"] >= first["summary"]["train_s"]
     until = first["chunks"][-1]["wall_s"] + 1e-3  # the soak's clock goes on: one more chunk reaches it
     second = soak.main(_args(tmp_path, write_every=10**6, budget_s=60.0, until_wall_s=until, resume=True,
                              num_seeds=5, out=str(tmp_path / "b.json")))
