@@ -56,15 +56,28 @@ def test_tiny_preset_sac_on_walker2d(tmp_path):
     assert json.load(open(out / "config.json"))["train_config"]["num_envs"] == 8
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3"])
-def test_cheap_preset_with_sweep(tmp_path, algo):
-    out = tmp_path / algo
-    summary = run.main(["--algo", algo, "--preset", "cheap", "--sweep", "actor_lr=1e-3,3e-4", "--total-env-steps", "656",
+def test_cheap_preset_with_sweep(tmp_path):
+    out = tmp_path / "td3"
+    summary = run.main(["--algo", "td3", "--preset", "cheap", "--sweep", "actor_lr=1e-3,3e-4", "--total-env-steps", "656",
                         "--eval-every", "200", "--run-dir", str(out), "--no-checkpoint"])
     assert summary["programs"] == ["seed=0,actor_lr=0.001", "seed=0,actor_lr=0.0003"]
-    cfg = json.load(open(out / "config.json"))
-    if algo == "ddpg":
-        assert cfg["algo_config"]["twin_critics"] is False and cfg["algo_config"]["policy_delay"] == 1
+    assert json.load(open(out / "config.json"))["sweep_values"] == [0.001, 0.0003]
+
+
+def test_ddpg_resolves_to_td3_with_its_fixes_off(tmp_path):
+    """DDPG trains through the same programs as TD3 (tests/test_ablation.py runs it): its written config."""
+    import tyro
+
+    from jaxrl_cc import runner, runs
+    from jaxrl_cc.spec import RunSpec
+
+    spec = tyro.cli(RunSpec, args=["--algo", "ddpg", "--preset", "cheap", "--sweep", "actor_lr=1e-3,3e-4",
+                                   "--run-dir", str(tmp_path)])
+    plan = runner.resolve(spec.validate())
+    runs.write_config(plan.run_dir, plan.resolved)
+    cfg = runs.read_config(str(tmp_path))["algo_config"]
+    assert (cfg["twin_critics"], cfg["policy_delay"], cfg["target_noise"]) == (False, 1, 0.0)
+    assert plan.resolved["labels"] == ["seed=0,actor_lr=0.001", "seed=0,actor_lr=0.0003"]
 
 
 BAD_ARGUMENTS = [
