@@ -112,7 +112,7 @@ def rollout(env: Any, policy: Callable[[jax.Array], jax.Array], key: jax.Array, 
         state = env.step(state, _act_jit(policy, state.obs))
         kept.append((state.data.qpos, state.data.qvel))
         steps.append((state.reward, state.terminated, state.truncated))
-        if float(jnp.maximum(state.terminated, state.truncated)) > 0:  # the episode's last step
+        if float(state.terminated) or float(state.truncated):  # the episode's last step (read, no op dispatched)
             break
     (qpos, qvel), (reward, terminated, truncated) = (map(np.stack, zip(*jax.device_get(x))) for x in (kept, steps))
     return {"qpos": qpos, "qvel": qvel, "reward": reward, "terminated": terminated, "truncated": truncated}

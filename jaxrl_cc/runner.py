@@ -12,6 +12,7 @@ of env steps and updates per evaluation period); the host only logs between chun
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import time
 from collections.abc import Callable
@@ -62,33 +63,38 @@ def numeric_fields(config: Any) -> list[str]:
     return [f.name for f in dataclasses.fields(config) if f.metadata.get("pytree_node", True)]
 
 
-def _static_parser(annotation: str) -> Any:
-    """How `--set` reads a static (structural) field from its type: a bool, an int, or layer sizes
-    "256,256" (and "none" where the field may be None); None for a type it cannot set."""
-    kind = annotation.replace(" ", "")
-    if kind == "bool":
-        def parse(text: str) -> bool:
-            if text.lower() not in ("true", "false"):
-                raise ValueError(f"expected true or false, got {text!r}")
-            return text.lower() == "true"
-        return parse
-    if kind == "int":
-        def parse(text: str) -> int:
-            try:
-                return int(text)
-            except ValueError:
-                raise ValueError(f"expected an int, got {text!r}") from None
-        return parse
+def _parse_bool(text: str) -> bool:
+    if text.lower() not in ("true", "false"):
+        raise ValueError(f"expected true or false, got {text!r}")
+    return text.lower() == "true"
+
+
+def _parse_int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"expected an int, got {text!r}") from None
+
+
+def _parse_sizes(text: str, optional: bool = False) -> tuple[int, ...] | None:
+    """Layer sizes "256,256"; "none" too where the field may be None."""
+    if optional and text.lower() == "none":
+        return None
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"expected sizes like 256,256{' or none' if optional else ''}, got {text!r}") from None
+
+
+def _static_parser(annotation: Any) -> Any:
+    """How `--set` reads a static (structural) field from its type: a bool, an int, or layer sizes;
+    None for a type it cannot set."""
+    kind = (annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation)))
+    kind = kind.replace(" ", "")
+    if kind in ("bool", "int"):
+        return _parse_bool if kind == "bool" else _parse_int
     if kind.startswith("tuple[int,...]"):
-        def parse(text: str) -> tuple[int, ...] | None:
-            if text.lower() == "none" and kind.endswith("|None"):
-                return None
-            try:
-                return tuple(int(v) for v in text.split(","))
-            except ValueError:
-                raise ValueError(f"expected sizes like 256,256{' or none' if kind.endswith('|None') else ''}, "
-                                 f"got {text!r}") from None
-        return parse
+        return functools.partial(_parse_sizes, optional=kind.endswith("|None"))
     return None
 
 
@@ -97,7 +103,7 @@ def settable_fields(config: Any) -> dict[str, Any]:
     that are bools, ints or layer sizes (each change of those is another compiled program)."""
     out = {}
     for f in dataclasses.fields(config):
-        parser = parse_value if f.metadata.get("pytree_node", True) else _static_parser(str(f.type))
+        parser = parse_value if f.metadata.get("pytree_node", True) else _static_parser(f.type)
         if parser is not None:
             out[f.name] = parser
     return out

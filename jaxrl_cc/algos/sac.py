@@ -25,7 +25,7 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional, networks
-from jaxrl_cc.algos._offpolicy import fresh_actor_critic, optimizer_step
+from jaxrl_cc.algos._offpolicy import fresh_actor_critic, optimizer, optimizer_step
 from jaxrl_cc.algos._validate import check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 
@@ -121,7 +121,7 @@ def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
                                 config.actor_lr, config.critic_lr)
     log_alpha = jnp.log(jnp.asarray(config.init_alpha, jnp.float32))
     # Adam's state does not depend on the learning rate, so it may be a traced leaf here.
-    return State(**shared, log_alpha=log_alpha, alpha_opt_state=optax.adam(config.alpha_lr).init(log_alpha))
+    return State(**shared, log_alpha=log_alpha, alpha_opt_state=optimizer(config.alpha_lr, 0.0).init(log_alpha))
 
 
 def soft_td_target(state: State, batch: Transition, key: jax.Array, config: Config) -> jax.Array:
@@ -145,7 +145,9 @@ def critic_loss(
     """Soft Bellman residual J_Q ([SAC2] Eq. 5, [SAC1] Eq. 7), summed over the N critics.
 
     loss = sum_i mean_B 0.5 * (Q_i(s, a) - y)^2 with Q `[N, B]` and y `[B]` from `soft_td_target`
-    (no gradient through y). Summing keeps each critic's gradient independent of N.
+    (no gradient through y). Summing keeps each critic's gradient independent of N. Categorical
+    critics (`num_atoms` >= 2) instead sum the mean cross entropy of each critic's logits
+    `[N, B, atoms]` to `distributional_target`.
     """
     out = _critic(config).apply(critic_params, batch.obs, batch.action)  # [N, B], or [N, B, atoms]
     if config.num_atoms:
@@ -204,11 +206,6 @@ def alpha_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entropy: jax.Ar
     return -jnp.mean(log_alpha * jax.lax.stop_gradient(log_prob + target_entropy))
 
 
-def _adam_step(params: Any, grads: Any, opt_state: optax.OptState, lr: jax.Array) -> tuple[Any, Any]:
-    updates, opt_state = optax.adam(lr).update(grads, opt_state, params)
-    return optax.apply_updates(params, updates), opt_state
-
-
 def update(state: State, batch: Transition, key: jax.Array, config: Config) -> tuple[State, Metrics]:
     """One critic step, one actor step (on the new critics), one alpha step, then Polyak targets.
 
@@ -238,8 +235,8 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
     alpha_value, alpha_grad = jax.value_and_grad(alpha_loss)(
         state.log_alpha, -actor_metrics["entropy"], h_bar
     )
-    log_alpha, alpha_opt_state = _adam_step(
-        state.log_alpha, alpha_grad, state.alpha_opt_state, config.alpha_lr
+    log_alpha, alpha_opt_state = optimizer_step(  # Adam: the temperature is not decayed
+        state.log_alpha, alpha_grad, state.alpha_opt_state, config.alpha_lr, 0.0
     )
 
     new_state = state.replace(
