@@ -1,8 +1,9 @@
 """Execute the notebooks under notebooks/ top to bottom (CPU, small sizes); a failing cell fails the test.
 
 The notebooks are split over two test files so that `pytest -n 2 --dist loadgroup` runs them on both
-workers (this file: about 60 s on one core; `test_notebooks_b.py`: about 45 s), each file in one kernel. `NOTEBOOKS_A` and
-`NOTEBOOKS_B` together must name every notebook (checked in `test_notebooks_b.py`).
+workers (this file: about 60 s on one core; `test_notebooks_b.py`: about 45 s), each file in one
+kernel. `NOTEBOOKS_A` and `NOTEBOOKS_B` together must name every notebook (checked in
+`test_notebooks_b.py`).
 """
 
 from __future__ import annotations
