@@ -30,6 +30,9 @@ class Transition(NamedTuple):
     next_obs: jax.Array  # [..., obs_dim]
     terminated: jax.Array  # [...] float32 in {0, 1}
     truncated: jax.Array  # [...] float32 in {0, 1}
+    discount: jax.Array | None = None
+    """[...] the factor of the bootstrap value of `next_obs` in the target, set by `n_step_transition`;
+    None (what the buffer stores) means one step: `gamma * (1 - terminated)`."""
 
 
 class BufferState(NamedTuple):
@@ -111,3 +114,44 @@ def sample(state: BufferState, key: jax.Array, batch_size: int) -> Any:
     """
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
     return jax.tree.map(lambda buf: buf[idx], state.data)
+
+
+def sample_sequences(state: BufferState, key: jax.Array, batch_size: int, n: int, stride: int) -> Any:
+    """`batch_size` runs of `n` successive steps of one environment -> pytree `[batch_size, n, ...]`.
+
+    The loop adds the `stride` (= num_envs) transitions of each vectorized step together, so env e's
+    step t sits `stride` rows after its step t - 1 (modulo the capacity). A run starts at a row drawn
+    uniformly among those with n - 1 later steps already written: its age (rows since it was written)
+    is in [(n - 1) * stride, size - 1]. The buffer must hold more than (n - 1) * stride rows.
+    """
+    capacity = capacity_of(state)
+    lo = (n - 1) * stride
+    age = jax.random.randint(key, (batch_size,), lo, jnp.maximum(state.size, lo + 1))
+    start = state.insert_pos - 1 - age
+    idx = (start[:, None] + stride * jnp.arange(n)[None, :]) % capacity  # [B, n]
+    return jax.tree.map(lambda buf: buf[idx], state.data)
+
+
+def n_step_transition(seq: Transition, gamma: Any) -> Transition:
+    """Collapse runs `seq` (leaves `[B, n, ...]`) into n-step transitions `[B, ...]` (Sutton & Barto, Sec. 7.1).
+
+    With m the steps up to and including the first that ends its episode (terminated or truncated),
+    or n if none does:
+
+        reward   = sum_{k < m} gamma^k r_k
+        next_obs = next_obs_{m-1}          (the episode's final observation if it ended there)
+        discount = gamma^m (1 - terminated_{m-1})
+
+    so a return never crosses an episode end, a truncated run bootstraps from its final observation,
+    and a terminated one does not bootstrap. `obs` and `action` are the first step's.
+    """
+    done = jnp.maximum(seq.terminated, seq.truncated)  # [B, n]
+    n = done.shape[1]
+    alive = jnp.cumprod(jnp.concatenate([jnp.ones_like(done[:, :1]), 1.0 - done[:, :-1]], axis=1), axis=1)
+    powers = jnp.asarray(gamma, jnp.float32) ** jnp.arange(n + 1, dtype=jnp.float32)  # gamma^0 .. gamma^n
+    reward = jnp.sum(alive * powers[:n] * seq.reward, axis=1)
+    m = jnp.sum(alive, axis=1).astype(jnp.int32)  # in 1..n
+    last = lambda x: jnp.take_along_axis(x, (m - 1).reshape((-1,) + (1,) * (x.ndim - 1)), axis=1)[:, 0]
+    terminated = last(seq.terminated)
+    return Transition(obs=seq.obs[:, 0], action=seq.action[:, 0], reward=reward, next_obs=last(seq.next_obs),
+                      terminated=terminated, truncated=last(seq.truncated), discount=powers[m] * (1.0 - terminated))

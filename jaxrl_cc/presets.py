@@ -4,6 +4,11 @@
 * `tiny`:    a smoke run: about 2 to 3 minutes on a 2-core CPU, nearly all of it compiling its four programs
              (reset, warm-up, training chunk, evaluation; measured 2:25 to 2:38 for 2 seeds of SAC).
 * `cheap`:   the PointMass task, for learning tests on CPU.
+* `fast`:    the large-batch off-policy recipe of FastTD3 (Seo et al. 2025, arXiv:2505.22642) and FastSAC
+             (arXiv:2512.01996) on one GPU: few large updates per step of 1024 envs, categorical critics
+             (101 atoms), wide critics, AdamW, fast targets (tau ~0.1), gamma 0.97. Each ingredient is a
+             `Config` field, documented in docs/algorithms.md; PPO and A2C, already massively parallel,
+             run their `default` configs under it.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from jaxrl_cc.train import TrainConfig
 ALGOS = algos.names()
 ON_POLICY = algos.names(on_policy=True)
 _TUNED = ("sac", "td3", "ddpg", "ppo", "a2c")  # the algorithms whose configs are tuned per preset below
-PRESETS = ("default", "tiny", "cheap")
+PRESETS = ("default", "tiny", "cheap", "fast")
 ENVS = env_names()
 
 
@@ -35,13 +40,31 @@ def algo_config(name: str, preset: str) -> Any:
         return entry.make_config()
     small = preset in ("tiny", "cheap")
     if entry.on_policy:
-        return _on_policy_config(name, preset)
+        return _on_policy_config(name, "default" if preset == "fast" else preset)
+    if preset == "fast":
+        return _fast_config(name)
     hidden = (64, 64) if small else (256, 256)
     if name == "sac":
         return sac.Config(hidden_sizes=hidden, actor_lr=1e-3 if small else 3e-4, critic_lr=1e-3 if small else 3e-4,
                           alpha_lr=1e-3 if small else 3e-4, gamma=0.9 if preset == "cheap" else 0.99)
     kwargs = dict(hidden_sizes=hidden, actor_lr=1e-3 if small else 3e-4, critic_lr=1e-3 if small else 3e-4,
                   gamma=0.9 if preset == "cheap" else 0.99)
+    return td3.Config(**kwargs) if name == "td3" else td3.ddpg_config(**kwargs)
+
+
+def _fast_config(name: str) -> Any:
+    """FastTD3's recipe (`fast_td3/hyperparams.py`: critic 1024 then halving, actor 512 then halving, 101
+    atoms, tau 0.1, gamma 0.97, weight decay 0.1, target smoothing 0.001, per-env exploration std in
+    [0.001, 0.4]) and FastSAC's (critic 768, actor 512, LayerNorm, 101 atoms, tau 0.125, gamma 0.97,
+    temperature starting at 0.001). The support [-20, 250] holds Walker2d-v5's discounted returns at
+    gamma 0.97 (rewards of at most ~7 a step: 7 / 0.03 = 233)."""
+    support = dict(num_atoms=101, v_min=-20.0, v_max=250.0, gamma=0.97)
+    if name == "sac":
+        return sac.Config(hidden_sizes=(512, 256, 128), critic_hidden_sizes=(768, 384, 192), layer_norm=True,
+                          tau=0.125, init_alpha=0.001, weight_decay=0.1, **support)
+    kwargs = dict(hidden_sizes=(512, 256, 128), critic_hidden_sizes=(1024, 512, 256), tau=0.1, weight_decay=0.1,
+                  target_noise=0.001, exploration_noise=0.4, exploration_noise_min=0.001, per_env_noise=True,
+                  **support)
     return td3.Config(**kwargs) if name == "td3" else td3.ddpg_config(**kwargs)
 
 
@@ -78,13 +101,15 @@ def train_config(name: str, preset: str):
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
     if entry.on_policy:
-        return _on_policy_train_config(name if name in _TUNED else "ppo", preset)
+        return _on_policy_train_config(name if name in _TUNED else "ppo", "default" if preset == "fast" else preset)
     if preset == "tiny":
         return TrainConfig(total_env_steps=1024, num_envs=8, updates_per_step=2, batch_size=64, buffer_size=4096,
                            learning_starts=256, eval_every=384, num_eval_episodes=2, eval_steps=50)
     if preset == "cheap":
         return TrainConfig(total_env_steps=6000, num_envs=4, updates_per_step=4, batch_size=64, buffer_size=10_000,
                            learning_starts=256, eval_every=1000, num_eval_episodes=16, eval_steps=50)
+    if preset == "fast":
+        return _fast_train_config(name)
     # One GPU, wall-clock first. A small batch of environments is latency-bound on the GPU: a
     # step of 128 envs + 32 updates took 24 ms on an H100, a step of 1024 envs alone about as
     # long (benchmarks/seeds_per_gpu_h100.json, env_throughput_h100.json). So each step runs 1024
@@ -99,6 +124,15 @@ def train_config(name: str, preset: str):
     buffer_size = 5_000_000 if name == "sac" else 1_000_000
     return TrainConfig(total_env_steps=5_000_000, num_envs=1024, updates_per_step=256, batch_size=512,
                        buffer_size=buffer_size, learning_starts=20_480, eval_every=500_000, num_eval_episodes=10,
+                       eval_steps=1000)
+
+
+def _fast_train_config(name: str) -> TrainConfig:
+    """Few large updates per step of 1024 envs: FastTD3's 2 updates of batch 32,768, FastSAC's 8 of
+    8,192. 5M transitions of replay per seed (FastTD3 keeps 10,240 steps of each of 1024 envs)."""
+    updates, batch = (8, 8192) if name == "sac" else (2, 32_768)
+    return TrainConfig(total_env_steps=5_000_000, num_envs=1024, updates_per_step=updates, batch_size=batch,
+                       buffer_size=5_000_000, learning_starts=32_768, eval_every=250_000, num_eval_episodes=10,
                        eval_steps=1000)
 
 

@@ -31,8 +31,9 @@ class RunSpec:
 
     algo: str = "sac"
     """algorithm, a name of the jaxrl_cc.algos registry: sac, td3, ddpg, ppo, a2c, or one registered"""
-    preset: Literal["default", "tiny", "cheap"] = "default"
-    """default: Walker2d on one GPU; tiny: a CPU smoke run; cheap: PointMass learning check"""
+    preset: Literal["default", "tiny", "cheap", "fast"] = "default"
+    """default: Walker2d on one GPU; tiny: a CPU smoke run; cheap: PointMass learning check; fast: the
+    large-batch FastTD3/FastSAC recipe (off-policy) on one GPU"""
     env: str | None = None
     """environment (jaxrl_cc.envs registry); default: the preset's (walker2d, or point_mass for cheap)"""
     physics_precision: Literal["highest", "default"] = "highest"

@@ -100,6 +100,28 @@ def example_transition(obs_dim: int, act_dim: int) -> rb.Transition:
     return rb.Transition(jnp.zeros(obs_dim), jnp.zeros(act_dim), z, jnp.zeros(obs_dim), z, z)
 
 
+def n_step_of(config: Any) -> int:
+    """The config's `n_step` (static): an off-policy Config may have one; without it, one-step targets."""
+    return getattr(config, "n_step", 1)
+
+
+def check_n_step_fits(config: Any, tc: TrainConfig) -> None:
+    """An n-step run needs n - 1 vectorized steps of the envs written before the first sample."""
+    n = n_step_of(config)
+    if n > 1 and tc.learning_starts <= (n - 1) * tc.num_envs:
+        raise ValueError(f"TrainConfig.learning_starts={tc.learning_starts} must be > (n_step - 1) * num_envs = "
+                         f"{(n - 1) * tc.num_envs} with n_step={n}")
+
+
+def sample_batch(buf: rb.BufferState, key: jax.Array, config: Any, tc: TrainConfig) -> rb.Transition:
+    """A minibatch `[batch_size]`: one-step transitions, or with `config.n_step` = n > 1 the n-step
+    transitions of runs of n successive steps of one env (`buffer.n_step_transition`, discount in `gamma`)."""
+    n = n_step_of(config)
+    if n == 1:
+        return rb.sample(buf, key, tc.batch_size)
+    return rb.n_step_transition(rb.sample_sequences(buf, key, tc.batch_size, n, tc.num_envs), config.gamma)
+
+
 def make_train(algo: ModuleType, env: Any) -> Trainer:
     """Training functions for `algo` (a module with the contract of `jaxrl_cc.algos`) on `env`."""
     wrapped = AutoReset(env)
@@ -125,6 +147,7 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
         return ts, es
 
     def init(key: jax.Array, config: Any, tc: TrainConfig) -> TrainState:
+        check_n_step_fits(config, tc)
         k_agent, k_env, key = jax.random.split(key, 3)
         agent = algo.init(k_agent, config, obs_dim, act_dim)
         env_state = jax.vmap(wrapped.reset)(jax.random.split(k_env, tc.num_envs))
@@ -150,7 +173,7 @@ def make_train(algo: ModuleType, env: Any) -> Trainer:
         def update_body(carry, _):
             agent, key, buf = carry
             key, k_sample, k_update = jax.random.split(key, 3)
-            batch = rb.sample(buf, k_sample, tc.batch_size)
+            batch = sample_batch(buf, k_sample, config, tc)
             agent, metrics = algo.update(agent, batch, k_update, config)
             return (agent, key, buf), metrics
 

@@ -33,6 +33,14 @@ def fresh_actor_critic(
     }
 
 
+def bootstrap_discount(batch: Any, config: Any) -> jax.Array:
+    """The factor `[B]` of the bootstrap value in the critic target: `batch.discount` for n-step transitions
+    (`jaxrl_cc.buffer.n_step_transition`: gamma^m (1 - terminated)), else gamma * (1 - terminated)."""
+    if batch.discount is not None:
+        return batch.discount
+    return config.gamma * (1.0 - batch.terminated)
+
+
 def optimizer(lr: Any, weight_decay: Any) -> optax.GradientTransformation:
     """Adam with decoupled weight decay (AdamW: Loshchilov & Hutter 2019, arXiv:1711.05101):
     p <- p - lr * (adam_direction + weight_decay * p), on every parameter. `weight_decay=0` is Adam

@@ -58,3 +58,9 @@ def check_networks(config: Any) -> None:
                          "non-empty tuple of positive ints")
     if not isinstance(config.layer_norm, bool):
         raise ValueError(f"Config.layer_norm={config.layer_norm!r} is not allowed: must be a bool")
+
+
+def check_n_step(config: Any) -> None:
+    """`n_step` is an int >= 1 (1: one-step targets)."""
+    if not (is_int(config.n_step) and config.n_step >= 1):
+        raise ValueError(f"Config.n_step={config.n_step!r} is not allowed: must be an int >= 1")

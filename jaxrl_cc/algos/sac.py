@@ -25,8 +25,8 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional, networks
-from jaxrl_cc.algos._offpolicy import fresh_actor_critic, optimizer, optimizer_step
-from jaxrl_cc.algos._validate import check_networks, check_numeric, check_support, is_int
+from jaxrl_cc.algos._offpolicy import bootstrap_discount, fresh_actor_critic, optimizer, optimizer_step
+from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 
 Metrics = dict[str, jax.Array]
@@ -52,6 +52,7 @@ class Config:
     num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critics; N >= 2: categorical (C51)
     critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
     layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
+    n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the first invalid field; return `self` if all are valid.
@@ -76,6 +77,7 @@ class Config:
         if not (is_int(self.num_critics) and self.num_critics >= 1):
             raise ValueError(f"Config.num_critics={self.num_critics!r} is invalid: must be an int >= 1")
         check_support(self)
+        check_n_step(self)
         return self
 
 
@@ -130,12 +132,13 @@ def soft_td_target(state: State, batch: Transition, key: jax.Array, config: Conf
     y = reward_scale * r + gamma * (1 - terminated) * (min_i Qtarg_i(s', a') - alpha * log pi(a'|s')),
     a' ~ pi(.|s') drawn with `key`. Only `terminated` stops bootstrapping: a `truncated` (time-limit)
     row bootstraps from `next_obs`, the true final observation, so `batch.truncated` is not used.
+    An n-step batch (`batch.discount` set) replaces gamma * (1 - terminated) by its gamma^m (1 - terminated).
     """
     mean, log_std = _actor(config, batch.action.shape[-1]).apply(state.actor_params, batch.next_obs)
     next_action, next_log_prob = networks.tanh_gaussian_sample(mean, log_std, key)
     next_q = _critic(config).apply(state.target_critic_params, batch.next_obs, next_action)  # [N, B]
     soft_value = jnp.min(next_q, axis=0) - jnp.exp(state.log_alpha) * next_log_prob
-    y = config.reward_scale * batch.reward + config.gamma * (1.0 - batch.terminated) * soft_value
+    y = config.reward_scale * batch.reward + bootstrap_discount(batch, config) * soft_value
     return jax.lax.stop_gradient(y)
 
 
@@ -171,7 +174,7 @@ def distributional_target(state: State, batch: Transition, key: jax.Array, confi
     mean, log_std = _actor(config, batch.action.shape[-1]).apply(state.actor_params, batch.next_obs)
     next_action, next_log_prob = networks.tanh_gaussian_sample(mean, log_std, key)
     logits = _critic(config).apply(state.target_critic_params, batch.next_obs, next_action)  # [N, B, atoms]
-    discount = config.gamma * (1.0 - batch.terminated)
+    discount = bootstrap_discount(batch, config)
     shifted = config.reward_scale * batch.reward - discount * jnp.exp(state.log_alpha) * next_log_prob
     z = _support(config)
     return distributional.project(distributional.lower_mean_probs(logits, z), jax.lax.stop_gradient(shifted),

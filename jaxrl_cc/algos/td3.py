@@ -30,8 +30,8 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional
-from jaxrl_cc.algos._offpolicy import fresh_actor_critic, optimizer_step
-from jaxrl_cc.algos._validate import check_networks, check_numeric, check_support, is_int
+from jaxrl_cc.algos._offpolicy import bootstrap_discount, fresh_actor_critic, optimizer_step
+from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 from jaxrl_cc.networks import DeterministicActor, QEnsemble
 
@@ -47,7 +47,8 @@ class Config:
     critic_lr: float = 3e-4  # Adam step size of the critics
     gamma: float = 0.99  # discount
     tau: float = 0.005  # Polyak step: target <- tau * online + (1 - tau) * target
-    exploration_noise: float = 0.1  # std of Gaussian noise on the acting policy
+    exploration_noise: float = 0.1  # std of Gaussian noise on the acting policy (the highest, with per_env_noise)
+    exploration_noise_min: float = 0.001  # with per_env_noise: the lowest std of the envs' spread
     target_noise: float = 0.2  # std of target policy smoothing noise (fix 3); 0 switches it off
     target_noise_clip: float = 0.5  # smoothing noise is clipped to [-c, c]
     reward_scale: float = 1.0  # rewards are multiplied by this in the critic target
@@ -60,6 +61,8 @@ class Config:
     num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critic; N >= 2: categorical (C51)
     critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
     layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
+    n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
+    per_env_noise: bool = struct.field(pytree_node=False, default=False)  # FastTD3's spread of noise scales
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the field, its value and what is allowed; return `self` if all are valid.
@@ -69,12 +72,19 @@ class Config:
         """
         check_numeric(self, _ALLOWED)
         check_networks(self)
-        if not isinstance(self.twin_critics, bool):
-            raise ValueError(f"Config.twin_critics={self.twin_critics!r} is not allowed: must be a bool")
+        for name in ("twin_critics", "per_env_noise"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"Config.{name}={getattr(self, name)!r} is not allowed: must be a bool")
+        lo, hi = self.exploration_noise_min, self.exploration_noise
+        if self.per_env_noise and not any(isinstance(v, jax.core.Tracer) for v in (lo, hi)):
+            if not np.all(np.asarray(lo) <= np.asarray(hi)):
+                raise ValueError(f"Config.exploration_noise_min={lo!r} is invalid with per_env_noise: must be "
+                                 f"<= exploration_noise={hi!r}")
         delay = self.policy_delay
         if not (is_int(delay) and delay >= 1):
             raise ValueError(f"Config.policy_delay={delay!r} is not allowed: must be an int >= 1")
         check_support(self)
+        check_n_step(self)
         return self
 
 
@@ -89,6 +99,7 @@ _ALLOWED = {
     "gamma": (lambda v: (v >= 0) & (v < 1), "in [0, 1)"),
     "tau": (lambda v: (v > 0) & (v <= 1), "in (0, 1]"),
     "exploration_noise": (lambda v: v >= 0, ">= 0"),
+    "exploration_noise_min": (lambda v: v >= 0, ">= 0"),
     "target_noise": (lambda v: v >= 0, ">= 0"),
     "target_noise_clip": (lambda v: v >= 0, ">= 0"),
     "reward_scale": (lambda v: v > 0, "> 0"),
@@ -142,11 +153,12 @@ def critic_target(state: State, batch: Transition, key: jax.Array, config: Confi
         y  = reward_scale * r + gamma * (1 - terminated) * min_i Qtarg_i(s', a')
 
     With one critic the minimum is over one. A truncated transition still bootstraps from
-    its final `next_obs`; only `terminated` stops bootstrapping.
+    its final `next_obs`; only `terminated` stops bootstrapping. An n-step batch (`batch.discount`
+    set, `jaxrl_cc.buffer.n_step_transition`) replaces gamma * (1 - terminated) by its gamma^m (1 - terminated).
     """
     next_q = _critic(config).apply(state.target_critic_params, batch.next_obs,
                                    _smoothed_target_action(state, batch, key, config)).min(axis=0)
-    return config.reward_scale * batch.reward + config.gamma * (1.0 - batch.terminated) * next_q
+    return config.reward_scale * batch.reward + bootstrap_discount(batch, config) * next_q
 
 
 def _smoothed_target_action(state: State, batch: Transition, key: jax.Array, config: Config) -> jax.Array:
@@ -168,7 +180,7 @@ def distributional_target(state: State, batch: Transition, key: jax.Array, confi
     logits = _critic(config).apply(state.target_critic_params, batch.next_obs,
                                    _smoothed_target_action(state, batch, key, config))  # [C, B, N]
     z = distributional.support(config.num_atoms, config.v_min, config.v_max)
-    discount = config.gamma * (1.0 - batch.terminated)
+    discount = bootstrap_discount(batch, config)
     return distributional.project(distributional.lower_mean_probs(logits, z), config.reward_scale * batch.reward,
                                   discount, z)
 
@@ -262,10 +274,29 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
     return state, {**critic_metrics, **actor_metrics, "actor_updated": apply_actor.astype(jnp.float32)}
 
 
+def exploration_std(config: Config, obs: jax.Array) -> Any:
+    """The acting noise's std per row of `obs [N, obs_dim]`, shaped `[N, 1]` (or `[]` for one `obs [obs_dim]`).
+
+    `exploration_noise` for every row; with `per_env_noise`, FastTD3's spread of scales over the
+    environments: row i of N gets lo + (hi - lo) * i / (N - 1), lo = `exploration_noise_min`,
+    hi = `exploration_noise`. FastTD3 draws each env's std from U[lo, hi] at its resets; the evenly
+    spaced scales give the batch the same spread without a per-env state (the loop's rows are its
+    envs, so each env keeps its scale). A single observation gets the middle of the range.
+    """
+    if not config.per_env_noise:
+        return config.exploration_noise
+    lo, hi = config.exploration_noise_min, config.exploration_noise
+    if obs.ndim < 2:
+        return jnp.asarray(0.5 * (lo + hi))
+    frac = jnp.linspace(0.0, 1.0, obs.shape[0]) if obs.shape[0] > 1 else jnp.full((1,), 0.5)
+    return (lo + (hi - lo) * frac)[:, None]
+
+
 def act(actor_params: Params, obs: jax.Array, key: jax.Array, config: Config, deterministic: bool) -> jax.Array:
-    """`obs [..., obs_dim] -> action [..., act_dim]`: mu(s), or clip(mu(s) + N(0, exploration_noise^2), -1, 1)."""
+    """`obs [..., obs_dim] -> action [..., act_dim]`: mu(s), or clip(mu(s) + N(0, std^2), -1, 1) with the std
+    of `exploration_std`."""
     action = _actor(config, DeterministicActor.action_size(actor_params)).apply(actor_params, obs)
     if deterministic:
         return action
-    noise = config.exploration_noise * jax.random.normal(key, action.shape, action.dtype)
+    noise = exploration_std(config, obs) * jax.random.normal(key, action.shape, action.dtype)
     return jnp.clip(action + noise, -1.0, 1.0)

@@ -41,7 +41,7 @@ class Args:
     """algorithms to measure, one sweep of --num-seeds each"""
     num_seeds: list[int] = field(default_factory=lambda: [1, 2, 4, 8, 16, 32, 64])
     """numbers of vmapped seeds to try, ascending; a size that runs out of memory ends the sweep"""
-    preset: Literal["default", "tiny", "cheap"] = "default"
+    preset: Literal["default", "tiny", "cheap", "fast"] = "default"
     """the runner's preset (default: Walker2d sized for one GPU; cheap: PointMass for a CPU smoke run)"""
     total_env_steps: int | None = None
     """environment steps per seed (default: warm-up + 2 evaluation periods of the preset)"""
