@@ -40,6 +40,9 @@
 #                 the loop (--eval-in-loop): what evaluation adds to wall-clock, 5 seeds (EW_ALGOS="sac")
 #   inloop_eval   a training chunk with and without the in-loop evaluation rows, and the separate evaluation,
 #                 5 seeds of the default preset: SAC over 100 iterations, then PPO over 10 (IE_ALGOS="sac ppo")
+#   fast          the fast preset (FastTD3/FastSAC recipe), 5 vmapped seeds, evaluating in the loop, stopping at the
+#                 first evaluation of mean >= 4500 (FAST_GOAL) or FAST_S (270) s into training; FAST_ALGOS="td3 sac",
+#                 FAST_ARGS passes more run.py options (e.g. "--set n_step=3"); returns each run's summary, metrics, log
 #   train_sac, train_td3, train_ppo
 #                 one algorithm's 5 seeds trained as the study trains them (runs/compare/ALGO), stopping at
 #                 the first evaluation whose mean reaches its issue's goal (SAC, TD3 4500; PPO 4000; GOAL=R
@@ -224,6 +227,15 @@ for stage in "$@"; do
           --out "$OUT/inloop_eval_$algo.json" > "$OUT/inloop_eval_$algo.log" 2>&1
         echo "inloop_eval $algo rc $?"
       done ;;
+    fast)
+      for algo in ${FAST_ALGOS:-td3 sac}; do
+        rm -rf "/tmp/fast_$algo"
+        timeout "$(tlimit 300)" python3 experiments/run.py --algo "$algo" --preset fast --num-seeds 5 --eval-in-loop \
+          --stop-at-return "${FAST_GOAL:-4500}" --stop-at-wall-s "${FAST_S:-270}" --no-checkpoint \
+          --run-dir "/tmp/fast_$algo" ${FAST_ARGS:-} > "$OUT/fast_$algo.log" 2>&1
+        echo "fast $algo rc $?"
+        for f in summary.json metrics.csv; do cp "/tmp/fast_$algo/$f" "$OUT/fast_${algo}_$f" 2>/dev/null; done
+      done ;;
     compile_time)
       timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench compile_time --algos ${CT_ALGOS:-sac td3 ppo} --parts ${CT_PARTS:-cold warm programs} \
         --out "$OUT/compile_time.json" > "$OUT/compile_time.log" 2>&1
@@ -287,7 +299,7 @@ for stage in "$@"; do
       echo "$stage rc $?"
       study_pack ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume soak_bg soak_watch" \
-         "compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
+         "fast compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac
 done
