@@ -29,20 +29,26 @@ class MLP(nn.Module):
     With `layer_norm`, each hidden layer normalizes its pre-activations (LayerNorm: Ba, Kiros &
     Hinton 2016, arXiv:1607.06450, with a learned scale and offset) before the ReLU, as the critics
     of FastTD3 and FastSAC do.
+
+    `dtype` is the dtype of the layers' computation (`jnp.bfloat16`: bf16 matrix products, as FastTD3's
+    mixed precision); the parameters stay float32 (the master weights, which the optimizer updates)
+    and the output is float32. None computes in the parameters' float32.
     """
 
     hidden_sizes: Sequence[int]
     out_dim: int
     activation: str = "relu"
     layer_norm: bool = False
+    dtype: Any = None
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         act = getattr(nn, self.activation)
         for size in self.hidden_sizes:
-            x = nn.Dense(size)(x)
-            x = act(nn.LayerNorm()(x) if self.layer_norm else x)
-        return nn.Dense(self.out_dim)(x)
+            x = nn.Dense(size, dtype=self.dtype)(x)
+            x = act(nn.LayerNorm(dtype=self.dtype)(x) if self.layer_norm else x)
+        out = nn.Dense(self.out_dim, dtype=self.dtype)(x)
+        return out if self.dtype is None else out.astype(jnp.float32)
 
     @staticmethod
     def output_size(params: dict) -> int:
@@ -66,6 +72,7 @@ class QEnsemble(nn.Module):
     num_critics: int = 2
     num_outputs: int = 1
     layer_norm: bool = False
+    dtype: Any = None  # the MLPs' compute dtype (None: float32)
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -78,7 +85,7 @@ class QEnsemble(nn.Module):
             axis_size=self.num_critics,
         )
         x = jnp.concatenate([obs, action], axis=-1)
-        out = ensemble(self.hidden_sizes, self.num_outputs, layer_norm=self.layer_norm)(x)
+        out = ensemble(self.hidden_sizes, self.num_outputs, layer_norm=self.layer_norm, dtype=self.dtype)(x)
         return out[..., 0] if self.num_outputs == 1 else out
 
 
@@ -91,10 +98,11 @@ class GaussianActor(nn.Module):
     hidden_sizes: Sequence[int]
     act_dim: int
     layer_norm: bool = False
+    dtype: Any = None  # the MLP's compute dtype (None: float32)
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        out = MLP(self.hidden_sizes, 2 * self.act_dim, layer_norm=self.layer_norm)(obs)
+        out = MLP(self.hidden_sizes, 2 * self.act_dim, layer_norm=self.layer_norm, dtype=self.dtype)(obs)
         mean, log_std = jnp.split(out, 2, axis=-1)
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (jnp.tanh(log_std) + 1.0)
         return mean, log_std
@@ -111,10 +119,11 @@ class DeterministicActor(nn.Module):
     hidden_sizes: Sequence[int]
     act_dim: int
     layer_norm: bool = False
+    dtype: Any = None  # the MLP's compute dtype (None: float32)
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return jnp.tanh(MLP(self.hidden_sizes, self.act_dim, layer_norm=self.layer_norm)(obs))
+        return jnp.tanh(MLP(self.hidden_sizes, self.act_dim, layer_norm=self.layer_norm, dtype=self.dtype)(obs))
 
     @staticmethod
     def action_size(params: dict) -> int:

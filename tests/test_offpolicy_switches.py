@@ -79,3 +79,27 @@ def test_repeated_set_flags_all_apply_and_static_fields_are_settable(tmp_path):
                          ("policy_delay=1.5", "--set policy_delay=1.5: expected an int")]:
         with pytest.raises(ValueError, match=pattern):
             runner.resolve(RunSpec(algo="td3", preset="cheap", run_dir=str(tmp_path), set=(bad,)).validate())
+
+
+@pytest.mark.parametrize("algo", [td3, sac])
+def test_bf16_computes_in_bf16_with_float32_master_weights(algo):
+    """bf16 changes the products, not the parameters: the same float32 parameters, outputs within bf16's
+    rounding of the float32 ones, float32 outputs, and float32 gradients and updates."""
+    config = algo.Config(hidden_sizes=(16, 16))
+    fast = config.replace(bf16=True)
+    state = algo.init(jax.random.PRNGKey(0), config, 3, 2)
+    state_bf16 = algo.init(jax.random.PRNGKey(0), fast, 3, 2)
+    assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(state_bf16.actor_params))
+    for x, y in zip(jax.tree.leaves(state.critic_params), jax.tree.leaves(state_bf16.critic_params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (64, 3))
+    exact = algo.act(state.actor_params, obs, None, config, True)
+    rounded = algo.act(state.actor_params, obs, None, fast, True)
+    assert rounded.dtype == jnp.float32
+    err = float(jnp.max(jnp.abs(rounded - exact)))
+    assert 0.0 < err < 0.05, err  # bf16 has 8 bits of mantissa: differs, but only by its rounding
+    new, metrics = jax.jit(algo.update)(state_bf16, _batch(), jax.random.PRNGKey(2), fast)
+    assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(new.critic_params))
+    assert np.isfinite(float(metrics["critic_loss"]))
+    with pytest.raises(ValueError, match="bf16=1 is not allowed: must be a bool"):
+        config.replace(bf16=1).validate()

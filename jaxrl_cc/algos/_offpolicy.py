@@ -33,6 +33,11 @@ def fresh_actor_critic(
     }
 
 
+def compute_dtype(config: Any) -> Any:
+    """The networks' compute dtype: bfloat16 with `config.bf16` (float32 master weights), else None (float32)."""
+    return jnp.bfloat16 if config.bf16 else None
+
+
 def bootstrap_discount(batch: Any, config: Any) -> jax.Array:
     """The factor `[B]` of the bootstrap value in the critic target: `batch.discount` for n-step transitions
     (`jaxrl_cc.buffer.n_step_transition`: gamma^m (1 - terminated)), else gamma * (1 - terminated)."""

@@ -25,7 +25,7 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional, networks
-from jaxrl_cc.algos._offpolicy import bootstrap_discount, fresh_actor_critic, optimizer, optimizer_step
+from jaxrl_cc.algos._offpolicy import bootstrap_discount, compute_dtype, fresh_actor_critic, optimizer, optimizer_step
 from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 
@@ -53,6 +53,7 @@ class Config:
     critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
     layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
     n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
+    bf16: bool = struct.field(pytree_node=False, default=False)  # bf16 matrix products, float32 master weights
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the first invalid field; return `self` if all are valid.
@@ -78,6 +79,8 @@ class Config:
             raise ValueError(f"Config.num_critics={self.num_critics!r} is invalid: must be an int >= 1")
         check_support(self)
         check_n_step(self)
+        if not isinstance(self.bf16, bool):
+            raise ValueError(f"Config.bf16={self.bf16!r} is not allowed: must be a bool")
         return self
 
 
@@ -94,12 +97,14 @@ class State:
 
 
 def _actor(config: Config, act_dim: int) -> networks.GaussianActor:
-    return networks.GaussianActor(config.hidden_sizes, act_dim, layer_norm=config.layer_norm)
+    return networks.GaussianActor(config.hidden_sizes, act_dim, layer_norm=config.layer_norm,
+                                  dtype=compute_dtype(config))
 
 
 def _critic(config: Config) -> networks.QEnsemble:
     return networks.QEnsemble(config.critic_hidden_sizes or config.hidden_sizes, config.num_critics,
-                              num_outputs=max(1, config.num_atoms), layer_norm=config.layer_norm)
+                              num_outputs=max(1, config.num_atoms), layer_norm=config.layer_norm,
+                              dtype=compute_dtype(config))
 
 
 def _support(config: Config) -> jax.Array:

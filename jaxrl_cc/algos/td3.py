@@ -30,7 +30,7 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional
-from jaxrl_cc.algos._offpolicy import bootstrap_discount, fresh_actor_critic, optimizer_step
+from jaxrl_cc.algos._offpolicy import bootstrap_discount, compute_dtype, fresh_actor_critic, optimizer_step
 from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 from jaxrl_cc.networks import DeterministicActor, QEnsemble
@@ -62,6 +62,7 @@ class Config:
     critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
     layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
     n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
+    bf16: bool = struct.field(pytree_node=False, default=False)  # bf16 matrix products, float32 master weights
     per_env_noise: bool = struct.field(pytree_node=False, default=False)  # FastTD3's spread of noise scales
 
     def validate(self) -> Config:
@@ -72,7 +73,7 @@ class Config:
         """
         check_numeric(self, _ALLOWED)
         check_networks(self)
-        for name in ("twin_critics", "per_env_noise"):
+        for name in ("twin_critics", "per_env_noise", "bf16"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"Config.{name}={getattr(self, name)!r} is not allowed: must be a bool")
         lo, hi = self.exploration_noise_min, self.exploration_noise
@@ -121,13 +122,12 @@ class State:
 
 
 def _actor(config: Config, act_dim: int) -> DeterministicActor:
-    return DeterministicActor(config.hidden_sizes, act_dim, layer_norm=config.layer_norm)
+    return DeterministicActor(config.hidden_sizes, act_dim, layer_norm=config.layer_norm, dtype=compute_dtype(config))
 
 
 def _critic(config: Config) -> QEnsemble:
     return QEnsemble(config.critic_hidden_sizes or config.hidden_sizes, num_critics=2 if config.twin_critics else 1,
-                     layer_norm=config.layer_norm,
-                     num_outputs=max(1, config.num_atoms))
+                     layer_norm=config.layer_norm, num_outputs=max(1, config.num_atoms), dtype=compute_dtype(config))
 
 
 def _q_values(critic_out: jax.Array, config: Config) -> jax.Array:
