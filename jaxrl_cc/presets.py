@@ -55,10 +55,10 @@ def algo_config(name: str, preset: str) -> Any:
 def _fast_config(name: str) -> Any:
     """FastTD3's recipe (`fast_td3/hyperparams.py`: critic 1024 then halving, actor 512 then halving, 101
     atoms, tau 0.1, gamma 0.97, weight decay 0.1, target smoothing 0.001, per-env exploration std in
-    [0.001, 0.4]) and FastSAC's (critic 768, actor 512, LayerNorm, 101 atoms, tau 0.125, gamma 0.97,
+    [0.001, 0.4], observation normalization) and FastSAC's (critic 768, actor 512, LayerNorm, 101 atoms, tau 0.125, gamma 0.97,
     temperature starting at 0.001). The support [-20, 250] holds Walker2d-v5's discounted returns at
     gamma 0.97 (rewards of at most ~7 a step: 7 / 0.03 = 233)."""
-    support = dict(num_atoms=101, v_min=-20.0, v_max=250.0, gamma=0.97)
+    support = dict(num_atoms=101, v_min=-20.0, v_max=250.0, gamma=0.97, normalize_obs=True)
     if name == "sac":
         return sac.Config(hidden_sizes=(512, 256, 128), critic_hidden_sizes=(768, 384, 192), layer_norm=True,
                           tau=0.125, init_alpha=0.001, weight_decay=0.1, **support)

@@ -103,3 +103,35 @@ def test_bf16_computes_in_bf16_with_float32_master_weights(algo):
     assert np.isfinite(float(metrics["critic_loss"]))
     with pytest.raises(ValueError, match="bf16=1 is not allowed: must be a bool"):
         config.replace(bf16=1).validate()
+
+
+@pytest.mark.parametrize("algo", [td3, sac])
+def test_obs_normalization_is_the_plain_update_on_the_normalized_batch(algo):
+    """With normalize_obs, one update merges the batch into the statistics and then equals the plain
+    update on the batch normalized by them; `act` on raw obs equals the plain `act` on normalized obs;
+    the optimizer (with weight decay) leaves the statistics alone."""
+    from jaxrl_cc import normalize
+    extra = dict(policy_delay=1) if algo is td3 else {}
+    plain = algo.Config(hidden_sizes=(8,), weight_decay=0.1, **extra)
+    normed = plain.replace(normalize_obs=True)
+    state = algo.init(jax.random.PRNGKey(1), normed, 3, 2)
+    stats0 = state.actor_params["obs_norm"]
+    assert float(stats0.count) == 0.0
+    batch = _batch()._replace(obs=_batch().obs * 5.0 + 2.0)
+    new, _ = jax.jit(algo.update)(state, batch, jax.random.PRNGKey(2), normed)
+    stats = new.actor_params["obs_norm"]
+    np.testing.assert_allclose(np.asarray(stats.mean), np.asarray(batch.obs.mean(0)), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(stats.var), np.asarray(batch.obs.var(0)), rtol=1e-4)
+    assert float(stats.count) == 8.0
+    norm = lambda x: normalize.normalize(stats, x)
+    plain_state = state.replace(actor_params={"params": state.actor_params["params"]})
+    ref, _ = jax.jit(algo.update)(plain_state, batch._replace(obs=norm(batch.obs), next_obs=norm(batch.next_obs)),
+                                  jax.random.PRNGKey(2), plain)
+    for field in ("critic_params", "target_critic_params"):
+        for x, y in zip(jax.tree.leaves(getattr(new, field)), jax.tree.leaves(getattr(ref, field))):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-7, err_msg=field)
+    for x, y in zip(jax.tree.leaves(new.actor_params["params"]), jax.tree.leaves(ref.actor_params["params"])):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-7)
+    raw = jax.random.normal(jax.random.PRNGKey(3), (4, 3)) * 5.0
+    np.testing.assert_allclose(np.asarray(algo.act(new.actor_params, raw, None, normed, True)),
+                               np.asarray(algo.act(ref.actor_params, norm(raw), None, plain, True)), rtol=1e-5)

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from jaxrl_cc import normalize
 from jaxrl_cc.networks import init_actor_critic
 
 
@@ -31,6 +32,43 @@ def fresh_actor_critic(
         "critic_opt_state": optimizer(critic_lr, 0.0).init(critic_params),
         "step": jnp.int32(0),
     }
+
+
+def net(actor_params: Any) -> dict:
+    """The actor network's own variables `{"params": ...}` (without the observation statistics)."""
+    return {"params": actor_params["params"]}
+
+
+def with_obs_norm(actor_params: Any, config: Any, obs_dim: int) -> Any:
+    """With `config.normalize_obs`, the actor's parameters carry the running observation statistics
+    (`"obs_norm"`, `jaxrl_cc.normalize.RunningStats`), so that `act` and every policy export use them."""
+    return {**actor_params, "obs_norm": normalize.init(obs_dim)} if config.normalize_obs else actor_params
+
+
+def observe(actor_params: Any, obs: jax.Array, config: Any) -> jax.Array:
+    """`obs [..., obs_dim]` as the networks see it: normalized by the actor's statistics with `normalize_obs`."""
+    return normalize.normalize(actor_params["obs_norm"], obs) if config.normalize_obs else obs
+
+
+def normalize_batch(state: Any, batch: Any, config: Any) -> tuple[Any, Any]:
+    """With `normalize_obs`: merge `batch.obs [B, obs_dim]` into the running statistics, then normalize the
+    batch's `obs` and `next_obs` with them (clip 10, `jaxrl_cc.normalize`); otherwise both unchanged.
+
+    The statistics follow the minibatches the critics learn from (the replay distribution) rather
+    than the newest observations alone; each row drawn counts once per draw.
+    """
+    if not config.normalize_obs:
+        return state, batch
+    stats = normalize.update(state.actor_params["obs_norm"], batch.obs)
+    batch = batch._replace(obs=normalize.normalize(stats, batch.obs), next_obs=normalize.normalize(stats, batch.next_obs))
+    return state.replace(actor_params={**state.actor_params, "obs_norm": stats}), batch
+
+
+def actor_step(actor_params: Any, grads: Any, opt_state: optax.OptState, lr: Any, weight_decay: Any
+               ) -> tuple[Any, Any]:
+    """`optimizer_step` on the actor network's variables (`net`); the observation statistics ride along."""
+    new_net, opt_state = optimizer_step(net(actor_params), grads, opt_state, lr, weight_decay)
+    return {**actor_params, **new_net}, opt_state
 
 
 def compute_dtype(config: Any) -> Any:

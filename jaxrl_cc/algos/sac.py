@@ -25,7 +25,8 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional, networks
-from jaxrl_cc.algos._offpolicy import bootstrap_discount, compute_dtype, fresh_actor_critic, optimizer, optimizer_step
+from jaxrl_cc.algos._offpolicy import (actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic, net,
+                                       normalize_batch, observe, optimizer, optimizer_step, with_obs_norm)
 from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 
@@ -54,6 +55,7 @@ class Config:
     layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
     n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
     bf16: bool = struct.field(pytree_node=False, default=False)  # bf16 matrix products, float32 master weights
+    normalize_obs: bool = struct.field(pytree_node=False, default=False)  # running mean/var of observations
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the first invalid field; return `self` if all are valid.
@@ -79,8 +81,9 @@ class Config:
             raise ValueError(f"Config.num_critics={self.num_critics!r} is invalid: must be an int >= 1")
         check_support(self)
         check_n_step(self)
-        if not isinstance(self.bf16, bool):
-            raise ValueError(f"Config.bf16={self.bf16!r} is not allowed: must be a bool")
+        for name in ("bf16", "normalize_obs"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"Config.{name}={getattr(self, name)!r} is not allowed: must be a bool")
         return self
 
 
@@ -126,6 +129,7 @@ def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
     config.validate()
     shared = fresh_actor_critic(_actor(config, act_dim), _critic(config), key, obs_dim, act_dim,
                                 config.actor_lr, config.critic_lr)
+    shared["actor_params"] = with_obs_norm(shared["actor_params"], config, obs_dim)
     log_alpha = jnp.log(jnp.asarray(config.init_alpha, jnp.float32))
     # Adam's state does not depend on the learning rate, so it may be a traced leaf here.
     return State(**shared, log_alpha=log_alpha, alpha_opt_state=optimizer(config.alpha_lr, 0.0).init(log_alpha))
@@ -139,7 +143,7 @@ def soft_td_target(state: State, batch: Transition, key: jax.Array, config: Conf
     row bootstraps from `next_obs`, the true final observation, so `batch.truncated` is not used.
     An n-step batch (`batch.discount` set) replaces gamma * (1 - terminated) by its gamma^m (1 - terminated).
     """
-    mean, log_std = _actor(config, batch.action.shape[-1]).apply(state.actor_params, batch.next_obs)
+    mean, log_std = _actor(config, batch.action.shape[-1]).apply(net(state.actor_params), batch.next_obs)
     next_action, next_log_prob = networks.tanh_gaussian_sample(mean, log_std, key)
     next_q = _critic(config).apply(state.target_critic_params, batch.next_obs, next_action)  # [N, B]
     soft_value = jnp.min(next_q, axis=0) - jnp.exp(state.log_alpha) * next_log_prob
@@ -176,7 +180,7 @@ def distributional_target(state: State, batch: Transition, key: jax.Array, confi
     moved to reward_scale * r + gamma * (1 - terminated) * (z - alpha * log pi(a'|s')) and projected
     back onto the support. Only `terminated` stops bootstrapping.
     """
-    mean, log_std = _actor(config, batch.action.shape[-1]).apply(state.actor_params, batch.next_obs)
+    mean, log_std = _actor(config, batch.action.shape[-1]).apply(net(state.actor_params), batch.next_obs)
     next_action, next_log_prob = networks.tanh_gaussian_sample(mean, log_std, key)
     logits = _critic(config).apply(state.target_critic_params, batch.next_obs, next_action)  # [N, B, atoms]
     discount = bootstrap_discount(batch, config)
@@ -194,7 +198,8 @@ def actor_loss(
     loss = mean_B [alpha * log pi(a|s) - min_i Q_i(s, a)], a = tanh(mean + std * eps), eps ~ N(0, I)
     drawn with `key`; log pi includes the tanh correction ([SAC1] Appendix C, Eq. 21). alpha is
     held fixed (stop-gradient). Gradients reach `actor_params` only; the critics are
-    `state.critic_params`. Metric `entropy` = -mean_B log pi(a|s).
+    `state.critic_params`. Metric `entropy` = -mean_B log pi(a|s). `actor_params` are the network's
+    variables (`_offpolicy.net`), `batch` as the networks see it (normalized by `update` with `normalize_obs`).
     """
     mean, log_std = _actor(config, batch.action.shape[-1]).apply(actor_params, batch.obs)
     action, log_prob = networks.tanh_gaussian_sample(mean, log_std, key)  # [B, act_dim], [B]
@@ -220,9 +225,12 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
     The alpha step uses the actor step's log pi (the pre-step policy, same samples), entering
     through `entropy`: `alpha_loss` is linear in log_prob, so its batch mean gives the same value.
     Metric `alpha` is the temperature used by this update's losses (before the alpha step).
-    `key` is split into `(critic_key, actor_key)` for the critic's a' and the actor's a.
+    `key` is split into `(critic_key, actor_key)` for the critic's a' and the actor's a. With
+    `normalize_obs` the batch first updates the running observation statistics and is normalized by
+    them (`_offpolicy.normalize_batch`).
     """
     critic_key, actor_key = jax.random.split(key)
+    state, batch = normalize_batch(state, batch, config)
 
     critic_grads, critic_metrics = jax.grad(critic_loss, has_aux=True)(
         state.critic_params, state, batch, critic_key, config
@@ -233,9 +241,9 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
     state = state.replace(critic_params=critic_params, critic_opt_state=critic_opt_state)
 
     actor_grads, actor_metrics = jax.grad(actor_loss, has_aux=True)(
-        state.actor_params, state, batch, actor_key, config
+        net(state.actor_params), state, batch, actor_key, config
     )
-    actor_params, actor_opt_state = optimizer_step(
+    actor_params, actor_opt_state = actor_step(
         state.actor_params, actor_grads, state.actor_opt_state, config.actor_lr, config.weight_decay
     )
 
@@ -269,7 +277,8 @@ def act(
     Otherwise a sample tanh(mean + std * eps) drawn with `key` (unused when deterministic).
     `deterministic` is a Python bool: mark it static under `jit`.
     """
-    mean, log_std = _actor(config, networks.GaussianActor.action_size(actor_params)).apply(actor_params, obs)
+    mean, log_std = _actor(config, networks.GaussianActor.action_size(actor_params)).apply(
+        net(actor_params), observe(actor_params, obs, config))
     if deterministic:
         return jnp.tanh(mean)
     return networks.tanh_gaussian_sample(mean, log_std, key)[0]

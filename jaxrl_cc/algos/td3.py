@@ -30,7 +30,8 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional
-from jaxrl_cc.algos._offpolicy import bootstrap_discount, compute_dtype, fresh_actor_critic, optimizer_step
+from jaxrl_cc.algos._offpolicy import (actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic, net,
+                                       normalize_batch, observe, optimizer_step, with_obs_norm)
 from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support, is_int
 from jaxrl_cc.buffer import Transition
 from jaxrl_cc.networks import DeterministicActor, QEnsemble
@@ -63,6 +64,7 @@ class Config:
     layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
     n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
     bf16: bool = struct.field(pytree_node=False, default=False)  # bf16 matrix products, float32 master weights
+    normalize_obs: bool = struct.field(pytree_node=False, default=False)  # running mean/var of observations
     per_env_noise: bool = struct.field(pytree_node=False, default=False)  # FastTD3's spread of noise scales
 
     def validate(self) -> Config:
@@ -73,7 +75,7 @@ class Config:
         """
         check_numeric(self, _ALLOWED)
         check_networks(self)
-        for name in ("twin_critics", "per_env_noise", "bf16"):
+        for name in ("twin_critics", "per_env_noise", "bf16", "normalize_obs"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"Config.{name}={getattr(self, name)!r} is not allowed: must be a bool")
         lo, hi = self.exploration_noise_min, self.exploration_noise
@@ -142,7 +144,8 @@ def init(key: jax.Array, config: Config, obs_dim: int, act_dim: int) -> State:
     config.validate()
     shared = fresh_actor_critic(_actor(config, act_dim), _critic(config), key, obs_dim, act_dim,
                                 config.actor_lr, config.critic_lr)
-    return State(**shared, target_actor_params=shared["actor_params"])
+    shared["actor_params"] = with_obs_norm(shared["actor_params"], config, obs_dim)
+    return State(**shared, target_actor_params=net(shared["actor_params"]))
 
 
 def critic_target(state: State, batch: Transition, key: jax.Array, config: Config) -> jax.Array:
@@ -209,6 +212,9 @@ def actor_loss(
 ) -> tuple[jax.Array, Metrics]:
     """Deterministic policy gradient loss `-mean_B Q_1(s, mu(s))` through the FIRST critic (Eq. 1).
 
+    `actor_params` are the network's variables (`_offpolicy.net`) and `batch` is as the networks see
+    it (normalized by `update` with `normalize_obs`).
+
     The policy is deterministic, so `key` is not used: it is there so that every algorithm's
     losses take `(params, state, batch, key, config)` in the same order.
     """
@@ -220,13 +226,13 @@ def actor_loss(
 
 def _actor_and_target_step(state: State, batch: Transition, key: jax.Array, config: Config) -> tuple[State, Metrics]:
     """One actor Adam(W) step on `actor_loss`, then Polyak updates of both target networks."""
-    grads, metrics = jax.grad(actor_loss, has_aux=True)(state.actor_params, state, batch, key, config)
-    actor_params, actor_opt_state = optimizer_step(state.actor_params, grads, state.actor_opt_state, config.actor_lr,
-                                                   config.weight_decay)
+    grads, metrics = jax.grad(actor_loss, has_aux=True)(net(state.actor_params), state, batch, key, config)
+    actor_params, actor_opt_state = actor_step(state.actor_params, grads, state.actor_opt_state, config.actor_lr,
+                                               config.weight_decay)
     state = state.replace(
         actor_params=actor_params,
         actor_opt_state=actor_opt_state,
-        target_actor_params=optax.incremental_update(actor_params, state.target_actor_params, config.tau),
+        target_actor_params=optax.incremental_update(net(actor_params), state.target_actor_params, config.tau),
         target_critic_params=optax.incremental_update(state.critic_params, state.target_critic_params, config.tau),
     )
     return state, metrics
@@ -248,9 +254,12 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
     vmap would turn the cond into a select that computes both branches every step; map such
     a state with `step` on axis `None`, e.g. `in_axes=State(..., step=None)`.
 
-    `key` is consumed by the target policy smoothing noise. Metrics are float scalars.
+    `key` is consumed by the target policy smoothing noise. Metrics are float scalars. With
+    `normalize_obs` the batch's observations first update the running statistics and are then
+    normalized by them (`_offpolicy.normalize_batch`): the losses see the batch as the networks do.
     """
     config.validate()
+    state, batch = normalize_batch(state, batch, config)
     # the critic's smoothing noise uses `key` itself; the actor's key is derived apart (its loss
     # draws nothing), so the noise stream is the same as with a critic-only key
     k_actor = jax.random.fold_in(key, 1)
@@ -295,7 +304,8 @@ def exploration_std(config: Config, obs: jax.Array) -> Any:
 def act(actor_params: Params, obs: jax.Array, key: jax.Array, config: Config, deterministic: bool) -> jax.Array:
     """`obs [..., obs_dim] -> action [..., act_dim]`: mu(s), or clip(mu(s) + N(0, std^2), -1, 1) with the std
     of `exploration_std`."""
-    action = _actor(config, DeterministicActor.action_size(actor_params)).apply(actor_params, obs)
+    action = _actor(config, DeterministicActor.action_size(actor_params)).apply(net(actor_params),
+                                                                              observe(actor_params, obs, config))
     if deterministic:
         return action
     noise = exploration_std(config, obs) * jax.random.normal(key, action.shape, action.dtype)
