@@ -165,9 +165,13 @@ for stage in "$@"; do
       lim=$(tlimit 590)
       if [ "$lim" -lt "${ABL_MIN_S:-300}" ]; then echo "$stage skipped: ${lim} s left"; continue; fi
       steps=${ABL_STEPS:-771072}
-      timeout "$lim" python3 experiments/ablation_td3.py --parallel --num-seeds 5 --total-env-steps "$steps" \
-        --eval-every $(( steps - 20480 )) --budget-s 400 --deadline-s $(( lim - 25 )) --run-root /tmp/td3_ablation \
-        --variants ${ABL_VARIANTS:-td3 ddpg no_twin no_smoothing no_delay} --out /tmp/td3_ablation_out \
+      # ABL_STUDY=td3_fast or sac_fast: the fast preset's ingredients (ABL_VARIANTS of that study, e.g.
+      # "fast no_weight_decay no_categorical"; ABL_ARGS e.g. "--eval-in-loop --eval-every 250000 --budget-s 60")
+      if [ "${ABL_STUDY:-td3}" = td3 ]; then variants=${ABL_VARIANTS:-td3 ddpg no_twin no_smoothing no_delay};
+      else variants=${ABL_VARIANTS:?ABL_VARIANTS names the variants of ABL_STUDY}; fi
+      timeout "$lim" python3 experiments/ablation_td3.py --parallel --study "${ABL_STUDY:-td3}" --num-seeds 5 \
+        --total-env-steps "$steps" --eval-every $(( steps - 20480 )) --budget-s 400 --deadline-s $(( lim - 25 )) \
+        --run-root /tmp/td3_ablation ${ABL_ARGS:-} --variants $variants --out /tmp/td3_ablation_out \
         > "$OUT/ablation.log" 2>&1
       echo "ablation rc $?"
       cp /tmp/td3_ablation_out.json /tmp/td3_ablation_out.md /tmp/td3_ablation_out.png "$OUT/" 2>/dev/null

@@ -39,10 +39,10 @@ def test_report_table_compares_every_variant_to_td3_at_the_common_steps(tmp_path
     assert js["variants"]["TD3 - twin critics"]["at_common_steps"]["mean"] == pytest.approx(40.0)
     table = open(out + ".md").read()
     assert "| TD3 - twin critics | 40 |" in table and "| -25 [" in table
-    vs = js["variants"]["TD3 - twin critics"]["at_common_steps"]["vs_td3"]
+    vs = js["variants"]["TD3 - twin critics"]["at_common_steps"]["vs_baseline"]
     # seeds [30, 50] against TD3's [100, 30]: pairs 30<100, 30=30 (a half), 50<100, 50>30
     assert vs["difference"] == pytest.approx(-25.0) and vs["p_better"] == pytest.approx(1.5 / 4)
-    assert vs["ci95"][0] <= -25.0 <= vs["ci95"][1] and "vs_td3" not in js["variants"]["TD3"]["at_common_steps"]
+    assert vs["ci95"][0] <= -25.0 <= vs["ci95"][1] and "vs_baseline" not in js["variants"]["TD3"]["at_common_steps"]
     assert os.path.getsize(out + ".png") > 1000
 
 
@@ -85,9 +85,11 @@ def test_turns_order_processes_by_index_whatever_order_they_start_in(tmp_path):
 
 def test_jobs_fuse_only_variants_of_the_same_structure():
     every = ["td3", "ddpg", "no_twin", "no_smoothing", "no_delay"]
-    assert ablation_td3.jobs(every, fuse=True) == [["td3", "no_smoothing"], ["ddpg"], ["no_twin"], ["no_delay"]]
-    assert ablation_td3.jobs(every, fuse=False) == [[v] for v in every]
-    assert ablation_td3.jobs(["no_smoothing", "ddpg", "td3"], fuse=True) == [["no_smoothing", "td3"], ["ddpg"]]
+    assert ablation_td3.jobs(every, fuse=True) == [(["td3", "no_smoothing"], "target_noise=0.2,0.0"), (["ddpg"], None),
+                                                   (["no_twin"], None), (["no_delay"], None)]
+    assert ablation_td3.jobs(every, fuse=False) == [([v], None) for v in every]
+    assert ablation_td3.jobs(["no_smoothing", "ddpg", "td3"], fuse=True) == [(["no_smoothing", "td3"],
+                                                                             "target_noise=0.0,0.2"), (["ddpg"], None)]
 
 
 def test_parallel_cheap_ablation_end_to_end(tmp_path):
@@ -158,3 +160,19 @@ def test_merge_puts_runs_of_separate_commands_in_one_table_in_variant_order(tmp_
 def _fin(v):
     v["final_return_per_seed"] = np.asarray(v["curve_eval_return"])[-1].tolist()
     return v
+
+
+def test_studies_group_variants_one_numeric_leaf_apart_into_sweeps():
+    """A fast preset with the preset without weight decay; every variant of another structure, size or
+    second numeric field on its own."""
+    for name in ("td3_fast", "sac_fast"):
+        study = ablation_td3.STUDIES[name]
+        groups = ablation_td3.jobs(list(study.short), True, study)
+        assert groups[0] == (["fast", "no_weight_decay"], "weight_decay=0.1,0.0"), groups
+        assert sorted(v for job, _ in groups for v in job) == sorted(study.short)
+        assert all(sweep is None for _, sweep in groups[1:])
+        assert ablation_td3.jobs(list(study.short), False, study) == [([v], None) for v in study.short]
+    fast = ablation_td3._config(ablation_td3.presets.algo_config("sac", "fast"), ablation_td3.FAST_SAC["- large batch"])
+    assert fast == ablation_td3.presets.algo_config("sac", "fast")  # the sizes go to the run, not the Config
+    with pytest.raises(ValueError, match="--study 'nope': allowed: td3, td3_fast, sac_fast"):
+        ablation_td3.main(ablation_td3.Args(study="nope"))

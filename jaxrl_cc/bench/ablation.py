@@ -1,6 +1,13 @@
-"""TD3's three fixes, one at a time, on MJX Walker2d-v5: TD3, TD3 without each fix, and DDPG.
+"""Ingredients switched off one at a time, on MJX Walker2d-v5 (`--study`):
+
+* `td3` (the default): TD3's three fixes: TD3, TD3 without each fix, and DDPG;
+* `td3_fast`, `sac_fast`: the `fast` preset's recipe (FastTD3 / FastSAC): the preset, then the preset
+  with each ingredient switched back to the classic algorithm's (a scalar critic, no observation
+  normalization, one exploration noise, the actor's widths for the critic, no weight decay, slow
+  targets, small batches, ...), so the report says which ingredient buys what.
 
     python experiments/ablation_td3.py --num-seeds 5 --budget-s 90 --out benchmarks/td3_ablation
+    python experiments/ablation_td3.py --study sac_fast --num-seeds 5 --budget-s 120 --eval-in-loop
     python experiments/ablation_td3.py --num-seeds 5 --total-env-steps 500000 --parallel   # one GPU, 5 processes
     python -m jaxrl_cc.bench ablation --num-seeds 5 --budget-s 90                          # the same, by name
 
@@ -27,12 +34,14 @@ with CI bands).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
 import subprocess
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -49,10 +58,51 @@ VARIANTS = {
     "DDPG (all three off)": {"twin_critics": False, "policy_delay": 1, "target_noise": 0.0},
 }
 SHORT = dict(zip(("td3", "no_twin", "no_delay", "no_smoothing", "ddpg"), VARIANTS))
+RUN_FIELDS = ("batch_size", "updates_per_step")  # variant changes that size the run rather than the Config
+
+# the fast recipes' ingredients, each switched back to the classic algorithm's (`presets._fast_config`);
+# "- large batch" keeps the samples per env step (2 x 32,768 or 8 x 8,192) in 128 updates of 512
+_FAST_COMMON = {
+    "- categorical critic": {"num_atoms": 0},
+    "- observation normalization": {"normalize_obs": False},
+    "- wide critic": {"critic_hidden_sizes": (512, 256, 128)},
+    "- weight decay": {"weight_decay": 0.0},
+    "- fast targets": {"tau": 0.005},
+    "- large batch": {"batch_size": 512, "updates_per_step": 128},
+}
+FAST_TD3 = {"TD3-fast": {}, **_FAST_COMMON, "- per-env noise": {"per_env_noise": False, "exploration_noise": 0.1}}
+FAST_SAC = {"SAC-fast": {}, **_FAST_COMMON, "- layer norm": {"layer_norm": False}, "- low initial temperature":
+            {"init_alpha": 1.0}}
+_FAST_SHORT = ("fast", "no_categorical", "no_obs_norm", "no_wide_critic", "no_weight_decay", "no_fast_targets",
+               "no_large_batch")
+
+
+@dataclass(frozen=True)
+class Study:
+    """One ablation: the algorithm, the preset of its base config, and the variants (name -> changes)."""
+
+    algo: str
+    preset: str
+    variants: dict
+    short: dict  # short name (for --variants) -> variant name; the first is the baseline
+
+    @property
+    def baseline(self) -> str:
+        return next(iter(self.variants))
+
+
+STUDIES = {
+    "td3": Study("td3", "default", VARIANTS, SHORT),
+    "td3_fast": Study("td3", "fast", FAST_TD3, dict(zip(_FAST_SHORT + ("no_per_env_noise",), FAST_TD3))),
+    "sac_fast": Study("sac", "fast", FAST_SAC,
+                      dict(zip(_FAST_SHORT + ("no_layer_norm", "no_low_temperature"), FAST_SAC))),
+}
 
 
 @dataclass
 class Args:
+    study: str = "td3"
+    """which ablation: td3 (its three fixes), td3_fast or sac_fast (the fast preset's ingredients)"""
     num_seeds: int = 5
     """vmapped seeds per variant"""
     budget_s: float = 90.0
@@ -60,11 +110,18 @@ class Args:
     eval_every: int | None = None
     total_env_steps: int = 1_000_000
     """env-step cap per seed"""
-    preset: str = "default"
+    preset: str | None = None
+    """the preset of the base config and sizes (default: the study's own: default for td3, fast for the others)"""
+    eval_in_loop: bool = False
+    """evaluate inside the training chunks (--eval-in-loop of the runner)"""
+    env: str | None = None
+    """environment (default: the preset's)"""
     out: str = "benchmarks/td3_ablation"
     run_root: str = "/tmp/td3_ablation"
-    variants: list[str] = field(default_factory=lambda: list(SHORT))
-    """which variants: td3 no_twin no_delay no_smoothing ddpg"""
+    variants: list[str] | None = None
+    """which variants (default: all of the study's): td3 no_twin no_delay no_smoothing ddpg for td3;
+    fast no_categorical no_obs_norm no_wide_critic no_weight_decay no_fast_targets no_large_batch, and
+    no_per_env_noise (td3_fast) or no_layer_norm no_low_temperature (sac_fast)"""
     parallel: bool = False
     """run each variant in its own process, all at once, on the same device"""
     memory_fraction: float = 0.16
@@ -93,21 +150,23 @@ class Args:
 def main(args: Args) -> dict:
     if args.merge:
         return merge(args.merge, args.out)
-    bad = [v for v in args.variants if v not in SHORT]
-    if bad or not args.variants:
-        raise ValueError(f"--variants {bad or args.variants}: allowed: {', '.join(SHORT)}")
+    if args.study not in STUDIES:
+        raise ValueError(f"--study {args.study!r}: allowed: {', '.join(STUDIES)}")
+    study = STUDIES[args.study]
+    variants = list(study.short) if args.variants is None else args.variants
+    bad = [v for v in variants if v not in study.short]
+    if bad or not variants:
+        raise ValueError(f"--variants {bad or variants}: allowed: {', '.join(study.short)}")
     if args.parallel:
-        return _parallel(args)
-    result = {**provenance.record(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "variants": {}}
-    base = presets.algo_config("td3", args.preset)
+        return _parallel(args, variants)
+    preset = args.preset or study.preset
+    result = {**provenance.record(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "study": args.study,
+              "baseline": study.baseline, "variants": {}}
+    base = presets.algo_config(study.algo, preset)
     turns = Turns(args.turn_dir) if args.turn_dir is not None else None
-    for job in jobs(args.variants, args.fuse):
-        names = [SHORT[v] for v in job]
-        cfgs = [base.replace(**VARIANTS[n]) for n in names]
-        for cfg in cfgs:
-            cfg.validate()
-        # one program for the job: a sweep over target_noise when it holds several variants
-        sweep = None if len(job) == 1 else "target_noise=" + ",".join(repr(float(c.target_noise)) for c in cfgs)
+    for job, sweep in jobs(variants, args.fuse, study, base):
+        names = [study.short[v] for v in job]
+        changes = study.variants[names[0]]
         waited = {}
 
         def on_compiled():  # compiled: let the next one compile, then wait for the device
@@ -119,38 +178,71 @@ def main(args: Args) -> dict:
         try:
             if turns is not None:
                 waited["compile_wait_s"] = turns.wait("compile", args.turn)
-            s = runner.run(algo="td3", preset=args.preset, num_seeds=args.num_seeds,
+            sizes = {k: changes[k] for k in RUN_FIELDS if k in changes}
+            s = runner.run(algo=study.algo, preset=preset, env=args.env, num_seeds=args.num_seeds,
                            total_env_steps=args.total_env_steps, eval_every=args.eval_every,
-                           run_dir=os.path.join(args.run_root, "+".join(job)), checkpoint=False,
-                           time_budget_s=args.budget_s, algo_config=cfgs[0], sweep=sweep, on_compiled=on_compiled)
+                           eval_in_loop=args.eval_in_loop, run_dir=os.path.join(args.run_root, "+".join(job)),
+                           checkpoint=False, time_budget_s=args.budget_s, algo_config=_config(base, changes),
+                           sweep=sweep, on_compiled=on_compiled, **sizes)
             waited["train_end_unix"] = time.time()
         finally:  # failed or not, the next variant's turn comes
             if turns is not None:
                 turns.done("compile", args.turn)
                 turns.done("train", args.turn)
         for j, name in enumerate(names):
-            result["variants"][name] = _variant_result(s, j, args.num_seeds, VARIANTS[name], waited,
+            result["variants"][name] = _variant_result(s, j, args.num_seeds, study.variants[name], waited,
                                                        [n for n in names if n != name])
         _write(args.out, result)
     return result
 
 
-def jobs(variants: list[str], fuse: bool) -> list[list[str]]:
-    """The variants (short names) grouped into programs, in the order given.
+def _config(base: Any, changes: dict) -> Any:
+    """The base Config with a variant's changes of its fields (those sizing the run are left out), validated."""
+    return base.replace(**{k: v for k, v in changes.items() if k not in RUN_FIELDS}).validate()
 
-    With `fuse`, variants of the same structure (`twin_critics`, `policy_delay`) share one vmapped
-    program: they then differ only in `target_noise`, a numeric leaf (TD3 and TD3 without target
-    smoothing), and train as a sweep over it with the same seeds (PRNGKey(seed + s), as in a
-    separate run). Without it, one program per variant.
+
+def jobs(variants: list[str], fuse: bool, study: Study = STUDIES["td3"], base: Any = None
+         ) -> list[tuple[list[str], str | None]]:
+    """The variants (short names) grouped into programs, in the order given, each with its sweep (or None).
+
+    With `fuse`, variants whose configs and run sizes differ only in ONE numeric leaf share one vmapped
+    program, a sweep over that field with the same seeds (PRNGKey(seed + s), as in a separate run):
+    TD3 and TD3 without target smoothing (`target_noise`), or a fast preset and the preset without
+    weight decay. Without it, or where structure differs (one or two critics, a static delay, other
+    widths or sizes), one program per variant.
     """
-    if not fuse:
-        return [[v] for v in variants]
-    groups: dict[tuple, list[str]] = {}
+    base = presets.algo_config(study.algo, study.preset) if base is None else base
+    groups: list[dict] = []  # {"names", "field" (swept), "config" (the first's), "sizes"}
     for v in variants:
-        change = VARIANTS[SHORT[v]]
-        key = (change.get("twin_critics", True), change.get("policy_delay", 2))
-        groups.setdefault(key, []).append(v)
-    return list(groups.values())
+        changes = study.variants[study.short[v]]
+        cfg, sizes = _config(base, changes), tuple(changes.get(k) for k in RUN_FIELDS)
+        for group in groups if fuse else ():
+            field_ = _one_leaf_apart(group["config"], cfg, group["field"])
+            if group["sizes"] == sizes and field_ is not None:
+                group["names"].append(v)
+                group["field"] = field_
+                break
+        else:
+            groups.append({"names": [v], "field": None, "config": cfg, "sizes": sizes})
+    out = []
+    for group in groups:
+        names, field_ = group["names"], group["field"]
+        if len(names) == 1:
+            out.append((names, None))
+            continue
+        values = [getattr(_config(base, study.variants[study.short[n]]), field_) for n in names]
+        out.append((names, f"{field_}=" + ",".join(repr(float(x)) for x in values)))
+    return out
+
+
+def _one_leaf_apart(a: Any, b: Any, field_: str | None) -> str | None:
+    """The one numeric field in which configs `a` and `b` differ (which must be `field_` when given), or
+    None when their static fields differ, or more than one numeric field (or none) does."""
+    diff = [f.name for f in dataclasses.fields(a) if getattr(a, f.name) != getattr(b, f.name)]
+    numeric = {f.name for f in dataclasses.fields(a) if f.metadata.get("pytree_node", True)}
+    if len(diff) != 1 or diff[0] not in numeric or (field_ is not None and diff[0] != field_):
+        return None
+    return diff[0]
 
 
 def _variant_result(s: dict, j: int, num_seeds: int, change: dict, waited: dict, fused_with: list[str]) -> dict:
@@ -166,7 +258,7 @@ def _variant_result(s: dict, j: int, num_seeds: int, change: dict, waited: dict,
             "fused_with": fused_with, **waited}
 
 
-def _parallel(args: Args) -> dict:
+def _parallel(args: Args, variants: list[str]) -> dict:
     """One process per variant, all started at once (in turn unless --concurrent); merge their JSONs into OUT.json/.md/.png."""
     t0 = time.monotonic()
     procs = []
@@ -175,12 +267,17 @@ def _parallel(args: Args) -> dict:
         turn_dir = f"{args.out}.turns"
         shutil.rmtree(turn_dir, ignore_errors=True)
         turns = Turns(turn_dir)
-    groups = jobs(args.variants, args.fuse)
+    study = STUDIES[args.study]
+    groups = [job for job, _ in jobs(variants, args.fuse, study, presets.algo_config(study.algo, args.preset or study.preset))]
     job_names = ["+".join(job) for job in groups]
     for k, (job, v) in enumerate(zip(groups, job_names)):
-        cmd = [*bench_command("ablation"), "--variants", *job, "--no-parallel", "--num-seeds",
+        cmd = [*bench_command("ablation"), "--study", args.study, "--variants", *job, "--no-parallel", "--num-seeds",
                str(args.num_seeds), "--budget-s", str(args.budget_s), "--total-env-steps", str(args.total_env_steps),
-               "--preset", args.preset, "--out", f"{args.out}.part-{v}", "--run-root", args.run_root]
+               "--preset", args.preset or study.preset, "--out", f"{args.out}.part-{v}", "--run-root", args.run_root]
+        if args.eval_in_loop:
+            cmd += ["--eval-in-loop"]
+        if args.env is not None:
+            cmd += ["--env", args.env]
         if turns is not None:
             cmd += ["--turn-dir", turns.path, "--turn", str(k)]
         if args.eval_every is not None:
@@ -197,7 +294,7 @@ def _parallel(args: Args) -> dict:
     # this parent never starts a jax backend: on a GPU that would preallocate most of the memory its
     # children need (the device is read from their JSONs)
     result = {**provenance.record(device=False), "physics_precision": DEFAULT_PHYSICS_PRECISION,
-              "mode": "parallel: one process per variant sharing the device, "
+              "study": args.study, "baseline": study.baseline, "mode": "parallel: one process per variant sharing the device, "
                       + ("compiling and training all at once" if args.concurrent else
                          "compiling one after another and training one after another, in this order"),
               "variants": {}}
@@ -224,7 +321,7 @@ def merge(paths: list[str], out: str) -> dict:
     """The variants of several ablation JSONs in one table and plot (OUT.json/.md/.png).
 
     For an ablation split over device commands. Every variant must have the same number of seeds
-    and appear in one file only; they are listed in the order of `VARIANTS`, and compared at the
+    and appear in one file only, and all files must be of one study; they are listed in the study's order, and compared at the
     env-step count all of them reached, as in one run. Each file's command, device and package
     versions are kept; the record's `packages` are the runs' own when every file has the same ones
     (else None: see `merged_from`), and `merge_packages` those of the process that merged them.
@@ -235,7 +332,7 @@ def merge(paths: list[str], out: str) -> dict:
             raise FileNotFoundError(f"--merge: {p!r} does not exist")
         with open(p) as f:
             got = json.load(f)
-        parts.append({"file": p, "command": got.get("command"), "device": got.get("device"),
+        parts.append({"file": p, "study": got.get("study", "td3"), "command": got.get("command"), "device": got.get("device"),
                       "packages": got.get("packages"), "variants": list(got.get("variants", {})), "stopped_at_deadline": got.get("stopped_at_deadline", []),
                       "failed": got.get("failed", [])})
         for name, v in got.get("variants", {}).items():
@@ -249,8 +346,13 @@ def merge(paths: list[str], out: str) -> dict:
         raise ValueError(f"--merge: the variants have different numbers of seeds ({seeds}); compare like with like")
     devices = sorted({str(p["device"]) for p in parts})
     packages = [p["packages"] for p in parts]
-    order = [n for n in VARIANTS if n in variants] + [n for n in variants if n not in VARIANTS]
+    names = sorted({p["study"] for p in parts})
+    if len(names) > 1:
+        raise ValueError(f"--merge: the files are of different studies ({', '.join(names)}); merge one study at a time")
+    study = STUDIES[names[0]]
+    order = [n for n in study.variants if n in variants] + [n for n in variants if n not in study.variants]
     result = {"command": "python experiments/ablation_td3.py --merge " + " ".join(paths) + f" --out {out}",
+              "study": names[0], "baseline": study.baseline,
               "device": devices[0] if len(devices) == 1 else "several: " + ", ".join(devices),
               "packages": packages[0] if all(x == packages[0] for x in packages) else None,
               "merge_packages": checkpoint.package_versions(), "mode": "merged from separate runs", "merged_from": parts,
@@ -281,32 +383,36 @@ def _write(out: str, result: dict) -> None:
         m, lo, hi = stats.mean_ci(at)
         v["at_common_steps"] = {"env_steps": common, "per_seed": at.tolist(), "mean": m, "ci95": [lo, hi],
                                 "iqm": stats.iqm(at)}
-    # each variant against TD3 at the common steps: the difference of means and P(variant > TD3),
-    # each with a bootstrap CI resampling the two groups of seeds independently (left out, and the
-    # table's cells blank, when TD3 is not among the variants)
-    td3_at = result["variants"].get("TD3", {}).get("at_common_steps", {}).get("per_seed")
-    for name, v in result["variants"].items() if common is not None and td3_at is not None else ():
-        if name == "TD3":
+    # each variant against the baseline (the study's first variant: TD3, or the fast preset) at the
+    # common steps: the difference of means and P(variant > baseline), each with a bootstrap CI
+    # resampling the two groups of seeds independently (left out, and the table's cells blank, when
+    # the baseline is not among the variants)
+    baseline = result.setdefault("baseline", "TD3")
+    base_at = result["variants"].get(baseline, {}).get("at_common_steps", {}).get("per_seed")
+    for name, v in result["variants"].items() if common is not None and base_at is not None else ():
+        if name == baseline:
             continue
-        d, dlo, dhi = stats.difference_ci(v["at_common_steps"]["per_seed"], td3_at)
-        p, plo, phi = stats.probability_of_improvement_ci(v["at_common_steps"]["per_seed"], td3_at)
-        v["at_common_steps"]["vs_td3"] = {"difference": d, "ci95": [dlo, dhi], "p_better": p, "p_ci95": [plo, phi]}
+        d, dlo, dhi = stats.difference_ci(v["at_common_steps"]["per_seed"], base_at)
+        p, plo, phi = stats.probability_of_improvement_ci(v["at_common_steps"]["per_seed"], base_at)
+        v["at_common_steps"]["vs_baseline"] = {"difference": d, "ci95": [dlo, dhi], "p_better": p,
+                                               "p_ci95": [plo, phi]}
     with open(out + ".json", "w") as f:
         json.dump(result, f, indent=2)
     if common is None:
         return
     lines = [f"Device: {result['device']}. Command: `{result['command']}`", "",
              f"Deterministic eval return at {common} env steps per seed (the count every variant reached), "
-             "mean over seeds with a 95% bootstrap CI. 'vs TD3' is the difference of means with its 95% bootstrap CI, "
-             "and P(> TD3) the probability that a seed of the variant beats a seed of TD3 (rliable), with its CI; both "
-             "resample the two groups of seeds independently. The last columns are each variant's own final "
-             "evaluation.", "",
-             f"| variant | return at {common} steps | 95% CI | IQM | vs TD3 [95% CI] | P(> TD3) [95% CI] | final return "
+             f"mean over seeds with a 95% bootstrap CI. 'vs {baseline}' is the difference of means with its 95% "
+             f"bootstrap CI, and P(> {baseline}) the probability that a seed of the variant beats a seed of {baseline} "
+             "(rliable), with its CI; both resample the two groups of seeds independently. The last columns are each "
+             "variant's own final evaluation.", "",
+             f"| variant | return at {common} steps | 95% CI | IQM | vs {baseline} [95% CI] | P(> {baseline}) [95% CI] "
+             "| final return "
              "| final env steps/seed | train wall s |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name, v in result["variants"].items():
         a = v["at_common_steps"]
-        vs = a.get("vs_td3")
+        vs = a.get("vs_baseline")
         delta = f"{vs['difference']:+.0f} [{vs['ci95'][0]:+.0f}, {vs['ci95'][1]:+.0f}]" if vs else ""
         better = f"{vs['p_better']:.2f} [{vs['p_ci95'][0]:.2f}, {vs['p_ci95'][1]:.2f}]" if vs else ""
         lines.append(f"| {name} | {a['mean']:.0f} | [{a['ci95'][0]:.0f}, {a['ci95'][1]:.0f}] | {a['iqm']:.0f} | {delta} "
@@ -317,7 +423,7 @@ def _write(out: str, result: dict) -> None:
         if len(group) > 1 and not any(name in g for g in groups):
             groups.append(group)
     if groups:
-        lines += ["", "Trained as one vmapped program each (a sweep over target_noise with the same seeds; their "
+        lines += ["", "Trained as one vmapped program each (a sweep over one numeric field with the same seeds; their "
                   "train wall s is that program's): " + "; ".join(" and ".join(g) for g in groups) + "."]
     with open(out + ".md", "w") as f:
         f.write("\n".join(lines) + "\n")
@@ -354,7 +460,7 @@ def _plot(result: dict, common: int, out: str) -> None:
         bx.errorbar([a["mean"]], [i], xerr=[[a["mean"] - a["ci95"][0]], [a["ci95"][1] - a["mean"]]], fmt="o",
                     color=color, capsize=4)
         bx.scatter(a["per_seed"], [i] * len(a["per_seed"]), color=color, alpha=0.4, s=14)
-    title = "TD3 ablation on MJX Walker2d-v5 (mean, 95% bootstrap CI)"
+    title = f"{result.get('study', 'td3')} ablation on MJX Walker2d-v5 (mean, 95% bootstrap CI)"
     if curves:
         ax.set_xlabel("environment steps per seed")
         ax.set_ylabel("deterministic eval return")
