@@ -3,12 +3,24 @@ Warp backend is not installed ("Failed to import warp: ...", "Failed to import m
 every other line it prints passes through unchanged.
 
     from jaxrl_cc._mjx import mjx
+
+It also sets how MJX's RK4 integrator (`mjx._src.forward.rungekutta4`, the integrator of Walker2d-v5's
+model) compiles its three intermediate stages: MJX writes them as `jax.lax.scan(..., unroll=3)`, three
+copies of a whole forward pass in the compiled program. `set_rk4_unroll(1)` (the default here; the
+environment variable `JAXRL_CC_RK4_UNROLL=3` keeps MJX's) rolls them into one loop body: the same
+arithmetic in the same order, so the same results bit for bit (tests/test_env.py checks it), a
+program that compiles faster (Walker2d's batched step: 27 s to 16 s of XLA time on a 2-core CPU),
+for slightly slower steps (+5% there). Only that one scan of MJX's `forward` module changes; the
+setting applies to programs traced after it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import io
+import os
 import sys
 
 NOTICES = ("Failed to import warp:", "Failed to import mujoco_warp:")
@@ -48,3 +60,68 @@ def _import_mjx():
 
 
 mjx = _import_mjx()
+
+
+class _Lax:
+    """`jax.lax` with `scan`'s `unroll` fixed."""
+
+    def __init__(self, lax, unroll: int):
+        self._lax, self.scan = lax, functools.partial(_scan_with_unroll, lax.scan, unroll)
+
+    def __getattr__(self, name):
+        return getattr(self._lax, name)
+
+
+def _scan_with_unroll(scan, fixed_unroll: int, *args, **kwargs):
+    kwargs["unroll"] = fixed_unroll
+    return scan(*args, **kwargs)
+
+
+class _Jax:
+    """The `jax` that MJX's `forward` module sees: jax itself, with `lax.scan`'s unroll fixed."""
+
+    def __init__(self, jax_module, unroll: int):
+        self._jax, self.lax = jax_module, _Lax(jax_module.lax, unroll)
+
+    def __getattr__(self, name):
+        return getattr(self._jax, name)
+
+
+def _rk4_scan_site():
+    """MJX's `forward` module if its one `jax.lax.scan` is RK4's stage loop (as in mujoco-mjx 3.17 and
+    4.2), else None (another layout: nothing is changed)."""
+    from mujoco.mjx._src import forward
+
+    src = inspect.getsource(forward)
+    return forward if src.count("lax.scan(") == 1 and "def rungekutta4" in src else None
+
+
+def set_rk4_unroll(unroll: int) -> int | None:
+    """Compile MJX's RK4 stages with `unroll` (1: rolled, 3: MJX's own); returns the setting, or None where
+    MJX's layout is not the one this knows (then MJX is left as it is)."""
+    if not (isinstance(unroll, int) and 1 <= unroll <= 3):
+        raise ValueError(f"rk4 unroll={unroll!r} is not allowed: must be 1, 2 or 3")
+    forward = _rk4_scan_site()
+    if forward is None:
+        return None
+    import jax
+
+    forward.jax = jax if unroll == 3 else _Jax(jax, unroll)
+    return unroll
+
+
+def rk4_unroll() -> int:
+    """The unroll MJX's RK4 stages compile with now (3 where MJX's own is in place)."""
+    from mujoco.mjx._src import forward
+
+    return forward.jax.lax.scan.args[1] if isinstance(forward.jax, _Jax) else 3
+
+
+def _default_unroll() -> int:
+    value = os.environ.get("JAXRL_CC_RK4_UNROLL", "1")
+    if value not in ("1", "2", "3"):
+        raise ValueError(f"JAXRL_CC_RK4_UNROLL={value!r} is not allowed: must be 1, 2 or 3")
+    return int(value)
+
+
+set_rk4_unroll(_default_unroll())
