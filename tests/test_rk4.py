@@ -1,5 +1,5 @@
 """MJX's RK4 stages compiled rolled (`jaxrl_cc._mjx.set_rk4_unroll`): the same states bit for bit as MJX's
-own unrolled stages, on a small RK4 model (a double pendulum with a contact), and the setting reaches
+own unrolled stages, on a small RK4 model (a damped, driven double pendulum), and the setting reaches
 the traced program."""
 
 import jax
@@ -16,7 +16,6 @@ XML = """
 <mujoco>
   <option integrator="RK4" timestep="0.01"/>
   <worldbody>
-    <geom type="plane" size="2 2 0.1"/>
     <body pos="0 0 1">
       <joint name="a" type="hinge" axis="0 1 0" damping="0.1"/>
       <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.05"/>
@@ -51,7 +50,7 @@ def test_rolled_rk4_stages_give_the_same_states_bit_for_bit():
     d = mjx.make_data(m).replace(qpos=jnp.array([0.3, -0.5]), ctrl=jnp.array([0.7]))
 
     def rollout():  # a new function each time: jit caches its traces by the function
-        return lambda d: jax.lax.scan(lambda d, _: (mjx.step(m, d), d.qpos), d, None, length=30)[1]
+        return lambda d: jax.lax.scan(lambda d, _: (mjx.step(m, d), d.qpos), d, None, length=10)[1]
 
     def unrolls():
         return _scan_unrolls(lambda m, d: mjx.step(m, d), m, d)

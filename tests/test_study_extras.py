@@ -85,13 +85,18 @@ def test_gymnasium_evaluator_on_its_own_resets(walker):
         gym_eval.evaluate_on_gymnasium(policy, params, 0)
 
 
-def _fake_walker_run(run_dir, walker, num_seeds=2):
-    """A TD3 Walker2d run folder with random actor weights (nothing compiled: the state is built from shapes)."""
-    config, tc = presets.algo_config("td3", "tiny"), presets.train_config("td3", "tiny")
+def _fake_walker_run(run_dir, walker, num_seeds=2, **changes):
+    """A TD3 Walker2d run folder with random actor weights (nothing compiled: the state is built from shapes);
+    `changes` of the tiny preset's config."""
+    config, tc = presets.algo_config("td3", "tiny").replace(**changes), presets.train_config("td3", "tiny")
     template = policy_io.state_template(td3, config, tc, walker, num_seeds)
     rng = np.random.default_rng(0)
     ts = jax.tree.map(lambda s: (0.3 * rng.standard_normal(s.shape)).astype(s.dtype)
                       if jnp.issubdtype(s.dtype, jnp.floating) else np.zeros(s.shape, s.dtype), template)
+    if config.normalize_obs:  # statistics of something: a positive variance
+        stats = ts.agent.actor_params["obs_norm"]
+        ts = ts.replace(agent=ts.agent.replace(actor_params={**ts.agent.actor_params, "obs_norm": stats._replace(
+            var=np.abs(stats.var) + 0.5)}))
     labels = [f"seed={s}" for s in range(num_seeds)]
     resolved = {"args": {"algo": "td3", "sweep": None}, "algo": "td3", "preset": "tiny", "env": "walker2d",
                 "env_options": {"physics_precision": walker.physics_precision}, "labels": labels, "sweep_field": None, "sweep_values": [None],
@@ -305,10 +310,13 @@ def test_quick_study_real_sweep_trains_one_program(tmp_path, monkeypatch):
         training.train(**again, sweep="actor_lr+critic_lr=0.001,0.01")
 
 
-def test_slimmed_run_evaluates_from_its_exported_policy(tmp_path, walker):
-    """`training.slim` keeps the actor parameters (policy.msgpack) and drops the checkpoint; loading agrees."""
+@pytest.mark.parametrize("normalize_obs", [False, True])
+def test_slimmed_run_evaluates_from_its_exported_policy(tmp_path, walker, normalize_obs):
+    """`training.slim` keeps the actor parameters (policy.msgpack) and drops the checkpoint; loading agrees,
+    with the observation statistics of `normalize_obs` too."""
     run_dir = str(tmp_path / "td3")
-    ts = _fake_walker_run(run_dir, walker)
+    ts = _fake_walker_run(run_dir, walker, normalize_obs=normalize_obs)
+    assert ("obs_norm" in ts.agent.actor_params) == normalize_obs
     with pytest.raises(FileNotFoundError, match="not a finished run"):  # no metrics.csv yet
         training.slim(run_dir)
     with open(os.path.join(run_dir, "metrics.csv"), "w") as f:
