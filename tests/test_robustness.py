@@ -469,3 +469,21 @@ def test_study_buffer_size_per_algorithm_reaches_the_runner_and_is_never_silentl
         run_study(StudyConfig(**{**args.__dict__, "buffer_size": ["ppo=1000"]}), argv=[])
     with pytest.raises(ValueError, match="--buffer-size: sac not among --algos"):
         run_study(StudyConfig(**{**args.__dict__, "buffer_size": ["sac=1000"]}), argv=[])
+
+
+def test_study_entries_with_a_preset_train_under_it(tmp_path, monkeypatch):
+    """`--algos td3 td3@fast`: TD3 under the study's preset and under `fast`, each in its own folder;
+    a bad preset in an entry is refused by name."""
+    calls = []
+
+    def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, **kw):
+        calls.append((algo, preset, os.path.basename(run_dir)))
+        return _fake_run(run_dir, algo, num_seeds, preset)
+
+    monkeypatch.setattr(runner, "run", fake_run)
+    args = StudyConfig(algos=("td3", "td3@fast"), preset="cheap", num_seeds=2, run_root=str(tmp_path),
+                       perturbations=("mass",), train_only=True)
+    assert run_study(args, argv=[]) == {}
+    assert calls == [("td3", "cheap", "td3"), ("td3", "fast", "td3@fast")]
+    with pytest.raises(ValueError, match="--algos td3@nope: unknown preset 'nope'; allowed: default, tiny, cheap, fast"):
+        run_study(StudyConfig(**{**args.__dict__, "algos": ("td3@nope",)}), argv=[])

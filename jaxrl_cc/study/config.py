@@ -14,7 +14,8 @@ class StudyConfig:
     """Every option of the study (`experiments/compare.py`'s command line, one flag per field)."""
 
     algos: tuple[str, ...] = ("td3", "sac", "ppo")
-    """algorithms to train and compare (any of sac, td3, ddpg, ppo, a2c)"""
+    """algorithms to train and compare (any of sac, td3, ddpg, ppo, a2c), each ALGO or ALGO@PRESET (e.g.
+    td3@fast: TD3 under the fast preset, beside td3 under --preset; --quick trains every entry under cheap)"""
     num_seeds: int = 5
     """seeds per algorithm, trained together in one vmapped program"""
     seed: int = 0

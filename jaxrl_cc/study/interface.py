@@ -38,9 +38,19 @@ def on_policy_algos() -> tuple[str, ...]:
     return tuple(presets.ON_POLICY)
 
 
-def check_algo(algo: str) -> None:
-    """Raise ValueError unless `algo` names an algorithm of `jaxrl_cc.presets`."""
+def split_entry(entry: str, preset: str) -> tuple[str, str]:
+    """`(algo, preset)` of an `--algos` entry: `ALGO` trains under the study's `preset`, `ALGO@PRESET`
+    (e.g. `td3@fast`) under PRESET, so one study compares an algorithm under two presets."""
+    algo, _, own = entry.partition("@")
+    return algo, own or preset
+
+
+def check_algo(entry: str) -> None:
+    """Raise ValueError unless `entry` is `ALGO` or `ALGO@PRESET` of `jaxrl_cc.presets`."""
+    algo, preset = split_entry(entry, "default")
     presets.algo_module(algo)
+    if preset not in presets.PRESETS:
+        raise ValueError(f"--algos {entry}: unknown preset {preset!r}; allowed: {', '.join(presets.PRESETS)}")
 
 
 def algo_config(algo: str, preset: str) -> Any:

@@ -79,7 +79,7 @@ def _plan_sweeps(config: StudyConfig, preset: str) -> tuple[dict[str, tuple[tupl
     if config.runs:
         raise ValueError("--sweep trains its own runs: it cannot be combined with --runs")
     for a in config.algos:
-        r = resolve_sweep(config.sweep, a, preset, config.quick)
+        r = resolve_sweep(config.sweep, *interface.split_entry(a, preset), config.quick)
         if r is None:
             skipped[a] = f"its config has no field {sweep_name(config.sweep)!r}"
         else:
@@ -95,7 +95,7 @@ def _plan_per_algo(config: StudyConfig) -> tuple[dict, dict, dict, dict]:
     eval_cap = parse_per_algo(config.eval_every, "eval-every")
     stop_at = parse_per_algo(config.stop_at_return, "stop-at-return", float)
     buffer_cap = parse_per_algo(config.buffer_size, "buffer-size")
-    on_policy = sorted(a for a in buffer_cap if a in interface.on_policy_algos())
+    on_policy = sorted(a for a in buffer_cap if interface.split_entry(a, "")[0] in interface.on_policy_algos())
     if on_policy:
         off_policy = [a for a in interface.all_algos() if a not in interface.on_policy_algos()]
         raise ValueError(f"--buffer-size: {', '.join(on_policy)} has no replay buffer (off-policy algorithms: "
@@ -162,8 +162,10 @@ def _write(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> dict[
 
 
 def _train_one(config: StudyConfig, plan: StudyPlan, algo: str, run_dir: str) -> None:
-    """Train (or reuse, or resume) RUN_ROOT/ALGO, then slim it with --slim."""
-    how = train(algo, run_dir, plan.preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
+    """Train (or reuse, or resume) RUN_ROOT/ALGO (an `--algos` entry: ALGO or ALGO@PRESET), then slim it with --slim."""
+    name, preset = interface.split_entry(algo, plan.preset)
+    preset = plan.preset if config.quick else preset  # --quick trains every entry under cheap
+    how = train(name, run_dir, preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
                 plan.eval_cap.get(algo), config.checkpoint_every, config.retrain, stop_at_return=plan.stop_at.get(algo),
                 buffer_size=plan.buffer_cap.get(algo), physics_precision=config.physics_precision,
                 eval_in_loop=config.eval_in_loop)
@@ -205,7 +207,9 @@ def _evaluate_one(config: StudyConfig, plan: StudyPlan, study: dict[str, Any], r
     if data["env"] == "walker2d" and config.filmstrips:
         data["filmstrips"] = render_filmstrips(run_dir, plan.out, data["returns"], config.filmstrip_push,
                                                plan.eval_steps)
-    name = data["algo"] if data["algo"] not in study["algos"] else f"{data['algo']}:{os.path.basename(run_dir)}"
+    entry = f"{data['algo']}@{data['preset']}"  # an ALGO@PRESET entry's run is named as the entry
+    name = entry if os.path.basename(run_dir) == entry else data["algo"]
+    name = name if name not in study["algos"] else f"{name}:{os.path.basename(run_dir)}"
     study["algos"][name] = data
     meta["env"] = data["env"]
     meta["num_cells"] = len(data["cells"])
@@ -231,7 +235,9 @@ def run_sweeps(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> d
         run_dir = os.path.join(config.run_root, f"sweep-{name}", algo)
         spec = sweep_spec(fields, values)
         try:
-            how = train(algo, run_dir, plan.preset, plan.sweep_seeds, config.seed, config.budget_s,
+            name, preset = interface.split_entry(algo, plan.preset)
+            preset = plan.preset if config.quick else preset
+            how = train(name, run_dir, preset, plan.sweep_seeds, config.seed, config.budget_s,
                         plan.steps_cap.get(algo), plan.eval_cap.get(algo), config.checkpoint_every, config.retrain,
                         sweep=spec, physics_precision=config.physics_precision, eval_in_loop=config.eval_in_loop)
         except interface.NonFiniteError as err:
