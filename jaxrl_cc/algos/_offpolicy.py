@@ -1,4 +1,6 @@
-"""What the off-policy agents (SAC, TD3/DDPG) share: the fresh actor-critic part of their `State`."""
+"""What the off-policy agents (SAC, TD3/DDPG) share: the switches of their `Config` beyond the papers'
+(`Switches`), the fresh actor-critic part of their `State`, the optimizer, and the observation
+normalization carried in the actor's parameters."""
 
 from __future__ import annotations
 
@@ -7,10 +9,44 @@ from typing import Any
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
+from flax import struct
 
 from jaxrl_cc import normalize
+from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support
 from jaxrl_cc.networks import init_actor_critic
+
+
+@struct.dataclass
+class Switches:
+    """The fields of `td3.Config` and `sac.Config` beyond their papers', each off by default (docs/algorithms.md).
+
+    Numeric fields are pytree leaves (vmappable, sweepable); the others are static (each value is
+    another compiled program).
+    """
+
+    weight_decay: float = 0.0  # AdamW's decoupled weight decay of actor and critics; 0 is Adam
+    v_min: float = -10.0  # categorical critic: the lowest atom (with num_atoms >= 2)
+    v_max: float = 10.0  # categorical critic: the highest atom
+    hidden_sizes: tuple[int, ...] = struct.field(pytree_node=False, default=(256, 256))
+    num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critics; N >= 2: categorical (C51)
+    critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
+    layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
+    n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
+    bf16: bool = struct.field(pytree_node=False, default=False)  # bf16 matrix products, float32 master weights
+    normalize_obs: bool = struct.field(pytree_node=False, default=False)  # running mean/var of observations
+
+    def check_switches(self) -> None:
+        """Raise ValueError naming the first invalid one of these fields, its value and what is allowed."""
+        check_numeric(self, {"weight_decay": (lambda v: v >= 0, ">= 0"), "v_min": (np.isfinite, "a finite number"),
+                             "v_max": (np.isfinite, "a finite number")})
+        check_networks(self)
+        check_support(self)
+        check_n_step(self)
+        for name in ("bf16", "normalize_obs"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"Config.{name}={getattr(self, name)!r} is not allowed: must be a bool")
 
 
 def fresh_actor_critic(

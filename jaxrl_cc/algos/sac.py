@@ -25,17 +25,19 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional, networks
-from jaxrl_cc.algos._offpolicy import (actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic, net,
-                                       normalize_batch, observe, optimizer, optimizer_step, with_obs_norm)
-from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support, is_int
+from jaxrl_cc.algos._offpolicy import (Switches, actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic,
+                                       net, normalize_batch, observe, optimizer, optimizer_step, with_obs_norm)
+from jaxrl_cc.algos._validate import check_numeric, is_int
 from jaxrl_cc.buffer import Transition
 
 Metrics = dict[str, jax.Array]
 
 
 @struct.dataclass
-class Config:
-    """SAC hyperparameters. Numeric fields are pytree leaves (vmappable); sizes are static."""
+class Config(Switches):
+    """SAC hyperparameters. Numeric fields are pytree leaves (vmappable); sizes are static. The switches
+    beyond the papers (categorical critics, widths, LayerNorm, n-step, bf16, observation normalization,
+    weight decay) are `_offpolicy.Switches`'."""
 
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -45,17 +47,7 @@ class Config:
     init_alpha: float = 1.0
     target_entropy_scale: float = 1.0  # target entropy H_bar = -target_entropy_scale * act_dim
     reward_scale: float = 1.0
-    weight_decay: float = 0.0  # AdamW's decoupled weight decay of actor and critics (not of alpha); 0 is Adam
-    v_min: float = -10.0  # categorical critic: the lowest atom (with num_atoms >= 2)
-    v_max: float = 10.0  # categorical critic: the highest atom
-    hidden_sizes: tuple[int, ...] = struct.field(pytree_node=False, default=(256, 256))
     num_critics: int = struct.field(pytree_node=False, default=2)
-    num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critics; N >= 2: categorical (C51)
-    critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
-    layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
-    n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
-    bf16: bool = struct.field(pytree_node=False, default=False)  # bf16 matrix products, float32 master weights
-    normalize_obs: bool = struct.field(pytree_node=False, default=False)  # running mean/var of observations
 
     def validate(self) -> Config:
         """Raise `ValueError` naming the first invalid field; return `self` if all are valid.
@@ -71,19 +63,11 @@ class Config:
             "init_alpha": (lambda x: x > 0, "> 0"),
             "target_entropy_scale": (np.isfinite, "a finite number"),
             "reward_scale": (lambda x: x > 0, "> 0"),
-            "weight_decay": (lambda x: x >= 0, ">= 0"),
-            "v_min": (np.isfinite, "a finite number"),
-            "v_max": (np.isfinite, "a finite number"),
         }
         check_numeric(self, rules)
-        check_networks(self)
+        self.check_switches()
         if not (is_int(self.num_critics) and self.num_critics >= 1):
             raise ValueError(f"Config.num_critics={self.num_critics!r} is invalid: must be an int >= 1")
-        check_support(self)
-        check_n_step(self)
-        for name in ("bf16", "normalize_obs"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"Config.{name}={getattr(self, name)!r} is not allowed: must be a bool")
         return self
 
 

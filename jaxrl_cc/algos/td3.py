@@ -30,9 +30,9 @@ import optax
 from flax import struct
 
 from jaxrl_cc import distributional
-from jaxrl_cc.algos._offpolicy import (actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic, net,
-                                       normalize_batch, observe, optimizer_step, with_obs_norm)
-from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support, is_int
+from jaxrl_cc.algos._offpolicy import (Switches, actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic,
+                                       net, normalize_batch, observe, optimizer_step, with_obs_norm)
+from jaxrl_cc.algos._validate import check_numeric, is_int
 from jaxrl_cc.buffer import Transition
 from jaxrl_cc.networks import DeterministicActor, QEnsemble
 
@@ -41,8 +41,10 @@ Metrics = dict[str, jax.Array]
 
 
 @struct.dataclass
-class Config:
-    """TD3 hyperparameters; numeric fields are pytree leaves, so `jax.vmap` can sweep them."""
+class Config(Switches):
+    """TD3 hyperparameters; numeric fields are pytree leaves, so `jax.vmap` can sweep them. The switches
+    beyond the paper (categorical critics, widths, LayerNorm, n-step, bf16, observation normalization,
+    weight decay) are `_offpolicy.Switches`'; `per_env_noise` is TD3's own."""
 
     actor_lr: float = 3e-4  # Adam step size of the actor
     critic_lr: float = 3e-4  # Adam step size of the critics
@@ -53,18 +55,8 @@ class Config:
     target_noise: float = 0.2  # std of target policy smoothing noise (fix 3); 0 switches it off
     target_noise_clip: float = 0.5  # smoothing noise is clipped to [-c, c]
     reward_scale: float = 1.0  # rewards are multiplied by this in the critic target
-    weight_decay: float = 0.0  # AdamW's decoupled weight decay of actor and critics; 0 is Adam
-    v_min: float = -10.0  # categorical critic: the lowest atom (with num_atoms >= 2)
-    v_max: float = 10.0  # categorical critic: the highest atom
-    hidden_sizes: tuple[int, ...] = struct.field(pytree_node=False, default=(256, 256))
     twin_critics: bool = struct.field(pytree_node=False, default=True)  # fix 1: clipped double-Q
     policy_delay: int = struct.field(pytree_node=False, default=2)  # fix 2: 1 = update actor every step
-    num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critic; N >= 2: categorical (C51)
-    critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
-    layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
-    n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
-    bf16: bool = struct.field(pytree_node=False, default=False)  # bf16 matrix products, float32 master weights
-    normalize_obs: bool = struct.field(pytree_node=False, default=False)  # running mean/var of observations
     per_env_noise: bool = struct.field(pytree_node=False, default=False)  # FastTD3's spread of noise scales
 
     def validate(self) -> Config:
@@ -74,8 +66,8 @@ class Config:
         a concrete array (a sweep over seeds) must be valid in every entry.
         """
         check_numeric(self, _ALLOWED)
-        check_networks(self)
-        for name in ("twin_critics", "per_env_noise", "bf16", "normalize_obs"):
+        self.check_switches()
+        for name in ("twin_critics", "per_env_noise"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"Config.{name}={getattr(self, name)!r} is not allowed: must be a bool")
         lo, hi = self.exploration_noise_min, self.exploration_noise
@@ -86,8 +78,6 @@ class Config:
         delay = self.policy_delay
         if not (is_int(delay) and delay >= 1):
             raise ValueError(f"Config.policy_delay={delay!r} is not allowed: must be an int >= 1")
-        check_support(self)
-        check_n_step(self)
         return self
 
 
@@ -106,9 +96,6 @@ _ALLOWED = {
     "target_noise": (lambda v: v >= 0, ">= 0"),
     "target_noise_clip": (lambda v: v >= 0, ">= 0"),
     "reward_scale": (lambda v: v > 0, "> 0"),
-    "weight_decay": (lambda v: v >= 0, ">= 0"),
-    "v_min": (np.isfinite, "a finite number"),
-    "v_max": (np.isfinite, "a finite number"),
 }
 
 
