@@ -1,4 +1,5 @@
-"""Teacher-forced conformance of the MJX Walker2d against Gymnasium's CPU `Walker2d-v5` (float64).
+"""Teacher-forced conformance of the MJX tasks against Gymnasium's CPU v5 tasks (float64): Walker2d-v5 by
+default, any other Gymnasium MuJoCo task by its id (`env_id`, e.g. "Hopper-v5").
 
 Two checks, both on states that Gymnasium itself produced:
 
@@ -33,25 +34,28 @@ def load_state(genv: Any, qpos: np.ndarray, qvel: np.ndarray) -> None:
     u.set_state(qpos, qvel)
 
 
-def collect_states(n: int, seed: int = 0, action_scale: float = 1.5) -> dict[str, np.ndarray]:
+def collect_states(n: int, seed: int = 0, action_scale: float = 1.5, env_id: str = "Walker2d-v5",
+                   every: int = 7) -> dict[str, np.ndarray]:
     """`n` states visited by Gymnasium rollouts under varied actions, plus the action to apply next.
 
     Actions mix uniform noise in +-action_scale (so some lie outside [-1, 1]) with slow
-    sinusoids (so the walker leans, lifts its feet and falls, reaching varied contacts).
-    Returns dict of arrays: qpos [n, 9], qvel [n, 9], action [n, 6].
+    sinusoids (so the walker leans, lifts its feet and falls, reaching varied contacts); one
+    state of every `every` steps is kept. Returns dict of arrays: qpos [n, nq], qvel [n, nv],
+    action [n, nu] (Walker2d: 9, 9, 6).
     """
     import gymnasium as gym
 
     rng = np.random.default_rng(seed)
-    genv = gym.make("Walker2d-v5")
+    genv = gym.make(env_id)
     genv.reset(seed=seed)
     u = genv.unwrapped
+    nu = genv.action_space.shape[0]
     out: dict[str, list] = {"qpos": [], "qvel": [], "action": []}
     t = 0
-    phase = rng.uniform(0, 2 * np.pi, 6)
+    phase = rng.uniform(0, 2 * np.pi, nu)
     while len(out["qpos"]) < n:
-        a = 0.8 * np.sin(0.05 * t + phase) + rng.uniform(-action_scale, action_scale, 6) * 0.6
-        if t % 7 == 3:
+        a = 0.8 * np.sin(0.05 * t + phase) + rng.uniform(-action_scale, action_scale, nu) * 0.6
+        if t % every == every // 2:
             out["qpos"].append(u.data.qpos.copy())
             out["qvel"].append(u.data.qvel.copy())
             out["action"].append(a.astype(np.float32))
@@ -59,16 +63,16 @@ def collect_states(n: int, seed: int = 0, action_scale: float = 1.5) -> dict[str
         t += 1
         if term or trunc:
             genv.reset(seed=int(rng.integers(1 << 30)))
-            phase = rng.uniform(0, 2 * np.pi, 6)
+            phase = rng.uniform(0, 2 * np.pi, nu)
     genv.close()
     return {k: np.stack(v) for k, v in out.items()}
 
 
-def step_from(qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray):
-    """Gymnasium's (obs [T, 17], reward [T], terminated [T], infos) stepping `actions` [T, 6] from (qpos, qvel)."""
+def step_from(qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, env_id: str = "Walker2d-v5"):
+    """Gymnasium's (obs [T, obs], reward [T], terminated [T], infos) stepping `actions` [T, nu] from (qpos, qvel)."""
     import gymnasium as gym
 
-    genv = gym.make("Walker2d-v5")
+    genv = gym.make(env_id)
     genv.reset(seed=0)
     load_state(genv, qpos, qvel)
     obs, rew, term, info = [], [], [], []

@@ -163,9 +163,9 @@ def _write(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> dict[
 
 def _train_one(config: StudyConfig, plan: StudyPlan, algo: str, run_dir: str) -> None:
     """Train (or reuse, or resume) RUN_ROOT/ALGO (an `--algos` entry: ALGO or ALGO@PRESET), then slim it with --slim."""
-    name, preset = interface.split_entry(algo, plan.preset)
+    algo_name, preset = interface.split_entry(algo, plan.preset)
     preset = plan.preset if config.quick else preset  # --quick trains every entry under cheap
-    how = train(name, run_dir, preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
+    how = train(algo_name, run_dir, preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
                 plan.eval_cap.get(algo), config.checkpoint_every, config.retrain, stop_at_return=plan.stop_at.get(algo),
                 buffer_size=plan.buffer_cap.get(algo), physics_precision=config.physics_precision,
                 eval_in_loop=config.eval_in_loop)
@@ -235,9 +235,9 @@ def run_sweeps(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> d
         run_dir = os.path.join(config.run_root, f"sweep-{name}", algo)
         spec = sweep_spec(fields, values)
         try:
-            name, preset = interface.split_entry(algo, plan.preset)
+            algo_name, preset = interface.split_entry(algo, plan.preset)
             preset = plan.preset if config.quick else preset
-            how = train(name, run_dir, preset, plan.sweep_seeds, config.seed, config.budget_s,
+            how = train(algo_name, run_dir, preset, plan.sweep_seeds, config.seed, config.budget_s,
                         plan.steps_cap.get(algo), plan.eval_cap.get(algo), config.checkpoint_every, config.retrain,
                         sweep=spec, physics_precision=config.physics_precision, eval_in_loop=config.eval_in_loop)
         except interface.NonFiniteError as err:

@@ -1,0 +1,272 @@
+"""The shared base of Gymnasium's MuJoCo v5 tasks on MJX: `GymMujocoEnv`.
+
+What every task shares, following `gymnasium/envs/mujoco/mujoco_env.py` and the tasks' `*_v5.py`:
+
+* the model from Gymnasium's own XML in the installed `gymnasium` package (`xml_file` overrides it),
+  `frame_skip` physics steps per env step, dt = timestep * frame_skip; the action is written to
+  `ctrl` and MuJoCo clips it to the control range inside the step, as on the CPU;
+* `reset`: the task's reset noise around `qpos0` and zero velocities (`_reset_state`);
+  `reset_to(qpos, qvel)` starts from a given state, like Gymnasium's `set_state`;
+* `terminated` (the task's health test, if `terminate_when_unhealthy`) kept apart from `truncated`
+  (the time limit `max_episode_steps`, 1000 as in `gymnasium.make`);
+* the `Perturbation` pytree (model scales, observation and action noise, pushes of the main body,
+  wider reset noise) and the non-finite guard: a non-finite physics state or action ends the
+  episode as terminated with `info["nonfinite"] = 1`, and its observation, reward and info are
+  zeroed so nothing non-finite reaches a learner (not in Gymnasium);
+* `physics_precision`: the precision of the matrix products inside the physics step, scoped to
+  it (`PHYSICS_PRECISIONS`); solver caps `solver_iterations` and `ls_iterations`.
+
+A task subclass sets `xml_name` and `info_keys` and writes its observation (`_obs`), its reward,
+health and info terms (`_terms`) and, where Gymnasium's differs from uniform noise on both,
+`_reset_state`; its constructor validates its own options and calls `_setup`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs.base import EnvState
+from jaxrl_cc.perturb import Perturbation, apply_to_model
+
+# Measured for Walker2d on the 256 Gymnasium (float64) reference states of benchmarks/data/gym_reference.npz,
+# one env step each (benchmarks/physics_precision_*.json has the GPU figures and their costs):
+#   "highest": every matrix product of the physics in true float32: max obs error 7.0e-5 on an H200
+#              (8.9e-5 for float32 on a CPU), max reward error 4.6e-6;
+#   "default": the backend's default, TF32 on tensor-core GPUs: max obs error 0.104 on an H200;
+#              identical to "highest" on a CPU, which has no TF32.
+PHYSICS_PRECISIONS = ("highest", "default")
+DEFAULT_PHYSICS_PRECISION = "highest"
+
+
+def check_physics_precision(value: Any, owner: str = "Walker2d") -> str:
+    """`value` if it is one of `PHYSICS_PRECISIONS`, else a ValueError naming it and the allowed values."""
+    if not isinstance(value, str) or value not in PHYSICS_PRECISIONS:
+        raise ValueError(f"{owner}(physics_precision={value!r}) is not allowed; allowed: {', '.join(PHYSICS_PRECISIONS)}")
+    return value
+
+
+def gymnasium_asset(name: str) -> str:
+    """Path of the MuJoCo model `name` (e.g. "walker2d_v5.xml") inside the installed gymnasium package."""
+    import gymnasium
+
+    path = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", name)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{name} not found at {path}; install gymnasium[mujoco]>=1.0 (pip install -e '.[dev]')")
+    return path
+
+
+def check_number(owner: str, name: str, value: Any, lo: float, hi: float, lo_open: bool = False) -> float:
+    """`value` as a float in [lo, hi] (or (lo, hi]); a TypeError or ValueError naming `owner(name=value)` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f"{owner}({name}=...) must be a number, got {value!r} ({type(value).__name__})")
+    value = float(value)
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        bracket = "(" if lo_open else "["
+        raise ValueError(f"{owner}({name}={value!r}) is out of range; allowed: {bracket}{lo}, {hi}]")
+    return value
+
+
+def check_interval(owner: str, name: str, value: Any, infinite_high: bool = False) -> tuple[float, float]:
+    """`(low, high)` with finite low < high (high may be inf with `infinite_high`, as Hopper's z range)."""
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{owner}({name}={value!r}) must be a pair of numbers (low, high)") from None
+    if not (lo < hi) or not math.isfinite(lo) or not (math.isfinite(hi) or (infinite_high and hi == math.inf)):
+        raise ValueError(f"{owner}({name}={value!r}) needs finite low < high")
+    return lo, hi
+
+
+def check_flag(owner: str, name: str, flag: Any) -> bool:
+    if not isinstance(flag, (bool, np.bool_)):
+        raise TypeError(f"{owner}({name}={flag!r}) must be True or False")
+    return bool(flag)
+
+
+class GymMujocoEnv:
+    """A Gymnasium MuJoCo v5 task on MJX (see the module docstring); subclasses are the tasks."""
+
+    xml_name: str = ""  # Gymnasium's asset
+    info_keys: tuple[str, ...] = ("nonfinite",)
+    main_body: str = "torso"  # the body `Perturbation.push_impulse` shoves (the first after the world if absent)
+    terminate_when_unhealthy: bool = False
+
+    def _setup(self, *, frame_skip: int, max_episode_steps: int | None, solver_iterations: int | None,
+               ls_iterations: int | None, xml_file: str | None, physics_precision: str, reset_noise_scale: float,
+               exclude_current_positions_from_observation: bool) -> None:
+        """Validate the options every task has, load the model and set the sizes."""
+        owner = type(self).__name__
+        self.physics_precision = check_physics_precision(physics_precision, owner)
+        self.reset_noise_scale = check_number(owner, "reset_noise_scale", reset_noise_scale, 0.0, 10.0)
+        self.exclude_current_positions_from_observation = check_flag(
+            owner, "exclude_current_positions_from_observation", exclude_current_positions_from_observation)
+        for name, value in (("frame_skip", frame_skip), ("max_episode_steps", max_episode_steps),
+                            ("solver_iterations", solver_iterations), ("ls_iterations", ls_iterations)):
+            if value is None and name != "frame_skip":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{owner}({name}={value!r}) must be an int >= 1")
+        self.frame_skip = int(frame_skip)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.xml_file = xml_file or gymnasium_asset(self.xml_name)
+        mj_model = mujoco.MjModel.from_xml_path(self.xml_file)
+        if solver_iterations is not None:
+            mj_model.opt.iterations = int(solver_iterations)
+        if ls_iterations is not None:
+            mj_model.opt.ls_iterations = int(ls_iterations)
+        self.mj_model = mj_model
+        self.model = mjx.put_model(mj_model)
+        self.dt = float(mj_model.opt.timestep) * self.frame_skip
+        self.init_qpos = jnp.asarray(mj_model.qpos0, jnp.float32)
+        self.init_qvel = jnp.zeros(mj_model.nv, jnp.float32)
+        self.action_size = int(mj_model.nu)
+        self.push_body = max(1, mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, self.main_body))
+        self.observation_size = int(jax.eval_shape(self._obs, mjx.make_data(self.model)).shape[0])
+        self._step_jit = jax.jit(self._step)  # see `step`
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(frame_skip={self.frame_skip}, dt={self.dt}, "
+            f"max_episode_steps={self.max_episode_steps}, iterations={self.mj_model.opt.iterations}, "
+            f"ls_iterations={self.mj_model.opt.ls_iterations}, physics_precision={self.physics_precision!r})"
+        )
+
+    # ------------------------------------------------------------------ what a task writes
+    def _obs(self, data: mjx.Data) -> jax.Array:
+        """The observation `[observation_size]` of `data`."""
+        raise NotImplementedError
+
+    def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
+               ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
+        """`(reward, healthy, info)` of the step from `data0` to `data` under `action` (unclipped);
+        `healthy` must be False where `finite` is (a non-finite state is never healthy)."""
+        raise NotImplementedError
+
+    def _reset_state(self, k_pos: jax.Array, k_vel: jax.Array, scale: Any) -> tuple[jax.Array, jax.Array]:
+        """`(qpos, qvel)` of a new episode: qpos0 + U(+-scale), qvel U(+-scale) (most tasks' `reset_model`)."""
+        qpos = self.init_qpos + jax.random.uniform(k_pos, self.init_qpos.shape, minval=-scale, maxval=scale)
+        qvel = self.init_qvel + jax.random.uniform(k_vel, self.init_qvel.shape, minval=-scale, maxval=scale)
+        return qpos, qvel
+
+    def _reset_info(self, data: mjx.Data) -> dict[str, jax.Array]:
+        """The info of a new episode: every key 0 except the task's positions."""
+        return {**self._zero_info(), "x_position": data.qpos[0]}
+
+    # ------------------------------------------------------------------ shared helpers
+    def _position(self, data: mjx.Data) -> jax.Array:
+        """qpos without the root's x (`exclude_current_positions_from_observation`), or all of it."""
+        return data.qpos[1:] if self.exclude_current_positions_from_observation else data.qpos
+
+    def _noisy_obs(self, obs: jax.Array, pert: Perturbation, key: jax.Array) -> jax.Array:
+        return obs + jnp.asarray(pert.obs_noise, obs.dtype) * jax.random.normal(key, obs.shape, obs.dtype)
+
+    def _push_forces(self, xfrc: jax.Array, pert: Perturbation, key: jax.Array) -> jax.Array:
+        """`xfrc_applied [nbody, 6]` for this step: with probability push_rate * dt a force
+        of +-push_impulse / dt along x on the main body (an impulse of push_impulse), else zero."""
+        k_when, k_sign = jax.random.split(key)
+        fires = jax.random.uniform(k_when) < jnp.asarray(pert.push_rate, jnp.float32) * self.dt
+        sign = jnp.where(jax.random.bernoulli(k_sign), 1.0, -1.0)
+        fx = jnp.where(fires, sign * jnp.asarray(pert.push_impulse, jnp.float32) / self.dt, 0.0)
+        return jnp.zeros_like(xfrc).at[self.push_body, 0].set(fx)
+
+    def _zero_info(self) -> dict[str, jax.Array]:
+        return {k: jnp.float32(0.0) for k in self.info_keys}
+
+    # ------------------------------------------------------------------ API
+    def reset(self, key: jax.Array, perturbation: Perturbation | None = None) -> EnvState:
+        """New episode from the task's reset noise (scale `reset_noise_scale`, times `perturbation.init_noise`)."""
+        k_pos, k_vel, k_rng, k_obs = jax.random.split(key, 4)
+        s = self.reset_noise_scale
+        if perturbation is not None:
+            s = s * jnp.asarray(perturbation.init_noise, jnp.float32)
+        qpos, qvel = self._reset_state(k_pos, k_vel, s)
+        return self.reset_to(qpos, qvel, perturbation, rng=k_rng, obs_key=k_obs)
+
+    def reset_to(self, qpos: jax.Array, qvel: jax.Array, perturbation: Perturbation | None = None,
+                 rng: jax.Array | None = None, obs_key: jax.Array | None = None) -> EnvState:
+        """Start an episode from a given MuJoCo state (qpos [nq], qvel [nv]), like `set_state`."""
+        nq, nv = self.mj_model.nq, self.mj_model.nv
+        if jnp.shape(qpos) != (nq,) or jnp.shape(qvel) != (nv,):
+            raise ValueError(f"reset_to needs qpos of shape ({nq},) and qvel of shape ({nv},), "
+                             f"got {jnp.shape(qpos)} and {jnp.shape(qvel)}")
+        if perturbation is not None:
+            perturbation.validate()
+        rng = jax.random.PRNGKey(0) if rng is None else rng
+        data = mjx.make_data(self.model).replace(qpos=jnp.asarray(qpos, jnp.float32),
+                                                 qvel=jnp.asarray(qvel, jnp.float32))
+        data = self._settle(data)
+        obs = self._obs(data)
+        if perturbation is not None:
+            obs = self._noisy_obs(obs, perturbation, obs_key if obs_key is not None else jax.random.fold_in(rng, 1))
+        zero = jnp.float32(0.0)
+        return EnvState(data, obs, zero, zero, zero, jnp.int32(0), self._reset_info(data), perturbation, rng)
+
+    def _settle(self, data: mjx.Data) -> mjx.Data:
+        """The data an observation of a fresh state reads (Walker2d's reads qpos and qvel only: as it is)."""
+        return data
+
+    def check_action(self, action: jax.Array) -> jax.Array:
+        """Validate the action's shape and dtype at trace time (clear error, no silent broadcast)."""
+        shape = jnp.shape(action)
+        if shape != (self.action_size,):
+            raise ValueError(f"{type(self).__name__}.step: action must have shape ({self.action_size},) per "
+                             f"environment (vmap for batches), got shape {shape}")
+        dtype = jnp.asarray(action).dtype
+        if not jnp.issubdtype(dtype, jnp.floating):
+            raise TypeError(f"{type(self).__name__}.step: action must be a float array, got dtype {dtype}")
+        return jnp.asarray(action, jnp.float32)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        """Advance `frame_skip` physics steps with `action` ([act_dim]); Gymnasium's `step`.
+
+        The body is one `jax.jit` per instance, so it is traced once per input signature however
+        many programs call it (tracing MJX's RK4 step takes about 5 s on a CPU, and warm-up,
+        training and evaluation each call it). Inside an enclosing trace, that is a call which
+        XLA inlines: the enclosing program computes the same thing.
+        """
+        return self._step_jit(state, self.check_action(action))
+
+    def _step(self, state: EnvState, action: jax.Array) -> EnvState:
+        # the precision is bound to each matrix product as it is traced: scoped to the physics,
+        # whatever the enclosing program (a training chunk, an evaluation) asks for elsewhere
+        with jax.default_matmul_precision(self.physics_precision):
+            return self._step_physics(state, action)
+
+    def _step_physics(self, state: EnvState, action: jax.Array) -> EnvState:
+        pert = state.perturbation
+        model, ctrl = self.model, action
+        rng, k_act, k_obs = jax.random.split(state.rng, 3)
+        if pert is not None:
+            model = apply_to_model(model, pert)
+            ctrl = action + jnp.asarray(pert.action_noise, jnp.float32) * jax.random.normal(k_act, action.shape)
+        data0 = state.data
+        if pert is not None:  # the push key is derived apart, so the noise streams are unchanged
+            data0 = data0.replace(xfrc_applied=self._push_forces(data0.xfrc_applied, pert, jax.random.fold_in(k_act, 1)))
+        # MuJoCo clamps ctrl to ctrlrange inside the step (ctrllimited="true"), as on the CPU.
+        data = jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(model, d), data0.replace(ctrl=ctrl))
+        # an infinite action leaves the clamped physics finite but Gymnasium's control cost infinite
+        finite = (jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)) & jnp.all(jnp.isfinite(data.qacc))
+                  & jnp.all(jnp.isfinite(ctrl)))
+        reward, healthy, info = self._terms(data0, data, action, finite)
+        obs = self._obs(data)
+        if pert is not None:
+            obs = self._noisy_obs(obs, pert, k_obs)
+        terminated = (~healthy) if self.terminate_when_unhealthy else ~finite
+        step_count = state.step_count + 1
+        truncated = (jnp.float32(0.0) if self.max_episode_steps is None
+                     else (step_count >= self.max_episode_steps).astype(jnp.float32))
+        # A non-finite state never leaks: zero what the agent sees and flag it.
+        info = {k: jnp.where(finite, v, 0.0) for k, v in info.items()}
+        info["nonfinite"] = (~finite).astype(jnp.float32)
+        return EnvState(data=data, obs=jnp.where(finite, obs, 0.0), reward=jnp.where(finite, reward, 0.0).astype(jnp.float32),
+                        terminated=terminated.astype(jnp.float32), truncated=truncated, step_count=step_count,
+                        info=info, perturbation=pert, rng=rng)

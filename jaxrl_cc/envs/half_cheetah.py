@@ -1,0 +1,72 @@
+"""Gymnasium `HalfCheetah-v5` on MuJoCo MJX (`gymnasium/envs/mujoco/half_cheetah_v5.py`, line by line).
+
+* physics from Gymnasium's `half_cheetah.xml`, `frame_skip` 5 (dt = 0.05); the action goes to `ctrl`,
+  clipped by MuJoCo to the control range;
+* reward = w_f * (x_after - x_before) / dt - w_c * sum(action^2) (w_c = 0.1, on the unclipped
+  action); there is no survive reward;
+* never terminated (the cheetah cannot fall out of its task): only the non-finite guard ends an
+  episode early; truncated = the 1000-step limit;
+* obs = qpos[1:] (or all of qpos), then qvel, unclipped: 17 numbers;
+* reset: qpos0 + U(+-s), qvel s * N(0, 1), s = reset_noise_scale (0.1).
+
+The shared parts are `jaxrl_cc.envs.gym_mujoco.GymMujocoEnv`'s.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs.gym_mujoco import DEFAULT_PHYSICS_PRECISION, GymMujocoEnv, check_number
+
+INFO_KEYS = ("reward_forward", "reward_ctrl", "x_position", "x_velocity", "nonfinite")
+
+
+class HalfCheetah(GymMujocoEnv):
+    """Gymnasium HalfCheetah-v5 on MJX; options mirror `gymnasium.make("HalfCheetah-v5", ...)`, plus
+    `max_episode_steps`, the solver caps and `physics_precision` (as `Walker2d`'s)."""
+
+    xml_name = "half_cheetah.xml"
+    info_keys = INFO_KEYS
+    main_body = "torso"
+
+    def __init__(
+        self,
+        forward_reward_weight: float = 1.0,
+        ctrl_cost_weight: float = 0.1,
+        reset_noise_scale: float = 0.1,
+        exclude_current_positions_from_observation: bool = True,
+        frame_skip: int = 5,
+        max_episode_steps: int | None = 1000,
+        solver_iterations: int | None = 8,
+        ls_iterations: int | None = 8,
+        xml_file: str | None = None,
+        physics_precision: str = DEFAULT_PHYSICS_PRECISION,
+    ):
+        owner = "HalfCheetah"
+        self.forward_reward_weight = check_number(owner, "forward_reward_weight", forward_reward_weight, -1e6, 1e6)
+        self.ctrl_cost_weight = check_number(owner, "ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e6)
+        self._setup(frame_skip=frame_skip, max_episode_steps=max_episode_steps, solver_iterations=solver_iterations,
+                    ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
+                    reset_noise_scale=reset_noise_scale,
+                    exclude_current_positions_from_observation=exclude_current_positions_from_observation)
+
+    def _obs(self, data: mjx.Data) -> jax.Array:
+        return jnp.concatenate([self._position(data), data.qvel])
+
+    def _reset_state(self, k_pos: jax.Array, k_vel: jax.Array, scale: Any) -> tuple[jax.Array, jax.Array]:
+        """qpos0 + U(+-s) and s * N(0, 1) velocities (HalfCheetah's `reset_model`)."""
+        qpos = self.init_qpos + jax.random.uniform(k_pos, self.init_qpos.shape, minval=-scale, maxval=scale)
+        return qpos, self.init_qvel + scale * jax.random.normal(k_vel, self.init_qvel.shape)
+
+    def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
+               ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
+        x_velocity = (data.qpos[0] - data0.qpos[0]) / self.dt
+        forward = self.forward_reward_weight * x_velocity
+        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(action))
+        info = {"reward_forward": forward, "reward_ctrl": -ctrl_cost, "x_position": data.qpos[0],
+                "x_velocity": x_velocity}
+        return forward - ctrl_cost, finite, info

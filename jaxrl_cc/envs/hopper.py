@@ -1,0 +1,94 @@
+"""Gymnasium `Hopper-v5` on MuJoCo MJX (`gymnasium/envs/mujoco/hopper_v5.py`, line by line).
+
+* physics from Gymnasium's `hopper.xml`, `frame_skip` 4 (dt = 0.008); the action goes to `ctrl`,
+  clipped by MuJoCo to the control range;
+* forward reward = w_f * (x_after - x_before) / dt, x = qpos[0]; control cost = w_c * sum(action^2)
+  on the unclipped action; survive reward = healthy_reward while healthy;
+* healthy: every entry of the state vector after the first two (qpos[2:], qvel) strictly inside
+  `healthy_state_range` (-100, 100), z = qpos[1] strictly inside `healthy_z_range` (0.7, inf) and
+  the angle qpos[2] strictly inside `healthy_angle_range` (-0.2, 0.2);
+* terminated = not healthy (with `terminate_when_unhealthy`); truncated = the 1000-step limit;
+* obs = qpos[1:] (or all of qpos), then clip(qvel, -10, 10): 11 numbers;
+* reset: qpos0 + U(+-s), qvel U(+-s), s = reset_noise_scale (5e-3).
+
+The shared parts (perturbations, the non-finite guard, physics precision, solver caps) are
+`jaxrl_cc.envs.gym_mujoco.GymMujocoEnv`'s.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs.gym_mujoco import DEFAULT_PHYSICS_PRECISION, GymMujocoEnv, check_flag, check_interval, check_number
+
+INFO_KEYS = ("reward_forward", "reward_ctrl", "reward_survive", "x_position", "x_velocity",
+             "z_distance_from_origin", "nonfinite")
+
+
+class Hopper(GymMujocoEnv):
+    """Gymnasium Hopper-v5 on MJX; options mirror `gymnasium.make("Hopper-v5", ...)`, plus `max_episode_steps`,
+    the solver caps and `physics_precision` (as `Walker2d`'s)."""
+
+    xml_name = "hopper.xml"
+    info_keys = INFO_KEYS
+
+    def __init__(
+        self,
+        forward_reward_weight: float = 1.0,
+        ctrl_cost_weight: float = 1e-3,
+        healthy_reward: float = 1.0,
+        terminate_when_unhealthy: bool = True,
+        healthy_state_range: tuple[float, float] = (-100.0, 100.0),
+        healthy_z_range: tuple[float, float] = (0.7, math.inf),
+        healthy_angle_range: tuple[float, float] = (-0.2, 0.2),
+        reset_noise_scale: float = 5e-3,
+        exclude_current_positions_from_observation: bool = True,
+        frame_skip: int = 4,
+        max_episode_steps: int | None = 1000,
+        solver_iterations: int | None = 8,
+        ls_iterations: int | None = 8,
+        xml_file: str | None = None,
+        physics_precision: str = DEFAULT_PHYSICS_PRECISION,
+    ):
+        owner = "Hopper"
+        self.forward_reward_weight = check_number(owner, "forward_reward_weight", forward_reward_weight, -1e6, 1e6)
+        self.ctrl_cost_weight = check_number(owner, "ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e6)
+        self.healthy_reward = check_number(owner, "healthy_reward", healthy_reward, -1e6, 1e6)
+        self.terminate_when_unhealthy = check_flag(owner, "terminate_when_unhealthy", terminate_when_unhealthy)
+        self.healthy_state_range = check_interval(owner, "healthy_state_range", healthy_state_range)
+        self.healthy_z_range = check_interval(owner, "healthy_z_range", healthy_z_range, infinite_high=True)
+        self.healthy_angle_range = check_interval(owner, "healthy_angle_range", healthy_angle_range)
+        self._setup(frame_skip=frame_skip, max_episode_steps=max_episode_steps, solver_iterations=solver_iterations,
+                    ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
+                    reset_noise_scale=reset_noise_scale,
+                    exclude_current_positions_from_observation=exclude_current_positions_from_observation)
+
+    def _obs(self, data: mjx.Data) -> jax.Array:
+        return jnp.concatenate([self._position(data), jnp.clip(data.qvel, -10.0, 10.0)])
+
+    def is_healthy(self, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
+        """Gymnasium's `is_healthy`: the state after its first two entries, z and the angle, strictly in range."""
+        (slo, shi), (zlo, zhi), (alo, ahi) = self.healthy_state_range, self.healthy_z_range, self.healthy_angle_range
+        state = jnp.concatenate([qpos[2:], qvel])
+        z, angle = qpos[1], qpos[2]
+        return jnp.all((slo < state) & (state < shi)) & (zlo < z) & (z < zhi) & (alo < angle) & (angle < ahi)
+
+    def _reset_info(self, data: mjx.Data) -> dict[str, jax.Array]:
+        return {**super()._reset_info(data), "z_distance_from_origin": data.qpos[1] - self.init_qpos[1]}
+
+    def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
+               ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
+        x_velocity = (data.qpos[0] - data0.qpos[0]) / self.dt
+        healthy = self.is_healthy(data.qpos, data.qvel) & finite
+        forward = self.forward_reward_weight * x_velocity
+        survive = self.healthy_reward * healthy.astype(jnp.float32)
+        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(action))
+        info = {"reward_forward": forward, "reward_ctrl": -ctrl_cost, "reward_survive": survive,
+                "x_position": data.qpos[0], "x_velocity": x_velocity,
+                "z_distance_from_origin": data.qpos[1] - self.init_qpos[1]}
+        return forward + survive - ctrl_cost, healthy, info

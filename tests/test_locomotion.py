@@ -1,0 +1,89 @@
+"""Hopper-v5 and HalfCheetah-v5 on MJX against Gymnasium's CPU tasks (float64), teacher-forced as for Walker2d
+(tests/test_env.py): Gymnasium states loaded with `reset_to`, one step with Gymnasium's next action,
+observation / reward / terminated / reward terms compared; then 20 steps open loop.
+
+Tolerances: MJX runs in float32, Gymnasium in float64. One step of Hopper (RK4, dt 0.008) stays within
+1e-3 on observations (clipped velocities) and 2e-4 on rewards, as Walker2d does. HalfCheetah (Euler,
+timestep 0.01, dt 0.05) has unclipped velocities up to ~15 and a reward of dx / 0.05, so its
+float32 rounding reaches a few 1e-4 on velocities: 2e-3 on observations, 1e-3 on rewards. Open loop,
+errors compound; the bound grows by one tolerance per step.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrl_cc import conformance as ref
+from jaxrl_cc.envs import make_env
+
+B = 16
+CASES = {
+    # name: (Gymnasium id, obs tolerance, reward tolerance, reward terms compared)
+    "hopper": ("Hopper-v5", 1e-3, 2e-4, ("reward_forward", "reward_ctrl", "reward_survive", "x_velocity")),
+    "halfcheetah": ("HalfCheetah-v5", 2e-3, 1e-3, ("reward_forward", "reward_ctrl", "x_velocity")),
+}
+HEALTH_MARGIN = 1e-3
+
+
+def _near_health_limit(env, qpos, qvel):
+    """Hopper's health test within HEALTH_MARGIN of a bound (float32 may then decide otherwise)."""
+    if not env.terminate_when_unhealthy:
+        return False
+    state = np.concatenate([qpos[2:], qvel])
+    gaps = [abs(qpos[1] - env.healthy_z_range[0]), *(abs(qpos[2] - v) for v in env.healthy_angle_range),
+            *(np.abs(state - v).min() for v in env.healthy_state_range)]
+    return min(gaps) < HEALTH_MARGIN
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_one_step_and_open_loop_conformance(name):
+    env_id, obs_atol, rew_atol, terms = CASES[name]
+    env = make_env(name)
+    step = jax.jit(jax.vmap(env.step))
+    states = ref.collect_states(B, seed=5, env_id=env_id, every=5)
+    assert (np.abs(states["action"]) > 1).any(), "some actions must lie outside [-1, 1]"
+    start = jax.vmap(env.reset_to)(jnp.asarray(states["qpos"], jnp.float32), jnp.asarray(states["qvel"], jnp.float32))
+    out = jax.device_get(step(start, jnp.asarray(states["action"])))
+    for i in range(B):
+        g_obs, g_rew, g_term, g_info = ref.step_from(states["qpos"][i], states["qvel"][i], states["action"][i][None],
+                                                     env_id=env_id)
+        np.testing.assert_allclose(out.obs[i], g_obs[0], atol=obs_atol, err_msg=f"{name} obs, state {i}")
+        np.testing.assert_allclose(out.reward[i], g_rew[0], atol=rew_atol, err_msg=f"{name} reward, state {i}")
+        for key in terms:
+            np.testing.assert_allclose(out.info[key][i], g_info[0][key], atol=rew_atol, err_msg=f"{name} {key}")
+        if not _near_health_limit(env, np.asarray(out.data.qpos[i], np.float64), np.asarray(out.data.qvel[i], np.float64)):
+            assert bool(out.terminated[i]) == bool(g_term[0]), f"{name} terminated, state {i}"
+    assert not out.truncated.any() and not out.info["nonfinite"].any()
+    # open loop: 20 steps from one reset-noise state under the same actions, the batch's rows all alike
+    rng = np.random.default_rng(7)
+    qpos0 = np.asarray(env.init_qpos, np.float64) + rng.uniform(-5e-3, 5e-3, env.mj_model.nq)
+    qvel0 = rng.uniform(-5e-3, 5e-3, env.mj_model.nv)
+    actions = rng.uniform(-1.2, 1.2, (20, env.action_size)).astype(np.float32)
+    g_obs, g_rew, g_term, _ = ref.step_from(qpos0, qvel0, actions, env_id=env_id)
+    state = jax.vmap(env.reset_to)(jnp.tile(jnp.asarray(qpos0, jnp.float32), (B, 1)),
+                                   jnp.tile(jnp.asarray(qvel0, jnp.float32), (B, 1)))
+    for t in range(20):
+        state = step(state, jnp.tile(jnp.asarray(actions[t]), (B, 1)))
+        np.testing.assert_allclose(np.asarray(state.obs[0]), g_obs[t], atol=obs_atol * (1 + t), err_msg=f"{name} t={t}")
+        np.testing.assert_allclose(float(state.reward[0]), g_rew[t], atol=rew_atol * (1 + t) * 5, err_msg=f"{name} t={t}")
+        assert bool(state.terminated[0]) == bool(g_term[t])
+
+
+def test_sizes_resets_and_options_follow_gymnasium():
+    import gymnasium as gym
+
+    for name, (env_id, *_) in CASES.items():
+        env, genv = make_env(name), gym.make(env_id)
+        assert (env.observation_size, env.action_size) == (genv.observation_space.shape[0], genv.action_space.shape[0])
+        assert env.dt == pytest.approx(genv.unwrapped.dt) and env.max_episode_steps == genv.spec.max_episode_steps
+        genv.close()
+    cheetah = make_env("halfcheetah")
+    qpos, qvel = jax.vmap(lambda k: cheetah._reset_state(*jax.random.split(k), 0.1))(
+        jax.random.split(jax.random.PRNGKey(0), 4096))
+    assert float(jnp.abs(qpos - cheetah.init_qpos).max()) <= 0.1  # uniform positions
+    assert float(qvel.std()) == pytest.approx(0.1, rel=0.05) and float(jnp.abs(qvel).max()) > 0.2  # normal velocities
+    with pytest.raises(ValueError, match=r"Hopper\(healthy_angle_range=\(0.2, -0.2\)\) needs finite low < high"):
+        make_env("hopper", healthy_angle_range=(0.2, -0.2))
+    with pytest.raises(ValueError, match=r"HalfCheetah\(frame_skip=0\) must be an int >= 1"):
+        make_env("halfcheetah", frame_skip=0)
