@@ -87,3 +87,50 @@ def test_sizes_resets_and_options_follow_gymnasium():
         make_env("hopper", healthy_angle_range=(0.2, -0.2))
     with pytest.raises(ValueError, match=r"HalfCheetah\(frame_skip=0\) must be an int >= 1"):
         make_env("halfcheetah", frame_skip=0)
+
+
+def _contact_during_step(env_id, qpos, qvel, action):
+    """Whether MuJoCo (C, float64) has a contact at any physics step of one env step from (qpos, qvel)."""
+    import gymnasium as gym
+    import mujoco
+
+    genv = gym.make(env_id)
+    u = genv.unwrapped
+    ref.load_state(genv, qpos, qvel)
+    u.data.ctrl[:] = action
+    touched = False
+    for _ in range(u.frame_skip):
+        mujoco.mj_step(u.model, u.data)
+        touched |= u.data.ncon > 0
+    genv.close()
+    return touched
+
+
+@pytest.mark.slow  # Ant's MJX step compiles in ~90 s on a 2-core CPU
+def test_ant_conformance_and_where_mjx_departs_from_mujoco():
+    """Ant-v5 one step from Gymnasium states: within float32 rounding where no contact arises during the
+    step; where one does, MJX's own step departs from MuJoCo's (the same gap with MJX alone, outside
+    jaxrl_cc: docs/environment.md), bounded here by what was measured (positions 5.4e-3, velocities 0.45,
+    clipped contact forces 1.0, the width of their clip, rewards 0.064, on 11 of 16 states)."""
+    env = make_env("ant")
+    step = jax.jit(jax.vmap(env.step))
+    states = ref.collect_states(B, seed=5, env_id="Ant-v5", every=5)
+    start = jax.vmap(env.reset_to)(jnp.asarray(states["qpos"], jnp.float32), jnp.asarray(states["qvel"], jnp.float32))
+    out = jax.device_get(step(start, jnp.asarray(states["action"])))
+    free, contact_err = 0, []
+    for i in range(B):
+        g_obs, g_rew, g_term, g_info = ref.step_from(states["qpos"][i], states["qvel"][i], states["action"][i][None],
+                                                     env_id="Ant-v5")
+        err = np.abs(out.obs[i] - g_obs[0])
+        if not _contact_during_step("Ant-v5", states["qpos"][i], states["qvel"][i], states["action"][i]):
+            free += 1
+            assert err.max() < 1e-4, (i, err.max())
+            np.testing.assert_allclose(out.reward[i], g_rew[0], atol=1e-5)
+        else:
+            contact_err.append((err[:13].max(), err[13:27].max(), err[27:].max(), abs(out.reward[i] - g_rew[0])))
+        assert bool(out.terminated[i]) == bool(g_term[0])
+    assert 0 < free < B  # both kinds of states were checked
+    pos, vel, force, rew = np.max(contact_err, axis=0)
+    print(f"Ant, {len(contact_err)} states with a contact: max error pos {pos:.2g}, vel {vel:.2g}, forces {force:.2g}, "
+          f"reward {rew:.2g}")
+    assert pos < 0.01 and vel < 1.0 and force <= 1.0 + 1e-6 and rew < 0.5

@@ -127,4 +127,5 @@ def make_env(name: str, **options: Any) -> Env:
 register_env("walker2d", "jaxrl_cc.envs.walker2d:Walker2d")
 register_env("hopper", "jaxrl_cc.envs.hopper:Hopper")
 register_env("halfcheetah", "jaxrl_cc.envs.half_cheetah:HalfCheetah")
+register_env("ant", "jaxrl_cc.envs.ant:Ant")
 register_env("point_mass", "jaxrl_cc.envs.point_mass:PointMass")

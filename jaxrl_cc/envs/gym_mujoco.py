@@ -211,7 +211,12 @@ class GymMujocoEnv:
         return EnvState(data, obs, zero, zero, zero, jnp.int32(0), self._reset_info(data), perturbation, rng)
 
     def _settle(self, data: mjx.Data) -> mjx.Data:
-        """The data an observation of a fresh state reads (Walker2d's reads qpos and qvel only: as it is)."""
+        """A fresh state as the task reads it (Gymnasium's `set_state` runs `mj_forward`): as it is for the
+        tasks that read qpos and qvel only; Ant computes its kinematics."""
+        return data
+
+    def _after_physics(self, model: Any, data: mjx.Data) -> mjx.Data:
+        """What the task computes after the `frame_skip` physics steps (Ant: the contact forces)."""
         return data
 
     def check_action(self, action: jax.Array) -> jax.Array:
@@ -253,6 +258,7 @@ class GymMujocoEnv:
             data0 = data0.replace(xfrc_applied=self._push_forces(data0.xfrc_applied, pert, jax.random.fold_in(k_act, 1)))
         # MuJoCo clamps ctrl to ctrlrange inside the step (ctrllimited="true"), as on the CPU.
         data = jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(model, d), data0.replace(ctrl=ctrl))
+        data = self._after_physics(model, data)
         # an infinite action leaves the clamped physics finite but Gymnasium's control cost infinite
         finite = (jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)) & jnp.all(jnp.isfinite(data.qacc))
                   & jnp.all(jnp.isfinite(ctrl)))
