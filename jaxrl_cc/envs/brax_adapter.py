@@ -4,7 +4,8 @@
     from brax.training.agents.sac import train as brax_sac
     brax_sac.train(environment=BraxWalker2d(), num_timesteps=..., episode_length=1000, ...)
 
-`BraxEnv(env)` wraps any env of the `jaxrl_cc.envs.base.Env` contract; the wrapped env should run
+`brax_env("hopper")` does that for any registered task. `BraxEnv(env)` wraps any env of the
+`jaxrl_cc.envs.base.Env` contract; the wrapped env should run
 without its own time limit (`max_episode_steps=None`): Brax's `EpisodeWrapper` (applied by its
 trainers) counts steps and sets `info["truncation"]`, and `done` here is `terminated` alone. The
 env's `info` terms (Walker2d's reward terms, ...) are exposed as Brax `metrics`.
@@ -63,3 +64,15 @@ class BraxWalker2d(BraxEnv):
         if "max_episode_steps" in kwargs:
             raise ValueError("BraxWalker2d: pass episode_length to the Brax trainer instead of max_episode_steps")
         super().__init__(Walker2d(max_episode_steps=None, **kwargs))
+
+
+def brax_env(name: str, **options: Any) -> BraxEnv:
+    """The registered env `name` (`jaxrl_cc.envs.make_env`: walker2d, hopper, halfcheetah, ant, ...) without
+    a time limit of its own, through `brax.envs.Env`: `brax_env("hopper")` for Brax's trainers on our Hopper."""
+    from jaxrl_cc.envs.base import env_accepts, make_env
+
+    if "max_episode_steps" in options:
+        raise ValueError(f"brax_env({name!r}): pass episode_length to the Brax trainer instead of max_episode_steps")
+    if not env_accepts(name, "max_episode_steps"):
+        raise ValueError(f"brax_env({name!r}): the env has no max_episode_steps option to turn its time limit off")
+    return BraxEnv(make_env(name, max_episode_steps=None, **options))
