@@ -419,7 +419,7 @@ def test_brax_adapter_steps_as_our_env_under_brax_training_wrappers():
     assert walker.env.max_episode_steps is None and (walker.observation_size, walker.action_size) == (17, 6)
     with pytest.raises(ValueError, match="max_episode_steps=None"):
         BraxEnv(PointMass(max_episode_steps=50))
-    for name, sizes in (("hopper", (11, 3)), ("halfcheetah", (17, 6)), ("ant", (105, 8))):  # every task (not run)
+    for name, sizes in (("hopper", (11, 3)), ("halfcheetah", (17, 6)), ("ant", (105, 8)), ("humanoid", (348, 17))):
         task = brax_env(name)
         assert task.env.max_episode_steps is None and (task.observation_size, task.action_size) == sizes, name
     with pytest.raises(ValueError, match="pass episode_length to the Brax trainer"):

@@ -134,3 +134,28 @@ def test_ant_conformance_and_where_mjx_departs_from_mujoco():
     print(f"Ant, {len(contact_err)} states with a contact: max error pos {pos:.2g}, vel {vel:.2g}, forces {force:.2g}, "
           f"reward {rew:.2g}")
     assert pos < 0.01 and vel < 1.0 and force <= 1.0 + 1e-6 and rew < 0.5
+
+
+@pytest.mark.slow  # Humanoid's MJX step compiles in ~3 minutes on a 2-core CPU
+def test_humanoid_conformance_with_newton_in_place_of_pgs():
+    """Humanoid-v5 one step from Gymnasium states (Gymnasium with its own PGS solver; MJX with Newton):
+    positions and velocities within float32 rounding, the com-based parts (cinert, cvel, actuator and
+    contact forces, magnitudes up to ~100) within 0.1, rewards within 1e-3, terminated equal."""
+    env = make_env("humanoid")
+    assert env.mj_model.opt.solver == 2  # mjSOL_NEWTON
+    step = jax.jit(jax.vmap(env.step))
+    states = ref.collect_states(B, seed=5, env_id="Humanoid-v5", every=3)
+    start = jax.vmap(env.reset_to)(jnp.asarray(states["qpos"], jnp.float32), jnp.asarray(states["qvel"], jnp.float32))
+    out = jax.device_get(step(start, jnp.asarray(states["action"])))
+    nq, nv = env.mj_model.nq - 2, env.mj_model.nv
+    for i in range(B):
+        g_obs, g_rew, g_term, g_info = ref.step_from(states["qpos"][i], states["qvel"][i], states["action"][i][None],
+                                                     env_id="Humanoid-v5")
+        err = np.abs(out.obs[i] - g_obs[0])
+        assert err[:nq + nv].max() < 1e-3 and err[nq + nv:].max() < 0.1, (i, err[:nq + nv].max(), err[nq + nv:].max())
+        np.testing.assert_allclose(out.reward[i], g_rew[0], atol=1e-3)
+        for key in ("reward_forward", "reward_ctrl", "reward_contact", "reward_survive", "x_velocity"):
+            np.testing.assert_allclose(out.info[key][i], g_info[0][key], atol=1e-3, err_msg=key)
+        assert bool(out.terminated[i]) == bool(g_term[0])
+    with pytest.raises(ValueError, match=r"Humanoid\(solver='pgs'\) is not allowed; allowed: newton, cg \(MJX has no PGS\)"):
+        make_env("humanoid", solver="pgs")

@@ -45,7 +45,7 @@ def test_every_registered_env_implements_the_protocol_and_options_are_checked():
     with pytest.raises(ValueError, match=r"make_env\('point_mass'\): unknown option\(s\) physics_precision; "
                                          r"allowed: max_episode_steps, speed"):
         make_env("point_mass", physics_precision="highest")
-    with pytest.raises(ValueError, match=r"unknown env 'nope'; allowed: walker2d, hopper, halfcheetah, ant, point_mass"):
+    with pytest.raises(ValueError, match=r"unknown env 'nope'; allowed: walker2d, hopper, halfcheetah, ant, humanoid, point_mass"):
         make_env("nope")
 
 

@@ -119,6 +119,7 @@ class GymMujocoEnv:
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.xml_file = xml_file or gymnasium_asset(self.xml_name)
         mj_model = mujoco.MjModel.from_xml_path(self.xml_file)
+        self._load(mj_model)
         if solver_iterations is not None:
             mj_model.opt.iterations = int(solver_iterations)
         if ls_iterations is not None:
@@ -141,6 +142,8 @@ class GymMujocoEnv:
         )
 
     # ------------------------------------------------------------------ what a task writes
+    def _load(self, mj_model: mujoco.MjModel) -> None:
+        """Changes of the task's MuJoCo model before it goes to MJX (Humanoid: the solver); none by default."""
     def _obs(self, data: mjx.Data) -> jax.Array:
         """The observation `[observation_size]` of `data`."""
         raise NotImplementedError

@@ -1,0 +1,134 @@
+"""Gymnasium `Humanoid-v5` on MuJoCo MJX (`gymnasium/envs/mujoco/humanoid_v5.py`, line by line), with one
+departure: the constraint solver.
+
+* physics from Gymnasium's `humanoid.xml` (RK4, timestep 0.003), `frame_skip` 5 (dt = 0.015). The
+  XML asks for MuJoCo's PGS solver, which MJX does not have; here the solver is Newton (`solver`,
+  "newton" or "cg"), capped like the other tasks' (`solver_iterations`, `ls_iterations`). How far
+  that moves the physics is measured against Gymnasium with its own PGS and with Newton
+  (docs/environment.md, tests/test_locomotion.py);
+* after the physics steps the contact forces `cfrc_ext` are computed (`mjx.rne_postconstraint`);
+* forward reward = w_f * dx / dt of the mass center (sum_b m_b xipos_b / sum_b m_b), w_f = 1.25;
+  survive reward = healthy_reward (5) while healthy; control cost = 0.1 * sum(ctrl^2) of the ctrl
+  written (the action, plus the perturbation's action noise); contact cost = clip(5e-7 *
+  sum(cfrc_ext^2), -inf, 10);
+* healthy: 1 < z = qpos[2] < 2 (strict); terminated = not healthy (with `terminate_when_unhealthy`);
+* obs = qpos[2:] (or all), qvel, cinert[1:], cvel[1:], qfrc_actuator[6:], cfrc_ext[1:], each part
+  optional as in Gymnasium: 348 numbers;
+* reset: qpos0 + U(+-s), qvel U(+-s), s = reset_noise_scale (1e-2); the fresh state's kinematics
+  are computed (`mjx.forward`, as `set_state` does).
+
+Gymnasium's `info` also has the tendons' lengths and velocities (arrays); `info` here holds scalars
+only, so those are left out (read them from `state.data.ten_length` and `ten_velocity`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+
+from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs.gym_mujoco import DEFAULT_PHYSICS_PRECISION, GymMujocoEnv, check_flag, check_interval, check_number
+
+INFO_KEYS = ("reward_survive", "reward_forward", "reward_ctrl", "reward_contact", "x_position", "y_position",
+             "distance_from_origin", "x_velocity", "y_velocity", "nonfinite")
+SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
+_OBS_PARTS = ("cinert", "cvel", "qfrc_actuator", "cfrc_ext")
+
+
+class Humanoid(GymMujocoEnv):
+    """Gymnasium Humanoid-v5 on MJX with the Newton solver in place of PGS (see the module docstring);
+    options mirror `gymnasium.make("Humanoid-v5", ...)`, plus `solver`, `max_episode_steps`, the
+    solver caps and `physics_precision`."""
+
+    xml_name = "humanoid.xml"
+    info_keys = INFO_KEYS
+
+    def __init__(
+        self,
+        forward_reward_weight: float = 1.25,
+        ctrl_cost_weight: float = 0.1,
+        contact_cost_weight: float = 5e-7,
+        contact_cost_range: tuple[float, float] = (-float("inf"), 10.0),
+        healthy_reward: float = 5.0,
+        terminate_when_unhealthy: bool = True,
+        healthy_z_range: tuple[float, float] = (1.0, 2.0),
+        reset_noise_scale: float = 1e-2,
+        exclude_current_positions_from_observation: bool = True,
+        include_cinert_in_observation: bool = True,
+        include_cvel_in_observation: bool = True,
+        include_qfrc_actuator_in_observation: bool = True,
+        include_cfrc_ext_in_observation: bool = True,
+        frame_skip: int = 5,
+        max_episode_steps: int | None = 1000,
+        solver: str = "newton",
+        solver_iterations: int | None = 8,
+        ls_iterations: int | None = 8,
+        xml_file: str | None = None,
+        physics_precision: str = DEFAULT_PHYSICS_PRECISION,
+    ):
+        owner = "Humanoid"
+        self.forward_reward_weight = check_number(owner, "forward_reward_weight", forward_reward_weight, -1e6, 1e6)
+        self.ctrl_cost_weight = check_number(owner, "ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e6)
+        self.contact_cost_weight = check_number(owner, "contact_cost_weight", contact_cost_weight, 0.0, 1e6)
+        lo, hi = contact_cost_range
+        if not (float(lo) < float(hi)):
+            raise ValueError(f"Humanoid(contact_cost_range={contact_cost_range!r}) needs low < high")
+        self.contact_cost_range = (float(lo), float(hi))
+        self.healthy_reward = check_number(owner, "healthy_reward", healthy_reward, -1e6, 1e6)
+        self.terminate_when_unhealthy = check_flag(owner, "terminate_when_unhealthy", terminate_when_unhealthy)
+        self.healthy_z_range = check_interval(owner, "healthy_z_range", healthy_z_range)
+        flags = (include_cinert_in_observation, include_cvel_in_observation, include_qfrc_actuator_in_observation,
+                 include_cfrc_ext_in_observation)
+        self.obs_parts = tuple(part for part, flag in zip(_OBS_PARTS, flags)
+                               if check_flag(owner, f"include_{part}_in_observation", flag))
+        if solver not in SOLVERS:
+            raise ValueError(f"Humanoid(solver={solver!r}) is not allowed; allowed: {', '.join(SOLVERS)} (MJX has no PGS)")
+        self.solver = solver
+        self._setup(frame_skip=frame_skip, max_episode_steps=max_episode_steps, solver_iterations=solver_iterations,
+                    ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
+                    reset_noise_scale=reset_noise_scale,
+                    exclude_current_positions_from_observation=exclude_current_positions_from_observation)
+        self.body_mass = jnp.asarray(self.mj_model.body_mass, jnp.float32)
+
+    def _load(self, mj_model: mujoco.MjModel) -> None:
+        mj_model.opt.solver = SOLVERS[self.solver]
+
+    def _position(self, data: mjx.Data) -> jax.Array:
+        return data.qpos[2:] if self.exclude_current_positions_from_observation else data.qpos
+
+    def _obs(self, data: mjx.Data) -> jax.Array:
+        parts = {"cinert": data.cinert[1:].ravel(), "cvel": data.cvel[1:].ravel(),
+                 "qfrc_actuator": data.qfrc_actuator[6:], "cfrc_ext": data.cfrc_ext[1:].ravel()}
+        return jnp.concatenate([self._position(data), data.qvel, *(parts[p] for p in self.obs_parts)])
+
+    def mass_center(self, data: mjx.Data) -> jax.Array:
+        """(x, y) of sum_b m_b xipos_b / sum_b m_b (Gymnasium's `mass_center`)."""
+        return (self.body_mass @ data.xipos / jnp.sum(self.body_mass))[:2]
+
+    def _settle(self, data: mjx.Data) -> mjx.Data:
+        return mjx.forward(self.model, data)
+
+    def _after_physics(self, model: Any, data: mjx.Data) -> mjx.Data:
+        return mjx.rne_postconstraint(model, data)
+
+    def _reset_info(self, data: mjx.Data) -> dict[str, jax.Array]:
+        return {**self._zero_info(), "x_position": data.qpos[0], "y_position": data.qpos[1],
+                "distance_from_origin": jnp.linalg.norm(data.qpos[:2])}
+
+    def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
+               ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
+        xy_velocity = (self.mass_center(data) - self.mass_center(data0)) / self.dt
+        lo, hi = self.healthy_z_range
+        healthy = finite & (lo < data.qpos[2]) & (data.qpos[2] < hi)
+        forward = self.forward_reward_weight * xy_velocity[0]
+        survive = self.healthy_reward * healthy.astype(jnp.float32)
+        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(data.ctrl))
+        contact_cost = jnp.clip(self.contact_cost_weight * jnp.sum(jnp.square(data.cfrc_ext)), *self.contact_cost_range)
+        info = {"reward_survive": survive, "reward_forward": forward, "reward_ctrl": -ctrl_cost,
+                "reward_contact": -contact_cost, "x_position": data.qpos[0], "y_position": data.qpos[1],
+                "distance_from_origin": jnp.linalg.norm(data.qpos[:2]), "x_velocity": xy_velocity[0],
+                "y_velocity": xy_velocity[1]}
+        return forward + survive - ctrl_cost - contact_cost, healthy, info
