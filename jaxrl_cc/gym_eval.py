@@ -1,4 +1,5 @@
-"""Cross-simulator check: a policy trained on MJX, evaluated in Gymnasium's CPU `Walker2d-v5`.
+"""Cross-simulator check: a policy trained on MJX, evaluated in Gymnasium's CPU task (`Walker2d-v5` by
+default; `env_id` for the others, which each env names as its `gymnasium_id`).
 
 MJX runs float32 with the solver capped at 8/8 iterations (`jaxrl_cc.envs.walker2d`);
 Gymnasium runs MuJoCo's C engine in float64 with the XML's 100/50. The one-step gap is

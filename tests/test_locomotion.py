@@ -159,3 +159,12 @@ def test_humanoid_conformance_with_newton_in_place_of_pgs():
         assert bool(out.terminated[i]) == bool(g_term[0])
     with pytest.raises(ValueError, match=r"Humanoid\(solver='pgs'\) is not allowed; allowed: newton, cg \(MJX has no PGS\)"):
         make_env("humanoid", solver="pgs")
+
+
+def test_every_gymnasium_task_names_its_gymnasium_id_for_the_cross_check():
+    from jaxrl_cc.study import interface
+
+    ids = {name: interface.gymnasium_id(name) for name in ("walker2d", "hopper", "halfcheetah", "ant", "humanoid")}
+    assert ids == {"walker2d": "Walker2d-v5", "hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5", "ant": "Ant-v5",
+                   "humanoid": "Humanoid-v5"}
+    assert interface.gymnasium_id("point_mass") == ""

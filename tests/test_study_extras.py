@@ -117,9 +117,10 @@ def test_study_gym_check_on_a_walker_run_reuses_the_mjx_initial_states(tmp_path,
     seen = []
     real = gym_eval.evaluate_on_gymnasium
 
-    def spy(policy, params, episodes, seed, max_steps, initial_states=None):
+    def spy(policy, params, episodes, seed, max_steps, initial_states=None, env_id=None):
+        assert env_id == "Walker2d-v5"
         seen.append((params, initial_states))
-        return real(policy, params, episodes, seed, max_steps, initial_states)
+        return real(policy, params, episodes, seed, max_steps, initial_states, env_id)
 
     monkeypatch.setattr(gym_eval, "evaluate_on_gymnasium", spy)
     out = evaluation.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)

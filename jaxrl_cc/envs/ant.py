@@ -36,6 +36,7 @@ class Ant(GymMujocoEnv):
     plus `max_episode_steps`, the solver caps and `physics_precision` (as `Walker2d`'s)."""
 
     xml_name = "ant.xml"
+    gymnasium_id = "Ant-v5"
     info_keys = INFO_KEYS
 
     def __init__(

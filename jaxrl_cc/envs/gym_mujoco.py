@@ -96,6 +96,7 @@ class GymMujocoEnv:
     """A Gymnasium MuJoCo v5 task on MJX (see the module docstring); subclasses are the tasks."""
 
     xml_name: str = ""  # Gymnasium's asset
+    gymnasium_id: str = ""  # the Gymnasium task it follows, for the cross-simulator check (jaxrl_cc.gym_eval)
     info_keys: tuple[str, ...] = ("nonfinite",)
     main_body: str = "torso"  # the body `Perturbation.push_impulse` shoves (the first after the world if absent)
     terminate_when_unhealthy: bool = False

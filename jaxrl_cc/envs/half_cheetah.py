@@ -30,6 +30,7 @@ class HalfCheetah(GymMujocoEnv):
     `max_episode_steps`, the solver caps and `physics_precision` (as `Walker2d`'s)."""
 
     xml_name = "half_cheetah.xml"
+    gymnasium_id = "HalfCheetah-v5"
     info_keys = INFO_KEYS
     main_body = "torso"
 

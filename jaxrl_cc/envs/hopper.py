@@ -35,6 +35,7 @@ class Hopper(GymMujocoEnv):
     the solver caps and `physics_precision` (as `Walker2d`'s)."""
 
     xml_name = "hopper.xml"
+    gymnasium_id = "Hopper-v5"
     info_keys = INFO_KEYS
 
     def __init__(

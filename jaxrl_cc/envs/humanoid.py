@@ -44,6 +44,7 @@ class Humanoid(GymMujocoEnv):
     solver caps and `physics_precision`."""
 
     xml_name = "humanoid.xml"
+    gymnasium_id = "Humanoid-v5"
     info_keys = INFO_KEYS
 
     def __init__(

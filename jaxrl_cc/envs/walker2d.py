@@ -89,6 +89,7 @@ class Walker2d(GymMujocoEnv):
     """
 
     xml_name = "walker2d_v5.xml"
+    gymnasium_id = "Walker2d-v5"
     info_keys = INFO_KEYS
     obs_keys = INFO_KEYS
 

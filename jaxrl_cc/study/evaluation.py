@@ -153,9 +153,10 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
     if not 1 <= num_episodes <= eval_episodes:
         raise ValueError(f"gym episodes must be in 1..eval_episodes={eval_episodes}, got {num_episodes}")
     cfg = interface.read_config(run_dir)
-    if cfg["env"] != "walker2d":
-        raise ValueError(f"{run_dir!r}: the Gymnasium check needs a Walker2d run")
-    settings = {"num_episodes": num_episodes, "num_steps": num_steps, "seed": seed, "env": "Walker2d-v5",
+    env_id = interface.gymnasium_id(cfg["env"])
+    if not env_id:
+        raise ValueError(f"{run_dir!r}: the Gymnasium check needs a run on a Gymnasium task, not {cfg['env']!r}")
+    settings = {"num_episodes": num_episodes, "num_steps": num_steps, "seed": seed, "env": env_id,
                 "eval_episodes": eval_episodes, "run": _run_fingerprint(run_dir)}
     cache = os.path.join(run_dir, "gymnasium.npz")
     hit = None if reevaluate else _read_cache(cache, settings, "gym_s")
@@ -171,7 +172,7 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
     for program in range(len(cfg["labels"])):
         params = jax.tree.map(lambda x: np.asarray(x[program]), actor_params)
         results.append(gym_eval.evaluate_on_gymnasium(policy, params, num_episodes, seed, num_steps,
-                                                      initial_states=(qpos, qvel)))
+                                                      initial_states=(qpos, qvel), env_id=env_id))
     out = {k: np.stack([getattr(r, k) for r in results]) for k in ("returns", "lengths", "terminated")}
     gym_s = time.perf_counter() - t0
     np.savez(cache, **out, settings=json.dumps(settings), gym_s=gym_s)

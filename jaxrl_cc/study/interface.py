@@ -38,6 +38,13 @@ def on_policy_algos() -> tuple[str, ...]:
     return tuple(presets.ON_POLICY)
 
 
+def gymnasium_id(env_name: str) -> str:
+    """The Gymnasium task that the registered env `env_name` follows ("" for none, e.g. PointMass)."""
+    from jaxrl_cc.envs.base import env_factory
+
+    return getattr(env_factory(env_name), "gymnasium_id", "")
+
+
 def split_entry(entry: str, preset: str) -> tuple[str, str]:
     """`(algo, preset)` of an `--algos` entry: `ALGO` trains under the study's `preset`, `ALGO@PRESET`
     (e.g. `td3@fast`) under PRESET, so one study compares an algorithm under two presets."""

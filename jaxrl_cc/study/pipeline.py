@@ -182,8 +182,9 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _gym_check(config: StudyConfig, plan: StudyPlan, meta: dict[str, Any], data: dict[str, Any], run_dir: str) -> None:
-    """Add the Gymnasium cross-check to a Walker2d run's `data` (`data["gym"]`); say in `meta` why not, or its cap."""
-    if data["env"] == "walker2d" and plan.gym_episodes > 0:
+    """Add the Gymnasium cross-check to the `data` of a run on a Gymnasium task (`data["gym"]`); say in `meta` why
+    not, or its cap."""
+    if interface.gymnasium_id(data["env"]) and plan.gym_episodes > 0:
         data["gym"] = _plain(gym_evaluate_run(run_dir, plan.gym_episodes, plan.eval_steps, config.seed,
                                               plan.eval_episodes, config.reevaluate))
         if plan.gym_episodes < config.gym_episodes:
@@ -193,7 +194,7 @@ def _gym_check(config: StudyConfig, plan: StudyPlan, meta: dict[str, Any], data:
         meta["gym_note"] = "disabled (--gym-episodes 0)."
     else:
         meta["gym_note"] = (f"the {data['env']} task (the --quick preset) has no Gymnasium equivalent; the "
-                            "check runs only for Walker2d runs.")
+                            "check runs for the Gymnasium tasks (walker2d, hopper, halfcheetah, ant, humanoid).")
 
 
 def _evaluate_one(config: StudyConfig, plan: StudyPlan, study: dict[str, Any], run_dir: str,
