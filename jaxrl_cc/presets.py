@@ -32,9 +32,17 @@ def algo_module(name: str):
     return algos.get(name).module
 
 
-def algo_config(name: str, preset: str) -> Any:
-    """The algorithm's Config under `preset`; an algorithm without presets of its own here gets its
-    module's defaults (`Algorithm.make_config()`)."""
+# The `fast` preset's categorical support per task: v_max ~ 1.1 r / (1 - gamma) at gamma 0.97, with r the reward
+# per step of the best published Gymnasium v5 returns over 1000 steps (Walker2d ~7,000, Hopper ~4,000,
+# HalfCheetah ~12,000, Ant ~7,000, Humanoid ~10,000); v_min below what the control and contact costs reach.
+FAST_SUPPORT = {"walker2d": (-20.0, 250.0), "hopper": (-20.0, 150.0), "halfcheetah": (-50.0, 450.0),
+                "ant": (-50.0, 250.0), "humanoid": (-20.0, 350.0)}
+
+
+def algo_config(name: str, preset: str, env: str | None = None) -> Any:
+    """The algorithm's Config under `preset` (for the task `env`, default the preset's: only `fast` depends on
+    it, through `FAST_SUPPORT`); an algorithm without presets of its own here gets its module's defaults
+    (`Algorithm.make_config()`)."""
     entry = algos.get(name)
     if name not in _TUNED:
         return entry.make_config()
@@ -42,7 +50,7 @@ def algo_config(name: str, preset: str) -> Any:
     if entry.on_policy:
         return _on_policy_config(name, "default" if preset == "fast" else preset)
     if preset == "fast":
-        return _fast_config(name)
+        return _fast_config(name, env or preset_env(preset))
     hidden = (64, 64) if small else (256, 256)
     if name == "sac":
         return sac.Config(hidden_sizes=hidden, actor_lr=1e-3 if small else 3e-4, critic_lr=1e-3 if small else 3e-4,
@@ -52,13 +60,15 @@ def algo_config(name: str, preset: str) -> Any:
     return td3.Config(**kwargs) if name == "td3" else td3.ddpg_config(**kwargs)
 
 
-def _fast_config(name: str) -> Any:
+def _fast_config(name: str, env: str) -> Any:
     """FastTD3's recipe (`fast_td3/hyperparams.py`: critic 1024 then halving, actor 512 then halving, 101
     atoms, tau 0.1, gamma 0.97, weight decay 0.1, target smoothing 0.001, per-env exploration std in
     [0.001, 0.4], observation normalization) and FastSAC's (critic 768, actor 512, LayerNorm, 101 atoms, tau 0.125, gamma 0.97,
-    temperature starting at 0.001). The support [-20, 250] holds Walker2d-v5's discounted returns at
-    gamma 0.97 (rewards of at most ~7 a step: 7 / 0.03 = 233)."""
-    support = dict(num_atoms=101, v_min=-20.0, v_max=250.0, gamma=0.97, normalize_obs=True)
+    temperature starting at 0.001). The support is the task's (`FAST_SUPPORT`; Walker2d's [-20, 250] holds
+    its discounted returns at gamma 0.97, rewards of at most ~7 a step: 7 / 0.03 = 233; a task not listed
+    gets Walker2d's)."""
+    v_min, v_max = FAST_SUPPORT.get(env, FAST_SUPPORT["walker2d"])
+    support = dict(num_atoms=101, v_min=v_min, v_max=v_max, gamma=0.97, normalize_obs=True)
     if name == "sac":
         return sac.Config(hidden_sizes=(512, 256, 128), critic_hidden_sizes=(768, 384, 192), layer_norm=True,
                           tau=0.125, init_alpha=0.001, weight_decay=0.1, **support)

@@ -265,7 +265,7 @@ DEFINING = ("algo", "preset", "env", "physics_precision", "num_seeds", "seed", "
 def _configs(spec: RunSpec, algo_config: Any) -> tuple[ModuleType, bool, Any, Any]:
     """The algorithm module, on-policy flag, its Config (preset, overrides) and the train config, validated."""
     entry = algos.get(spec.algo)
-    base = algo_config if algo_config is not None else presets.algo_config(spec.algo, spec.preset)
+    base = algo_config if algo_config is not None else presets.algo_config(spec.algo, spec.preset, spec.env)
     config = apply_overrides(base, list(spec.set))
     tc = presets.train_config(spec.algo, spec.preset)
     common = dict(total_env_steps=spec.total_env_steps, num_envs=spec.num_envs, eval_every=spec.eval_every)

@@ -168,3 +168,18 @@ def test_every_gymnasium_task_names_its_gymnasium_id_for_the_cross_check():
     assert ids == {"walker2d": "Walker2d-v5", "hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5", "ant": "Ant-v5",
                    "humanoid": "Humanoid-v5"}
     assert interface.gymnasium_id("point_mass") == ""
+
+
+def test_the_fast_preset_sizes_its_support_to_the_task():
+    import tyro
+
+    from jaxrl_cc import presets, runner
+    from jaxrl_cc.spec import RunSpec
+
+    for algo in ("td3", "sac"):
+        assert (presets.algo_config(algo, "fast").v_min, presets.algo_config(algo, "fast").v_max) == (-20.0, 250.0)
+        cheetah = presets.algo_config(algo, "fast", "halfcheetah")
+        assert (cheetah.v_min, cheetah.v_max) == presets.FAST_SUPPORT["halfcheetah"] == (-50.0, 450.0)
+    assert presets.algo_config("td3", "default", "halfcheetah") == presets.algo_config("td3", "default")
+    plan = runner.resolve(tyro.cli(RunSpec, args=["--algo", "td3", "--preset", "fast", "--env", "hopper"]).validate())
+    assert (plan.resolved["algo_config"]["v_min"], plan.resolved["algo_config"]["v_max"]) == (-20.0, 150.0)

@@ -162,7 +162,7 @@ def main(args: Args) -> dict:
     preset = args.preset or study.preset
     result = {**provenance.record(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "study": args.study,
               "baseline": study.baseline, "variants": {}}
-    base = presets.algo_config(study.algo, preset)
+    base = presets.algo_config(study.algo, preset, args.env)
     turns = Turns(args.turn_dir) if args.turn_dir is not None else None
     for job, sweep in jobs(variants, args.fuse, study, base):
         names = [study.short[v] for v in job]
@@ -268,7 +268,8 @@ def _parallel(args: Args, variants: list[str]) -> dict:
         shutil.rmtree(turn_dir, ignore_errors=True)
         turns = Turns(turn_dir)
     study = STUDIES[args.study]
-    groups = [job for job, _ in jobs(variants, args.fuse, study, presets.algo_config(study.algo, args.preset or study.preset))]
+    base = presets.algo_config(study.algo, args.preset or study.preset, args.env)
+    groups = [job for job, _ in jobs(variants, args.fuse, study, base)]
     job_names = ["+".join(job) for job in groups]
     for k, (job, v) in enumerate(zip(groups, job_names)):
         cmd = [*bench_command("ablation"), "--study", args.study, "--variants", *job, "--no-parallel", "--num-seeds",
