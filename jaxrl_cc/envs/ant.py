@@ -38,6 +38,10 @@ class Ant(GymMujocoEnv):
     xml_name = "ant.xml"
     gymnasium_id = "Ant-v5"
     info_keys = INFO_KEYS
+    excluded_coordinates = 2
+    velocity_reset_noise = "normal"
+    kinematics_at_reset = True
+    computes_contact_forces = True
 
     def __init__(
         self,
@@ -74,45 +78,23 @@ class Ant(GymMujocoEnv):
                     reset_noise_scale=reset_noise_scale,
                     exclude_current_positions_from_observation=exclude_current_positions_from_observation)
 
-    def _position(self, data: mjx.Data) -> jax.Array:
-        return data.qpos[2:] if self.exclude_current_positions_from_observation else data.qpos
-
     def contact_forces(self, data: mjx.Data) -> jax.Array:
         """clip(cfrc_ext, contact_force_range) `[nbody, 6]`."""
         lo, hi = self.contact_force_range
         return jnp.clip(data.cfrc_ext, lo, hi)
 
     def _obs(self, data: mjx.Data) -> jax.Array:
-        parts = [self._position(data), data.qvel]
-        if self.include_cfrc_ext_in_observation:
-            parts.append(self.contact_forces(data)[1:].ravel())
-        return jnp.concatenate(parts)
-
-    def _reset_state(self, k_pos: jax.Array, k_vel: jax.Array, scale: Any) -> tuple[jax.Array, jax.Array]:
-        qpos = self.init_qpos + jax.random.uniform(k_pos, self.init_qpos.shape, minval=-scale, maxval=scale)
-        return qpos, self.init_qvel + scale * jax.random.normal(k_vel, self.init_qvel.shape)
-
-    def _settle(self, data: mjx.Data) -> mjx.Data:
-        return mjx.forward(self.model, data)  # the main body's xpos of the fresh state, as `set_state` computes it
-
-    def _after_physics(self, model: Any, data: mjx.Data) -> mjx.Data:
-        return mjx.rne_postconstraint(model, data)
-
-    def _reset_info(self, data: mjx.Data) -> dict[str, jax.Array]:
-        return {**self._zero_info(), "x_position": data.qpos[0], "y_position": data.qpos[1],
-                "distance_from_origin": jnp.linalg.norm(data.qpos[:2])}
+        if not self.include_cfrc_ext_in_observation:
+            return super()._obs(data)
+        return jnp.concatenate([super()._obs(data), self.contact_forces(data)[1:].ravel()])
 
     def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
                ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
+        """The main body's xy velocity of its `xpos`; healthy: finite and z in healthy_z_range (inclusive)."""
         xy_velocity = (data.xpos[self.main_body_id, :2] - data0.xpos[self.main_body_id, :2]) / self.dt
         lo, hi = self.healthy_z_range
         healthy = finite & (lo <= data.qpos[2]) & (data.qpos[2] <= hi)
-        forward = self.forward_reward_weight * xy_velocity[0]
-        survive = self.healthy_reward * healthy.astype(jnp.float32)
-        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(action))
         contact_cost = self.contact_cost_weight * jnp.sum(jnp.square(self.contact_forces(data)))
-        info = {"reward_forward": forward, "reward_ctrl": -ctrl_cost, "reward_contact": -contact_cost,
-                "reward_survive": survive, "x_position": data.qpos[0], "y_position": data.qpos[1],
-                "distance_from_origin": jnp.linalg.norm(data.qpos[:2]), "x_velocity": xy_velocity[0],
-                "y_velocity": xy_velocity[1]}
-        return forward + survive - ctrl_cost - contact_cost, healthy, info
+        reward, info = self._reward_terms(xy_velocity[0], action, healthy, contact_cost)
+        return reward, healthy, {**info, **self._position_info(data), "x_velocity": xy_velocity[0],
+                                 "y_velocity": xy_velocity[1]}

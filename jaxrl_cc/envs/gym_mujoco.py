@@ -16,9 +16,13 @@ What every task shares, following `gymnasium/envs/mujoco/mujoco_env.py` and the 
 * `physics_precision`: the precision of the matrix products inside the physics step, scoped to
   it (`PHYSICS_PRECISIONS`); solver caps `solver_iterations` and `ls_iterations`.
 
-A task subclass sets `xml_name` and `info_keys` and writes its observation (`_obs`), its reward,
-health and info terms (`_terms`) and, where Gymnasium's differs from uniform noise on both,
-`_reset_state`; its constructor validates its own options and calls `_setup`.
+A task subclass sets `xml_name`, `gymnasium_id` and `info_keys`, the class attributes in which the
+tasks differ (which root coordinates the observation leaves out, a velocity clip, normal velocity
+reset noise, kinematics at reset, contact forces), and its health test (`_healthy`); its constructor
+validates its own options and calls `_setup`. The observation (`_obs`: positions, then velocities)
+and the planar tasks' reward (`_terms`: forward, survive, control) are shared; Ant and Humanoid
+append to the observation and write `_terms` from their own xy velocities and contact costs, with
+the shared `_reward_terms` and `_position_info`.
 """
 
 from __future__ import annotations
@@ -100,6 +104,12 @@ class GymMujocoEnv:
     info_keys: tuple[str, ...] = ("nonfinite",)
     main_body: str = "torso"  # the body `Perturbation.push_impulse` shoves (the first after the world if absent)
     terminate_when_unhealthy: bool = False
+    # how the tasks differ in what they share (Gymnasium's choices, task by task):
+    excluded_coordinates: int = 1  # root coordinates `exclude_current_positions_from_observation` leaves out: x, or x and y
+    velocity_clip: float | None = None  # the observation's qvel clipped to +-this (Walker2d, Hopper: 10)
+    velocity_reset_noise: str = "uniform"  # a new episode's qvel: "uniform" U(+-s), or "normal" s * N(0, 1)
+    kinematics_at_reset: bool = False  # a fresh state's kinematics computed (`mjx.forward`, as `set_state` does)
+    computes_contact_forces: bool = False  # `cfrc_ext` computed after the physics steps (Gymnasium's `mj_rnePostConstraint`)
 
     def _setup(self, *, frame_skip: int, max_episode_steps: int | None, solver_iterations: int | None,
                ls_iterations: int | None, xml_file: str | None, physics_precision: str, reset_noise_scale: float,
@@ -145,30 +155,75 @@ class GymMujocoEnv:
     # ------------------------------------------------------------------ what a task writes
     def _load(self, mj_model: mujoco.MjModel) -> None:
         """Changes of the task's MuJoCo model before it goes to MJX (Humanoid: the solver); none by default."""
+
     def _obs(self, data: mjx.Data) -> jax.Array:
-        """The observation `[observation_size]` of `data`."""
-        raise NotImplementedError
+        """The observation `[observation_size]` of `data`: the positions (`_position`), then qvel (clipped to
+        +-`velocity_clip` where the task clips it); tasks with more parts append them."""
+        qvel = data.qvel if self.velocity_clip is None else jnp.clip(data.qvel, -self.velocity_clip, self.velocity_clip)
+        return jnp.concatenate([self._position(data), qvel])
+
+    def _healthy(self, data: mjx.Data) -> jax.Array | None:
+        """The task's health test of `data` (it then has a survive reward), or None (HalfCheetah: none)."""
+        return None
 
     def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
                ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
-        """`(reward, healthy, info)` of the step from `data0` to `data` under `action` (unclipped);
-        `healthy` must be False where `finite` is (a non-finite state is never healthy)."""
-        raise NotImplementedError
+        """`(reward, healthy, info)` of the step from `data0` to `data` under `action` (unclipped); `healthy` is
+        False where `finite` is (a non-finite state is never healthy).
+
+        This is the planar tasks' (Walker2d, Hopper, HalfCheetah): the forward velocity is the root's
+        (x_after - x_before) / dt with x = qpos[0], and the reward is `_reward_terms`'.
+        """
+        x_velocity = (data.qpos[0] - data0.qpos[0]) / self.dt
+        test = self._healthy(data)
+        healthy = finite if test is None else test & finite
+        reward, info = self._reward_terms(x_velocity, action, None if test is None else healthy)
+        return reward, healthy, {**info, **self._position_info(data), "x_velocity": x_velocity}
 
     def _reset_state(self, k_pos: jax.Array, k_vel: jax.Array, scale: Any) -> tuple[jax.Array, jax.Array]:
-        """`(qpos, qvel)` of a new episode: qpos0 + U(+-scale), qvel U(+-scale) (most tasks' `reset_model`)."""
+        """`(qpos, qvel)` of a new episode: qpos0 + U(+-scale), and qvel U(+-scale) or scale * N(0, 1)
+        (`velocity_reset_noise`), as the task's `reset_model`."""
         qpos = self.init_qpos + jax.random.uniform(k_pos, self.init_qpos.shape, minval=-scale, maxval=scale)
-        qvel = self.init_qvel + jax.random.uniform(k_vel, self.init_qvel.shape, minval=-scale, maxval=scale)
-        return qpos, qvel
+        if self.velocity_reset_noise == "normal":
+            return qpos, self.init_qvel + scale * jax.random.normal(k_vel, self.init_qvel.shape)
+        return qpos, self.init_qvel + jax.random.uniform(k_vel, self.init_qvel.shape, minval=-scale, maxval=scale)
 
     def _reset_info(self, data: mjx.Data) -> dict[str, jax.Array]:
-        """The info of a new episode: every key 0 except the task's positions."""
-        return {**self._zero_info(), "x_position": data.qpos[0]}
+        """The info of a new episode: every key 0 except the task's positions (`_position_info`)."""
+        return {**self._zero_info(), **self._position_info(data)}
 
     # ------------------------------------------------------------------ shared helpers
     def _position(self, data: mjx.Data) -> jax.Array:
-        """qpos without the root's x (`exclude_current_positions_from_observation`), or all of it."""
-        return data.qpos[1:] if self.exclude_current_positions_from_observation else data.qpos
+        """qpos without the root's `excluded_coordinates` (`exclude_current_positions_from_observation`), or all."""
+        return data.qpos[self.excluded_coordinates:] if self.exclude_current_positions_from_observation else data.qpos
+
+    def _position_info(self, data: mjx.Data) -> dict[str, jax.Array]:
+        """The position terms of `info` that the task reports (its `info_keys`): x_position, and y_position with
+        distance_from_origin, or z_distance_from_origin."""
+        info = {"x_position": data.qpos[0]}
+        if "y_position" in self.info_keys:
+            info.update(y_position=data.qpos[1], distance_from_origin=jnp.linalg.norm(data.qpos[:2]))
+        if "z_distance_from_origin" in self.info_keys:
+            info["z_distance_from_origin"] = data.qpos[1] - self.init_qpos[1]
+        return info
+
+    def _reward_terms(self, velocity: jax.Array, action: jax.Array, healthy: jax.Array | None = None,
+                      contact_cost: jax.Array | None = None) -> tuple[jax.Array, dict[str, jax.Array]]:
+        """Gymnasium's reward: forward w_f * velocity, + healthy_reward while healthy (where the task has a survive
+        reward: `healthy` given), - ctrl cost w_c * sum(action^2), - the contact cost (where given), summed in
+        that order; and its terms for `info`."""
+        forward = self.forward_reward_weight * velocity
+        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(action))
+        info = {"reward_forward": forward, "reward_ctrl": -ctrl_cost}
+        reward = forward
+        if healthy is not None:
+            info["reward_survive"] = self.healthy_reward * healthy.astype(jnp.float32)
+            reward = reward + info["reward_survive"]
+        reward = reward - ctrl_cost
+        if contact_cost is not None:
+            info["reward_contact"] = -contact_cost
+            reward = reward - contact_cost
+        return reward, info
 
     def _noisy_obs(self, obs: jax.Array, pert: Perturbation, key: jax.Array) -> jax.Array:
         return obs + jnp.asarray(pert.obs_noise, obs.dtype) * jax.random.normal(key, obs.shape, obs.dtype)
@@ -215,13 +270,13 @@ class GymMujocoEnv:
         return EnvState(data, obs, zero, zero, zero, jnp.int32(0), self._reset_info(data), perturbation, rng)
 
     def _settle(self, data: mjx.Data) -> mjx.Data:
-        """A fresh state as the task reads it (Gymnasium's `set_state` runs `mj_forward`): as it is for the
-        tasks that read qpos and qvel only; Ant computes its kinematics."""
-        return data
+        """A fresh state as the task reads it (Gymnasium's `set_state` runs `mj_forward`): its kinematics with
+        `kinematics_at_reset` (Ant, Humanoid: their rewards read body positions), else as it is."""
+        return mjx.forward(self.model, data) if self.kinematics_at_reset else data
 
     def _after_physics(self, model: Any, data: mjx.Data) -> mjx.Data:
-        """What the task computes after the `frame_skip` physics steps (Ant: the contact forces)."""
-        return data
+        """After the `frame_skip` physics steps: the contact forces with `computes_contact_forces` (Ant, Humanoid)."""
+        return mjx.rne_postconstraint(model, data) if self.computes_contact_forces else data
 
     def check_action(self, action: jax.Array) -> jax.Array:
         """Validate the action's shape and dtype at trace time (clear error, no silent broadcast)."""

@@ -9,17 +9,12 @@
 * obs = qpos[1:] (or all of qpos), then qvel, unclipped: 17 numbers;
 * reset: qpos0 + U(+-s), qvel s * N(0, 1), s = reset_noise_scale (0.1).
 
-The shared parts are `jaxrl_cc.envs.gym_mujoco.GymMujocoEnv`'s.
+Everything else is `jaxrl_cc.envs.gym_mujoco.GymMujocoEnv`'s: the observation, the reset and the
+planar reward (a task without a health test, so no survive reward and no termination).
 """
 
 from __future__ import annotations
 
-from typing import Any
-
-import jax
-import jax.numpy as jnp
-
-from jaxrl_cc._mjx import mjx
 from jaxrl_cc.envs.gym_mujoco import DEFAULT_PHYSICS_PRECISION, GymMujocoEnv, check_number
 
 INFO_KEYS = ("reward_forward", "reward_ctrl", "x_position", "x_velocity", "nonfinite")
@@ -32,7 +27,7 @@ class HalfCheetah(GymMujocoEnv):
     xml_name = "half_cheetah.xml"
     gymnasium_id = "HalfCheetah-v5"
     info_keys = INFO_KEYS
-    main_body = "torso"
+    velocity_reset_noise = "normal"
 
     def __init__(
         self,
@@ -54,20 +49,3 @@ class HalfCheetah(GymMujocoEnv):
                     ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
                     reset_noise_scale=reset_noise_scale,
                     exclude_current_positions_from_observation=exclude_current_positions_from_observation)
-
-    def _obs(self, data: mjx.Data) -> jax.Array:
-        return jnp.concatenate([self._position(data), data.qvel])
-
-    def _reset_state(self, k_pos: jax.Array, k_vel: jax.Array, scale: Any) -> tuple[jax.Array, jax.Array]:
-        """qpos0 + U(+-s) and s * N(0, 1) velocities (HalfCheetah's `reset_model`)."""
-        qpos = self.init_qpos + jax.random.uniform(k_pos, self.init_qpos.shape, minval=-scale, maxval=scale)
-        return qpos, self.init_qvel + scale * jax.random.normal(k_vel, self.init_qvel.shape)
-
-    def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
-               ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
-        x_velocity = (data.qpos[0] - data0.qpos[0]) / self.dt
-        forward = self.forward_reward_weight * x_velocity
-        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(action))
-        info = {"reward_forward": forward, "reward_ctrl": -ctrl_cost, "x_position": data.qpos[0],
-                "x_velocity": x_velocity}
-        return forward - ctrl_cost, finite, info

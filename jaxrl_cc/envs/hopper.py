@@ -18,8 +18,6 @@ The shared parts (perturbations, the non-finite guard, physics precision, solver
 from __future__ import annotations
 
 import math
-from typing import Any
-
 import jax
 import jax.numpy as jnp
 
@@ -37,6 +35,7 @@ class Hopper(GymMujocoEnv):
     xml_name = "hopper.xml"
     gymnasium_id = "Hopper-v5"
     info_keys = INFO_KEYS
+    velocity_clip = 10.0
 
     def __init__(
         self,
@@ -69,9 +68,6 @@ class Hopper(GymMujocoEnv):
                     reset_noise_scale=reset_noise_scale,
                     exclude_current_positions_from_observation=exclude_current_positions_from_observation)
 
-    def _obs(self, data: mjx.Data) -> jax.Array:
-        return jnp.concatenate([self._position(data), jnp.clip(data.qvel, -10.0, 10.0)])
-
     def is_healthy(self, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
         """Gymnasium's `is_healthy`: the state after its first two entries, z and the angle, strictly in range."""
         (slo, shi), (zlo, zhi), (alo, ahi) = self.healthy_state_range, self.healthy_z_range, self.healthy_angle_range
@@ -79,17 +75,5 @@ class Hopper(GymMujocoEnv):
         z, angle = qpos[1], qpos[2]
         return jnp.all((slo < state) & (state < shi)) & (zlo < z) & (z < zhi) & (alo < angle) & (angle < ahi)
 
-    def _reset_info(self, data: mjx.Data) -> dict[str, jax.Array]:
-        return {**super()._reset_info(data), "z_distance_from_origin": data.qpos[1] - self.init_qpos[1]}
-
-    def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
-               ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
-        x_velocity = (data.qpos[0] - data0.qpos[0]) / self.dt
-        healthy = self.is_healthy(data.qpos, data.qvel) & finite
-        forward = self.forward_reward_weight * x_velocity
-        survive = self.healthy_reward * healthy.astype(jnp.float32)
-        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(action))
-        info = {"reward_forward": forward, "reward_ctrl": -ctrl_cost, "reward_survive": survive,
-                "x_position": data.qpos[0], "x_velocity": x_velocity,
-                "z_distance_from_origin": data.qpos[1] - self.init_qpos[1]}
-        return forward + survive - ctrl_cost, healthy, info
+    def _healthy(self, data: mjx.Data) -> jax.Array:
+        return self.is_healthy(data.qpos, data.qvel)

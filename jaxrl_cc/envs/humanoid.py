@@ -46,6 +46,9 @@ class Humanoid(GymMujocoEnv):
     xml_name = "humanoid.xml"
     gymnasium_id = "Humanoid-v5"
     info_keys = INFO_KEYS
+    excluded_coordinates = 2
+    kinematics_at_reset = True
+    computes_contact_forces = True
 
     def __init__(
         self,
@@ -97,39 +100,23 @@ class Humanoid(GymMujocoEnv):
     def _load(self, mj_model: mujoco.MjModel) -> None:
         mj_model.opt.solver = SOLVERS[self.solver]
 
-    def _position(self, data: mjx.Data) -> jax.Array:
-        return data.qpos[2:] if self.exclude_current_positions_from_observation else data.qpos
-
     def _obs(self, data: mjx.Data) -> jax.Array:
         parts = {"cinert": data.cinert[1:].ravel(), "cvel": data.cvel[1:].ravel(),
                  "qfrc_actuator": data.qfrc_actuator[6:], "cfrc_ext": data.cfrc_ext[1:].ravel()}
-        return jnp.concatenate([self._position(data), data.qvel, *(parts[p] for p in self.obs_parts)])
+        return jnp.concatenate([super()._obs(data), *(parts[p] for p in self.obs_parts)])
 
     def mass_center(self, data: mjx.Data) -> jax.Array:
         """(x, y) of sum_b m_b xipos_b / sum_b m_b (Gymnasium's `mass_center`)."""
         return (self.body_mass @ data.xipos / jnp.sum(self.body_mass))[:2]
 
-    def _settle(self, data: mjx.Data) -> mjx.Data:
-        return mjx.forward(self.model, data)
-
-    def _after_physics(self, model: Any, data: mjx.Data) -> mjx.Data:
-        return mjx.rne_postconstraint(model, data)
-
-    def _reset_info(self, data: mjx.Data) -> dict[str, jax.Array]:
-        return {**self._zero_info(), "x_position": data.qpos[0], "y_position": data.qpos[1],
-                "distance_from_origin": jnp.linalg.norm(data.qpos[:2])}
-
     def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
                ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
+        """The mass center's xy velocity; healthy: z strictly in healthy_z_range; the control cost of the ctrl
+        written (Gymnasium's `data.ctrl`), the contact cost clipped to contact_cost_range."""
         xy_velocity = (self.mass_center(data) - self.mass_center(data0)) / self.dt
         lo, hi = self.healthy_z_range
         healthy = finite & (lo < data.qpos[2]) & (data.qpos[2] < hi)
-        forward = self.forward_reward_weight * xy_velocity[0]
-        survive = self.healthy_reward * healthy.astype(jnp.float32)
-        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(data.ctrl))
         contact_cost = jnp.clip(self.contact_cost_weight * jnp.sum(jnp.square(data.cfrc_ext)), *self.contact_cost_range)
-        info = {"reward_survive": survive, "reward_forward": forward, "reward_ctrl": -ctrl_cost,
-                "reward_contact": -contact_cost, "x_position": data.qpos[0], "y_position": data.qpos[1],
-                "distance_from_origin": jnp.linalg.norm(data.qpos[:2]), "x_velocity": xy_velocity[0],
-                "y_velocity": xy_velocity[1]}
-        return forward + survive - ctrl_cost - contact_cost, healthy, info
+        reward, info = self._reward_terms(xy_velocity[0], data.ctrl, healthy, contact_cost)
+        return reward, healthy, {**info, **self._position_info(data), "x_velocity": xy_velocity[0],
+                                 "y_velocity": xy_velocity[1]}

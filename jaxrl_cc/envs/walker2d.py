@@ -37,10 +37,7 @@ Usage (a batch is just `jax.vmap`):
 
 from __future__ import annotations
 
-from typing import Any
-
 import jax
-import jax.numpy as jnp
 
 from jaxrl_cc._mjx import mjx
 from jaxrl_cc.envs.gym_mujoco import (DEFAULT_PHYSICS_PRECISION, PHYSICS_PRECISIONS, GymMujocoEnv,  # noqa: F401
@@ -92,6 +89,7 @@ class Walker2d(GymMujocoEnv):
     gymnasium_id = "Walker2d-v5"
     info_keys = INFO_KEYS
     obs_keys = INFO_KEYS
+    velocity_clip = 10.0
 
     def __init__(
         self,
@@ -122,27 +120,11 @@ class Walker2d(GymMujocoEnv):
                     reset_noise_scale=reset_noise_scale,
                     exclude_current_positions_from_observation=exclude_current_positions_from_observation)
 
-    def _obs(self, data: mjx.Data) -> jax.Array:
-        return jnp.concatenate([self._position(data), jnp.clip(data.qvel, -10.0, 10.0)])
-
     def is_healthy(self, qpos: jax.Array) -> jax.Array:
         """Strict inequalities on z = qpos[1] and angle = qpos[2], as Gymnasium's `is_healthy`."""
         z, angle = qpos[1], qpos[2]
         (zlo, zhi), (alo, ahi) = self.healthy_z_range, self.healthy_angle_range
         return (zlo < z) & (z < zhi) & (alo < angle) & (angle < ahi)
 
-    def _reset_info(self, data: mjx.Data) -> dict[str, jax.Array]:
-        return {**super()._reset_info(data), "z_distance_from_origin": data.qpos[1] - self.init_qpos[1]}
-
-    def _terms(self, data0: mjx.Data, data: mjx.Data, action: jax.Array, finite: jax.Array
-               ) -> tuple[jax.Array, jax.Array, dict[str, Any]]:
-        """forward w_f * dx / dt, survive healthy_reward while healthy, control cost w_c * |action|^2."""
-        x_velocity = (data.qpos[0] - data0.qpos[0]) / self.dt
-        healthy = self.is_healthy(data.qpos) & finite
-        forward = self.forward_reward_weight * x_velocity
-        survive = self.healthy_reward * healthy.astype(jnp.float32)
-        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(action))
-        info = {"reward_forward": forward, "reward_ctrl": -ctrl_cost, "reward_survive": survive,
-                "x_position": data.qpos[0], "x_velocity": x_velocity,
-                "z_distance_from_origin": data.qpos[1] - self.init_qpos[1]}
-        return forward + survive - ctrl_cost, healthy, info
+    def _healthy(self, data: mjx.Data) -> jax.Array:
+        return self.is_healthy(data.qpos)
