@@ -33,6 +33,8 @@
 #   physics_precision
 #                 Walker2d at physics_precision "highest" and "default": one-step and 20-step open-loop error
 #                 against Gymnasium, env steps/s at 4096 and 16384 envs (bench_physics_precision.py)
+#   to_goal       run.py in fresh processes, 5 seeds evaluating in the loop: seconds from launch to the goal, cold
+#                 and with a warm compilation cache (TG_ALGOS="sac", TG_PARTS="cold warm", TG_S, TG_WARM_S, TG_ARGS)
 #   compile_time  per program (init, warm-up, chunk, evaluation, bare env step) trace and compile seconds, and the
 #                 runner's start-up cold and with a warm cache, fresh processes per algorithm (CT_ALGOS="sac td3 ppo")
 #   eval_wallclock
@@ -240,6 +242,15 @@ for stage in "$@"; do
         echo "fast $algo rc $?"
         for f in summary.json metrics.csv; do cp "/tmp/fast_$algo/$f" "$OUT/fast_${algo}_$f" 2>/dev/null; done
       done ;;
+    to_goal)
+      # run.py as a user runs it, in fresh processes: 5 seeds evaluating in the loop, time from launch to the goal
+      # (SAC, TD3 4500; PPO 4000), cold and then with the compilation cache the cold run filled.
+      # TG_ALGOS (sac), TG_PARTS ("cold warm"), TG_S (the training clock's cap, 400), TG_WARM_S (the warm run's cap),
+      # TG_ARGS (more options for the benchmark, e.g. '--run-args "--buffer-size 5000000"')
+      timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench to_goal --algos ${TG_ALGOS:-sac} --parts ${TG_PARTS:-cold warm} \
+        --stop-at-wall-s "${TG_S:-400}" ${TG_WARM_S:+--warm-stop-at-wall-s $TG_WARM_S} ${TG_ARGS:-} \
+        --out "$OUT/to_goal.json" > "$OUT/to_goal.log" 2>&1
+      echo "to_goal rc $?" ;;
     compile_time)
       timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench compile_time --algos ${CT_ALGOS:-sac td3 ppo} --parts ${CT_PARTS:-cold warm programs} \
         --out "$OUT/compile_time.json" > "$OUT/compile_time.log" 2>&1
@@ -303,7 +314,7 @@ for stage in "$@"; do
       echo "$stage rc $?"
       study_pack ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume soak_bg soak_watch" \
-         "fast compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
+         "fast to_goal compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac
 done

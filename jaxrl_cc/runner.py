@@ -676,6 +676,7 @@ def _train(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: P
 
     outs = _outputs(plan, prog, console, save)
     t_start = time.perf_counter() - prog.wall0
+    t_start_unix = time.time() - prog.wall0  # the training clock's zero on the wall (process-start timings)
     try:
         ts, eval_key, stopped_by, compiles = loop(plan, programs, ts, eval_key, prog, outs, stop_rules(spec), console,
                                                   t_start)
@@ -687,6 +688,7 @@ def _train(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: P
     runs.plot_curve(plan.run_dir, prog.curve, plan.labels, f"{spec.algo} on {plan.env_name}")
     summary = _summary(plan, programs, prog, ts, compile_s, wall_s, stopped_by, compiles)
     summary["compile_cache"] = cache.record()
+    summary["train_clock_start_unix"] = round(t_start_unix, 3)
     summary["final_evaluation_s"] = round(final_s, 3)  # the in-loop run's separate evaluation of its last parameters
     if any(compiles[1:]):
         console.print(f"[yellow]warning: XLA compiled during later training chunks {compiles}: "

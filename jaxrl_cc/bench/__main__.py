@@ -32,6 +32,7 @@ BENCHMARKS: dict[str, tuple[str, str | None, str]] = {
     "physics_precision": ("physics_precision", "Args", "run"),   # experiments/bench_physics_precision.py
     "compile_time": ("compile_time", "Args", "main"),
     "inloop_eval": ("inloop_eval", "Args", "main"),
+    "to_goal": ("to_goal", "Args", "main"),
 }
 
 
