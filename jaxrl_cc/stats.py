@@ -123,3 +123,26 @@ def probability_of_improvement_ci(x, y, confidence: float = 0.95, num_boot: int 
     boots = [probability_of_improvement(x[rng.integers(0, x.size, x.size)], y[rng.integers(0, y.size, y.size)])
              for _ in range(num_boot)]
     return (p, *percentile_interval(boots, confidence))
+
+
+def stratified_bootstrap_ci(groups, stat: Callable[[np.ndarray], float], confidence: float = 0.95,
+                            num_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """`(stat(all runs), low, high)` over several tasks: the stratified bootstrap of rliable.
+
+    `groups` is a list of `[n_t]` arrays, the runs (seeds) of each task t. Each resample draws
+    n_t runs with replacement within every task, pools them, and applies `stat` to the pooled
+    `[sum n_t]` values (Agarwal et al. 2021, sec. 4.1: tasks are fixed, runs are the sample).
+    A task of one run is always drawn as itself; with every task of one run the interval is
+    (nan, nan).
+    """
+    check_confidence(confidence)
+    groups = [np.asarray(g, np.float64).reshape(-1) for g in groups]
+    if not groups or any(g.size == 0 for g in groups):
+        raise ValueError("stratified_bootstrap_ci needs at least one task, each with at least one run")
+    value = float(stat(np.concatenate(groups)))
+    if all(g.size < 2 for g in groups):
+        return value, float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    draws = np.concatenate([g[rng.integers(0, g.size, (num_boot, g.size))] for g in groups], axis=1)
+    boots = iqm_rows(draws) if stat is iqm else np.array([stat(row) for row in draws])
+    return (value, *percentile_interval(boots, confidence))

@@ -33,6 +33,7 @@ BENCHMARKS: dict[str, tuple[str, str | None, str]] = {
     "compile_time": ("compile_time", "Args", "main"),
     "inloop_eval": ("inloop_eval", "Args", "main"),
     "to_goal": ("to_goal", "Args", "main"),
+    "random_scores": ("random_scores", "Args", "main"),
 }
 
 

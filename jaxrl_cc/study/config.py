@@ -16,6 +16,10 @@ class StudyConfig:
     algos: tuple[str, ...] = ("td3", "sac", "ppo")
     """algorithms to train and compare (any of sac, td3, ddpg, ppo, a2c), each ALGO or ALGO@PRESET (e.g.
     td3@fast: TD3 under the fast preset, beside td3 under --preset; --quick trains every entry under cheap)"""
+    envs: tuple[str, ...] = ()
+    """tasks (jaxrl_cc.envs names, e.g. hopper walker2d halfcheetah ant humanoid): the study runs on each
+    (RUN_ROOT/ENV/ALGO, report in OUT/ENV/), then OUT/report.md aggregates them (normalized scores, IQM,
+    performance profiles; jaxrl_cc.study.aggregate); default: the preset's task alone, in RUN_ROOT/ALGO"""
     num_seeds: int = 5
     """seeds per algorithm, trained together in one vmapped program"""
     seed: int = 0

@@ -45,6 +45,13 @@ def gymnasium_id(env_name: str) -> str:
     return getattr(env_factory(env_name), "gymnasium_id", "")
 
 
+def env_names() -> tuple[str, ...]:
+    """Every registered env name."""
+    from jaxrl_cc.envs.base import env_names as names
+
+    return tuple(names())
+
+
 def split_entry(entry: str, preset: str) -> tuple[str, str]:
     """`(algo, preset)` of an `--algos` entry: `ALGO` trains under the study's `preset`, `ALGO@PRESET`
     (e.g. `td3@fast`) under PRESET, so one study compares an algorithm under two presets."""
@@ -79,12 +86,13 @@ def parse_value(text: str) -> float:
 def train_run(algo: str, preset: str, num_seeds: int, seed: int, run_dir: str, time_budget_s: float | None,
               eval_every: int | None, sweep: str | None, buffer_size: int | None, physics_precision: str,
               total_env_steps: int | None, checkpoint_every: int, stop_at_return: float | None,
-              eval_in_loop: bool = False) -> None:
-    """Train a new run into `run_dir` (`runner.run`): N seeds (x the sweep's values) in one vmapped program."""
+              eval_in_loop: bool = False, env: str | None = None) -> None:
+    """Train a new run into `run_dir` (`runner.run`): N seeds (x the sweep's values) in one vmapped program,
+    on task `env` (None: the preset's)."""
     runner.run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir, time_budget_s=time_budget_s,
                eval_every=eval_every, sweep=sweep, buffer_size=buffer_size, physics_precision=physics_precision,
                total_env_steps=total_env_steps, checkpoint_every=checkpoint_every, stop_at_return=stop_at_return,
-               eval_in_loop=eval_in_loop)
+               eval_in_loop=eval_in_loop, **({} if env is None else {"env": env}))
 
 
 def resume_run(run_dir: str, time_budget_s: float | None, total_env_steps: int | None, checkpoint_every: int,

@@ -18,7 +18,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -52,6 +52,7 @@ class StudyPlan(NamedTuple):
     stop_at: dict[str, float]  # --stop-at-return
     buffer_cap: dict[str, int]  # --buffer-size
     out: str  # the report folder
+    env: str | None = None  # the task (one of --envs), None: the preset's
 
 
 def parse_per_algo(items: list[str], what: str, cast: Callable[[str], Any] = lambda v: int(float(v))) -> dict[str, Any]:
@@ -115,12 +116,32 @@ def _check_count(value: Any, what: str, minimum: int) -> None:
         raise ValueError(f"--{what} must be {adjective}, got {value!r}")
 
 
-def plan_study(config: StudyConfig) -> StudyPlan:
+def check_envs(config: StudyConfig) -> None:
+    """Raise ValueError unless every `--envs` entry is a registered task with a reference score, named once,
+    and the options go with several tasks."""
+    from jaxrl_cc.study import tasks
+
+    known = interface.env_names()
+    for env in config.envs:
+        if env not in known:
+            raise ValueError(f"--envs {env}: unknown env; allowed: {', '.join(known)}")
+        if env not in tasks.REFERENCES:
+            raise ValueError(f"--envs {env}: no reference score to normalize it across tasks; tasks with one: "
+                             f"{', '.join(tasks.REFERENCES)}")
+    repeated = sorted({e for e in config.envs if config.envs.count(e) > 1})
+    if repeated:
+        raise ValueError(f"--envs names {', '.join(repeated)} more than once")
+    if config.envs and config.runs:
+        raise ValueError("--envs trains RUN_ROOT/ENV/ALGO: it cannot be combined with --runs")
+
+
+def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
     """Check every option of `config` (ValueError naming the flag) and resolve what they imply.
 
     `--quick`: preset cheap, at most 2 seeds (also per sweep value), 4 evaluation episodes of at
-    most 50 steps.
+    most 50 steps. `env` is the task of a one-task study of `--envs` (None: the preset's).
     """
+    check_envs(config)
     preset, num_seeds, eval_episodes, eval_steps = config.preset, config.num_seeds, config.eval_episodes, config.eval_steps
     if config.quick:
         preset, num_seeds = "cheap", min(num_seeds, 2)
@@ -143,7 +164,7 @@ def plan_study(config: StudyConfig) -> StudyPlan:
                          "or --sweep")
     return StudyPlan(preset, num_seeds, eval_episodes, eval_steps, min(config.gym_episodes, eval_episodes), sweeps,
                      skipped, sweep_seeds, steps_cap, eval_cap, stop_at, buffer_cap,
-                     config.out or os.path.join(config.run_root, "report"))
+                     config.out or os.path.join(config.run_root, "report"), env)
 
 
 def study_meta(config: StudyConfig, plan: StudyPlan, argv: list[str] | None) -> dict[str, Any]:
@@ -168,7 +189,7 @@ def _train_one(config: StudyConfig, plan: StudyPlan, algo: str, run_dir: str) ->
     how = train(algo_name, run_dir, preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
                 plan.eval_cap.get(algo), config.checkpoint_every, config.retrain, stop_at_return=plan.stop_at.get(algo),
                 buffer_size=plan.buffer_cap.get(algo), physics_precision=config.physics_precision,
-                eval_in_loop=config.eval_in_loop)
+                eval_in_loop=config.eval_in_loop, env=plan.env)
     print(f"[{algo}] {how}: {run_dir}", flush=True)
     if config.slim:
         freed = slim(run_dir)
@@ -240,7 +261,8 @@ def run_sweeps(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> d
             preset = plan.preset if config.quick else preset
             how = train(algo_name, run_dir, preset, plan.sweep_seeds, config.seed, config.budget_s,
                         plan.steps_cap.get(algo), plan.eval_cap.get(algo), config.checkpoint_every, config.retrain,
-                        sweep=spec, physics_precision=config.physics_precision, eval_in_loop=config.eval_in_loop)
+                        sweep=spec, physics_precision=config.physics_precision, eval_in_loop=config.eval_in_loop,
+                        env=plan.env)
         except interface.NonFiniteError as err:
             study["sweep"]["skipped"][algo] = f"training stopped: {err}"
             print(f"[{algo}] sweep {spec}: {err}", flush=True)
@@ -251,13 +273,40 @@ def run_sweeps(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> d
     return paths
 
 
-def run_study(config: StudyConfig, argv: list[str] | None = None) -> dict[str, str]:
+def run_tasks(config: StudyConfig, argv: list[str] | None = None) -> dict[str, str]:
+    """`--envs`: the one-task study on each task (RUN_ROOT/ENV/ALGO, report OUT/ENV/), then the aggregate
+    (OUT/report.md, aggregate.json, performance_profiles.png; `aggregate.write_aggregate`)."""
+    from jaxrl_cc.study.aggregate import write_aggregate
+
+    check_envs(config)
+    out = config.out or os.path.join(config.run_root, "report")
+    task_outs = {}
+    for env in config.envs:
+        sub = replace(config, envs=(), run_root=os.path.join(config.run_root, env), out=os.path.join(out, env))
+        print(f"== task {env}", flush=True)
+        run_study(sub, argv, env=env)
+        task_outs[env] = sub.out
+    if config.train_only:
+        return {}
+    meta = {"command": COMMAND + " " + " ".join(sys.argv[1:] if argv is None else argv),
+            "device": checkpoint.device_label(), "packages": checkpoint.package_versions(), "envs": list(config.envs),
+            "time": time.strftime("%Y-%m-%d %H:%M:%S")}
+    paths = write_aggregate(out, task_outs, meta)
+    print(f"cross-task report in {out}", flush=True)
+    return paths
+
+
+def run_study(config: StudyConfig, argv: list[str] | None = None, env: str | None = None) -> dict[str, str]:
     """Train, evaluate and report the study of `config`; returns the report's paths ({} with --train-only).
 
-    `argv` is the command line recorded in the report (default `sys.argv[1:]`). Raises ValueError
-    for a bad option, FileNotFoundError for a `--runs` folder that is not a finished run.
+    `argv` is the command line recorded in the report (default `sys.argv[1:]`). With `--envs`, the
+    study runs on each task and aggregates them (`run_tasks`); `env` is the task of one of those
+    one-task studies. Raises ValueError for a bad option, FileNotFoundError for a `--runs` folder
+    that is not a finished run.
     """
-    plan = plan_study(config)
+    if config.envs:
+        return run_tasks(config, argv)
+    plan = plan_study(config, env)
     study: dict[str, Any] = {"meta": study_meta(config, plan, argv), "algos": {}}
     run_dirs = list(config.runs) if config.runs else [os.path.join(config.run_root, a) for a in config.algos]
     paths: dict[str, str] = {}

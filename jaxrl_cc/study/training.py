@@ -41,8 +41,10 @@ def slim(run_dir: str) -> int:
     return freed
 
 
-def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, physics_precision: str) -> None:
-    """Raise ValueError unless the run found in RUN_DIR was trained with this sweep, capacity and precision.
+def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, physics_precision: str,
+                     env: str | None = None) -> None:
+    """Raise ValueError unless the run found in RUN_DIR was trained with this sweep, capacity, precision and
+    task (`env=None`: any).
 
     `buffer_size=None` accepts any capacity (the preset's); a run recorded before physics_precision
     existed is taken to match.
@@ -56,6 +58,9 @@ def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, p
     if buffer_size is not None and kept != buffer_size:
         raise ValueError(f"{run_dir!r} was trained with buffer_size={kept!r}, not {buffer_size!r}: pass "
                          "--retrain or another --run-root")
+    if env is not None and saved_config.get("env") != env:
+        raise ValueError(f"{run_dir!r} was trained on env {saved_config.get('env')!r}, not {env!r}: pass --retrain "
+                         "or another --run-root")
     kept = interface.env_options(saved_config).get("physics_precision", physics_precision)
     if kept != physics_precision:
         raise ValueError(f"{run_dir!r} was trained with physics_precision={kept!r}, not {physics_precision!r}: "
@@ -65,19 +70,20 @@ def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, p
 def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budget_s: float | None,
           total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool,
           sweep: str | None = None, stop_at_return: float | None = None, buffer_size: int | None = None,
-          physics_precision: str = "highest", eval_in_loop: bool = False) -> str:
+          physics_precision: str = "highest", eval_in_loop: bool = False, env: str | None = None) -> str:
     """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
 
     `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
     a run found in RUN_DIR must have been trained with the same sweep (else a ValueError), and with
     the same `buffer_size` (if given) and `physics_precision` (`check_trained_as`). `retrain`
     deletes RUN_DIR first. A resumed run gets what is left of `budget_s` (at least 1 s); a new run
-    evaluates in the loop with `eval_in_loop` (a found one keeps how it was trained).
+    evaluates in the loop with `eval_in_loop` (a found one keeps how it was trained). `env` is the task
+    (None: the preset's); a run found in RUN_DIR on another task is an error.
     """
     if retrain:
         shutil.rmtree(run_dir, ignore_errors=True)
     if os.path.isfile(os.path.join(run_dir, "config.json")) and (finished(run_dir) or resumable(run_dir)):
-        check_trained_as(run_dir, sweep, buffer_size, physics_precision)
+        check_trained_as(run_dir, sweep, buffer_size, physics_precision, env)
     if finished(run_dir):
         return "reused"
     if resumable(run_dir):
@@ -89,7 +95,8 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
     interface.train_run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir,
                         time_budget_s=budget_s, eval_every=eval_every, sweep=sweep, buffer_size=buffer_size,
                         physics_precision=physics_precision, total_env_steps=total_env_steps,
-                        checkpoint_every=checkpoint_every, stop_at_return=stop_at_return, eval_in_loop=eval_in_loop)
+                        checkpoint_every=checkpoint_every, stop_at_return=stop_at_return, eval_in_loop=eval_in_loop,
+                        env=env)
     return "trained"
 
 

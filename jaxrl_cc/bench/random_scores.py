@@ -1,0 +1,58 @@
+"""The uniform-random policy's return on each Gymnasium task, in Gymnasium's own CPU env.
+
+    python -m jaxrl_cc.bench random_scores --out benchmarks/random_scores_cpu.json
+
+Episode k is reset with seed k and steps actions drawn uniformly from the action box (numpy
+generator seeded with k) until it terminates or reaches the 1,000-step limit. These means are the
+`random` end of `jaxrl_cc.study.tasks.REFERENCES`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from jaxrl_cc import provenance
+from jaxrl_cc.bench.common import write_json
+
+
+@dataclass
+class Args:
+    envs: list[str] = field(default_factory=lambda: ["hopper", "walker2d", "halfcheetah", "ant", "humanoid"])
+    episodes: int = 100
+    out: str = "benchmarks/random_scores_cpu.json"
+
+
+def episode_return(gym_id: str, seed: int) -> tuple[float, int]:
+    """(undiscounted return, length) of one uniform-random episode of Gymnasium task `gym_id`."""
+    import gymnasium as gym
+
+    env = gym.make(gym_id)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    total, steps, done = 0.0, 0, False
+    while not done:
+        _, reward, terminated, truncated, _ = env.step(rng.uniform(low, high))
+        total, steps, done = total + float(reward), steps + 1, terminated or truncated
+    env.close()
+    return total, steps
+
+
+def main(args: Args) -> dict:
+    from jaxrl_cc.study.tasks import REFERENCES, reference
+
+    record = {**provenance.record(device=False), "device": "CPU (Gymnasium, float64 MuJoCo)",
+              "episodes": args.episodes, "tasks": {}}
+    for env in args.envs:
+        gym_id = reference(env).gymnasium_id
+        runs = [episode_return(gym_id, k) for k in range(args.episodes)]
+        returns = np.array([r for r, _ in runs])
+        record["tasks"][env] = {"gymnasium_id": gym_id, "mean": round(float(returns.mean()), 1),
+                                "std": round(float(returns.std()), 1),
+                                "mean_length": float(np.mean([n for _, n in runs])),
+                                "in_references": REFERENCES[env].random}
+        print(env, record["tasks"][env], flush=True)
+        write_json(args.out, record)
+    return record
