@@ -1,4 +1,4 @@
-"""Watch a policy: roll it out on the MJX Walker2d, render with MuJoCo, write a video and a filmstrip.
+"""Watch a policy: roll it out on an MJX Gymnasium task, render with MuJoCo, write a video and a filmstrip.
 
     result = render_run("runs/sac-default-...", program=0, perturbation="mass", severity=0.5)
     result.video, result.filmstrip, result.episode_return, result.episode_length
@@ -353,13 +353,13 @@ def render_policy(
     seed: int = 0,
     progress: bool = True,
 ) -> RenderResult:
-    """Roll out `policy(obs) -> action` on `env` (a Walker2d), render it, write video + filmstrip under `out_dir`.
+    """Roll out `policy(obs) -> action` on `env` (a Gymnasium MuJoCo task), render it, write video + filmstrip under `out_dir`.
 
-    `frame_every` keeps every k-th physics step (env.dt = 8 ms; 4 gives 31 fps in real time).
+    `frame_every` keeps every k-th env step (Walker2d's env.dt = 8 ms: 4 gives 31 fps in real time).
     Files are named `{name}_{perturbation}{severity}_return{R:.1f}_length{L}.{mp4|gif,png}`.
     """
     if not hasattr(env, "mj_model"):
-        raise ValueError(f"rendering needs a MuJoCo environment (Walker2d); got {type(env).__name__}")
+        raise ValueError(f"rendering needs a MuJoCo environment (a Gymnasium task such as walker2d); got {type(env).__name__}")
     from rich.console import Console
 
     pert = make_perturbation(perturbation, severity)

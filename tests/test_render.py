@@ -206,3 +206,17 @@ def test_study_filmstrips_render_the_median_seed_nominal_and_pushed(run_dir, gl,
         assert os.path.isfile(os.path.join(out, f[key]["video"]))
     text = "\n".join(markdown.render_filmstrip_section({"sac": {"filmstrips": f}}))
     assert f"![sac push]({f['push']['filmstrip']})" in text and f"![sac nominal]({f['nominal']['filmstrip']})" in text
+
+
+@pytest.mark.parametrize("name", ["hopper", "halfcheetah", "ant", "humanoid"])
+def test_every_gymnasium_task_renders_from_its_tracking_camera(name, gl):
+    """Each task's own model draws from its "track" camera: two states a body apart give two different,
+    non-blank frames (no MJX program is compiled: the frames come from qpos/qvel alone)."""
+    env = make_env(name)
+    m = env.mj_model
+    qpos = np.stack([m.qpos0, m.qpos0])
+    qpos[1, 2 if name in ("hopper", "halfcheetah") else 7] += 0.6  # planar tasks: the root pitched; Ant, Humanoid: the first hinge bent
+    traj = render.Trajectory(qpos, np.zeros((2, m.nv)), np.zeros(1), 0.0, 1, False)
+    frames = render.render_frames(m, traj, width=32, height=24, progress=False)
+    assert frames.shape == (2, 24, 32, 3) and all(f.std() > 5 for f in frames)
+    assert np.abs(frames[0].astype(int) - frames[1].astype(int)).sum() > 0

@@ -78,7 +78,7 @@ class StudyConfig:
     gym_episodes: int = 3
     """cross-simulator check: episodes per seed in Gymnasium's CPU Walker2d-v5 (0 disables; at most eval_episodes)"""
     filmstrips: bool = True
-    """Walker2d runs: render each algorithm's median seed, nominal and under a push, into OUT/filmstrips"""
+    """runs on a Gymnasium task: render each algorithm's median seed, nominal and under a push, into OUT/filmstrips"""
     filmstrip_push: float = 10.0
     """push impulse (N s, one shove per second) of the perturbed filmstrip"""
     slim: bool = False

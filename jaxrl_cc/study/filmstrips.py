@@ -1,4 +1,4 @@
-"""Filmstrips of the study's Walker2d runs: each algorithm's median seed, nominal and under pushes."""
+"""Filmstrips of the study's runs on Gymnasium tasks: each algorithm's median seed, nominal and under pushes."""
 
 from __future__ import annotations
 

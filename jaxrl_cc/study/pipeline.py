@@ -226,7 +226,7 @@ def _evaluate_one(config: StudyConfig, plan: StudyPlan, study: dict[str, Any], r
                               config.reevaluate, inputs=inputs)
     data = collect(run_dir, evaluation)
     _gym_check(config, plan, meta, data, run_dir)
-    if data["env"] == "walker2d" and config.filmstrips:
+    if interface.gymnasium_id(data["env"]) and config.filmstrips:
         data["filmstrips"] = render_filmstrips(run_dir, plan.out, data["returns"], config.filmstrip_push,
                                                plan.eval_steps)
     entry = f"{data['algo']}@{data['preset']}"  # an ALGO@PRESET entry's run is named as the entry
