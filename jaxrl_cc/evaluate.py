@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrl_cc import perturb
 from jaxrl_cc.perturb import Perturbation
 
 
@@ -53,7 +54,7 @@ def evaluate(
 
     Every episode runs the full `num_steps` inside the scan (fixed shapes); rewards count
     only while the episode is alive, i.e. up to and including the step that terminated or
-    truncated it. `perturbation` (leaves `[]` or `[E]`) is applied to every episode.
+    truncated it. `perturbation` (leaves `[]` or `[E]`; absolute fields `[k]` or `[E, k]`) is applied to every episode.
     `stochastic=True` calls `policy(params, obs, key)` with a fresh key per episode and step
     (drawn from `key` apart from the reset keys, so the initial states are the same either way).
     `early_exit=True` runs a `lax.while_loop` instead, which stops once every episode has ended
@@ -65,8 +66,7 @@ def evaluate(
     if perturbation is None:
         state = jax.vmap(env.reset)(keys)
     else:
-        pert = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (num_episodes,)), perturbation)
-        state = jax.vmap(env.reset)(keys, pert)
+        state = jax.vmap(env.reset)(keys, perturb.batch(perturbation, num_episodes))
 
     def body(carry, step_key):
         state, alive, ret, length, term = carry

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc.perturb import neutral
+from jaxrl_cc import perturb
 
 
 def num_cohorts(eval_steps: int, steps_per_chunk: int) -> int:
@@ -60,13 +60,13 @@ class Cohorts:
 
 def _episodes(wrapped: AutoReset, keys: jax.Array, like: AutoResetState) -> AutoResetState:
     """E episodes reset as `evaluate` resets them (`env.reset(keys[i])`), with the perturbation
-    structure of the training envs' state `like` (the neutral one where they carry any)."""
+    structure of the training envs' state `like` (the nominal one, `wrapped.nominal()`, where they
+    carry any: a randomized run's evaluation stays nominal)."""
     env, n = wrapped.env, keys.shape[0]
     if like.env_state.perturbation is None:
         es = jax.vmap(env.reset)(keys)
     else:
-        pert = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (n,)), neutral())
-        es = jax.vmap(env.reset)(keys, pert)
+        es = jax.vmap(env.reset)(keys, perturb.batch(wrapped.nominal(), n))
     return jax.vmap(AutoReset.start)(es, jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys))
 
 

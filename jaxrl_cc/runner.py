@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import algos, compile_cache, outputs, presets, runs, sharding
+from jaxrl_cc import algos, compile_cache, outputs, presets, randomize, runs, sharding
 from jaxrl_cc import buffer as rb
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc.envs import make_env
@@ -227,6 +227,7 @@ class Plan:
     run_dir: str
     resolved: dict[str, Any]  # config.json
     saved: dict[str, Any] | None  # the config.json of the run resumed
+    randomization: Any = None  # the randomize.Sampler the training envs draw from (None: nominal training)
 
     @property
     def num_programs(self) -> int:
@@ -259,7 +260,7 @@ def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
 # rules, outputs, placement) belong to the process that trains it
 DEFINING = ("algo", "preset", "env", "physics_precision", "num_seeds", "seed", "total_env_steps", "num_envs",
             "updates_per_step", "batch_size", "buffer_size", "eval_every", "eval_in_loop", "set", "sweep",
-            "rollout_length")
+            "rollout_length", "randomize", "randomize_range", "randomize_fields")
 
 
 def _configs(spec: RunSpec, algo_config: Any) -> tuple[ModuleType, bool, Any, Any]:
@@ -310,6 +311,13 @@ def _programs(spec: RunSpec, config: Any) -> tuple[list[str], str | None, list, 
     return labels, sweep_field, sweep_values, configs, 0, keys
 
 
+def randomization_of(spec: RunSpec, saved: dict[str, Any] | None) -> randomize.Randomization | None:
+    """The run's domain randomization: the resumed run's own (config.json `randomization`), else the spec's."""
+    if saved is not None and saved.get("randomization"):
+        return randomize.Randomization.from_dict(saved["randomization"])
+    return randomize.resolve(spec.randomize, spec.randomize_range, spec.randomize_fields)
+
+
 def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     """Validate `spec` and resolve it into a `Plan`; nothing is compiled, config.json is not written yet.
 
@@ -324,6 +332,7 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     env_name = spec.env or presets.preset_env(spec.preset)
     env_opts = env_options(env_name, spec.physics_precision)
     env = make_env(env_name, **env_opts)
+    randomization = randomization_of(spec, saved)
     labels, sweep_field, sweep_values, configs, cfg_axis, keys = _programs(spec, config)
     n = len(labels)
     device_list = sharding.resolve_devices(spec.devices)
@@ -343,13 +352,15 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     args = {k: (list(v) if isinstance(v := getattr(spec, k), tuple) else v) for k in DEFINING}
     resolved = {"args": args, "algo": spec.algo, "preset": spec.preset, "env": env_name, "env_options": env_opts,
                 "labels": labels, "sweep_field": sweep_field, "sweep_values": sweep_values,
+                "randomization": None if randomization is None else randomization.to_dict(),
                 "algo_config": runs.config_dict(config), "train_config": runs.config_dict(tc), "schedule": sched,
                 "device": str(jax.devices()[0].device_kind), "packages": ckpt.package_versions(),
                 "placement": {"devices": [str(d) for d in device_list], "sharded_axis": placement.axis}}
     if saved is not None:
         runs.check_same_run(saved, resolved)
     return Plan(spec, module, on_policy, config, configs, cfg_axis, tc, env_name, env, labels, sweep_values, keys,
-                placement, sched, run_dir, resolved, saved)
+                placement, sched, run_dir, resolved, saved,
+                None if randomization is None else randomization.sampler(env))
 
 
 # ------------------------------------------------------------------ Plan -> Programs
@@ -370,7 +381,7 @@ def _jitted(plan: Plan) -> tuple[Callable, Callable, Callable, Callable, Any, di
     `(ts, eval_keys, configs)`, vmapped over the programs and jitted with the plan's placement; the
     chunk's `eval_keys` [programs, 2] begin its cohort of in-loop evaluation episodes (unused without)."""
     tc, cfg_axis, placement = plan.tc, plan.cfg_axis, plan.placement
-    tr = (make_train_onpolicy if plan.on_policy else make_train)(plan.module, plan.env)
+    tr = (make_train_onpolicy if plan.on_policy else make_train)(plan.module, plan.env, plan.randomization)
     ts_axes = state_axes(jax.eval_shape(lambda k, c: tr.init(k, c, tc), plan.keys[0], plan.config))
     ts_sh, batch_sh, jit = placement.state(ts_axes), placement.batch, placement.jit
     traces = {"chunk": 0, "eval": 0}  # Python side effects run once per trace
@@ -621,6 +632,8 @@ def _announce(plan: Plan, console: Any) -> None:
         console.print("[yellow]No GPU found: running on the CPU. MJX is slow here; the ETA below is measured, "
                       "not guessed (use --preset tiny for a smoke run).[/yellow]")
     placed = f" | {plan.placement.describe()}" if plan.placement.mesh is not None else ""
+    rz = plan.resolved.get("randomization")
+    placed += f" | randomized: {rz['preset'] or ', '.join(rz['ranges'])}" if rz else ""
     console.print(f"{plan.spec.algo} | preset={plan.spec.preset} | env={plan.env_name} | {plan.num_programs} program(s): "
                   f"{', '.join(plan.labels)} | device: {plan.resolved['device']}{placed}")
     if plan.schedule["rounded"]:

@@ -1,7 +1,8 @@
 """The run folder, the one module that knows its format.
 
     RUN_DIR/config.json          the spec (`args`) and what it resolved to: algo, preset, env, env_options,
-                                 labels (one per program), sweep, algo_config, train_config, schedule,
+                                 labels (one per program), sweep, randomization (the ranges the training
+                                 envs draw from, jaxrl_cc.randomize), algo_config, train_config, schedule,
                                  device, packages, placement
     RUN_DIR/metrics.csv          one row per program and evaluation period (phase "train": env_steps, wall_s,
                                  train_s, losses, eval_return, eval_return_std, eval_length, eval_env_steps,
@@ -107,9 +108,10 @@ def check_same_run(saved: dict[str, Any], resolved: dict[str, Any]) -> None:
     """A resumed run must be the saved one: same algo, env and options, programs and configs (the
     total number of env steps may grow)."""
     saved = {**saved, "env_options": env_options(saved)}
-    for key in ("algo", "env", "env_options", "labels", "algo_config"):
-        if json.loads(json.dumps(saved[key], default=str)) != json.loads(json.dumps(resolved[key], default=str)):
-            raise ValueError(f"--resume: {key} differs from the saved run ({saved[key]!r} vs {resolved[key]!r})")
+    for key in ("algo", "env", "env_options", "labels", "algo_config", "randomization"):
+        was, now = saved.get(key), resolved.get(key)  # a run saved before randomization existed had none
+        if json.loads(json.dumps(was, default=str)) != json.loads(json.dumps(now, default=str)):
+            raise ValueError(f"--resume: {key} differs from the saved run ({was!r} vs {now!r})")
     a = {k: v for k, v in saved["train_config"].items() if k != "total_env_steps"}
     b = {k: v for k, v in resolved["train_config"].items() if k != "total_env_steps"}
     if a != b:

@@ -65,6 +65,14 @@ class RunSpec:
     """algorithm hyperparameters, FIELD=VALUE, one per --set (repeat it), e.g. --set actor_lr=1e-3 --set layer_norm=true"""
     sweep: str | None = None
     """FIELD=V1,V2,... (or FIELD1+FIELD2=V1,...): train every value (x num_seeds) in the same vmapped program"""
+    randomize: str | None = None
+    """domain randomization: every training env draws its perturbation at every reset from a preset's ranges,
+    mild or strong (jaxrl_cc.randomize; evaluations stay nominal); none: no randomization"""
+    randomize_range: tyro.conf.UseAppendAction[tuple[str, ...]] = field(default_factory=tuple)
+    """a range FIELD=LOW:HIGH to randomize (repeat it), on top of --randomize's or alone, e.g. mass_scale=0.5:1.5
+    or body_mass[1]=0.1:5.0 (absolute kg of body 1); see docs/training.md#domain-randomization"""
+    randomize_fields: int | None = None
+    """ranges drawn at each reset, chosen uniformly (the others nominal); default: the preset's (strong: 1), or all"""
     devices: str = "1"
     """'all' or N: shard the programs (seeds x sweep values, a multiple of the device count) over the first N devices"""
     shard_envs: bool = False

@@ -122,9 +122,11 @@ def sample_batch(buf: rb.BufferState, key: jax.Array, config: Any, tc: TrainConf
     return rb.n_step_transition(rb.sample_sequences(buf, key, tc.batch_size, n, tc.num_envs), config.gamma)
 
 
-def make_train(algo: ModuleType, env: Any) -> Trainer:
-    """Training functions for `algo` (a module with the contract of `jaxrl_cc.algos`) on `env`."""
-    wrapped = AutoReset(env)
+def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> Trainer:
+    """Training functions for `algo` (a module with the contract of `jaxrl_cc.algos`) on `env`; with
+    `randomization` (a `jaxrl_cc.randomize.Sampler`), every training env draws its perturbation at every
+    reset (domain randomization), while the evaluations stay nominal."""
+    wrapped = AutoReset(env, randomization)
     obs_dim, act_dim = env.observation_size, env.action_size
 
     def env_step(ts: TrainState, action: jax.Array, eval_act: Any = None, eval_steps: int = 0

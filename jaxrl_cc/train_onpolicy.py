@@ -98,9 +98,11 @@ class OnPolicyTrainer(NamedTuple):
     train: Any
 
 
-def make_train(algo: ModuleType, env: Any) -> OnPolicyTrainer:
-    """Training functions for the on-policy `algo` (see the module docstring) on `env`."""
-    wrapped = AutoReset(env)
+def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> OnPolicyTrainer:
+    """Training functions for the on-policy `algo` (see the module docstring) on `env`; with `randomization`
+    (a `jaxrl_cc.randomize.Sampler`), every training env draws its perturbation at every reset, while the
+    evaluations stay nominal."""
+    wrapped = AutoReset(env, randomization)
     obs_dim, act_dim = env.observation_size, env.action_size
 
     def init(key: jax.Array, config: Any, tc: TrainConfig) -> TrainState:

@@ -9,7 +9,10 @@ the environment, for one environment (vmap for batches). When a step ends an epi
 * `reward`, `terminated`, `truncated` are those of the step just taken;
 * `episode_done` is 1 and `last_return` / `last_length` hold that episode's statistics.
 
-The perturbation of an environment is kept across its resets.
+The perturbation of an environment is kept across its resets, unless the wrapper randomizes:
+`AutoReset(env, sampler)` (`jaxrl_cc.randomize`) draws a fresh one at every reset, the first
+included, from a key folded from the reset key (`DRAW_STREAM`), so the reset keys themselves, and
+every other random stream, are those of the wrapper without randomization.
 """
 
 from __future__ import annotations
@@ -18,8 +21,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxrl_cc import perturb, randomize
 from jaxrl_cc.envs.base import Env, EnvState
 from jaxrl_cc.perturb import Perturbation
+
+DRAW_STREAM = 0x5A
+"""A reset with key k draws its perturbation with `fold_in(k, DRAW_STREAM)`."""
 
 
 @struct.dataclass
@@ -40,15 +47,28 @@ class AutoResetState:
 
 
 class AutoReset:
-    """Wrap an `Env` so that ended episodes restart inside `step` (see module docstring)."""
+    """Wrap an `Env` so that ended episodes restart inside `step` (see module docstring); with `randomization`
+    (a `randomize.Sampler`), every reset draws the environment's perturbation from it."""
 
-    def __init__(self, env: Env):
+    def __init__(self, env: Env, randomization: randomize.Sampler | None = None):
         self.env = env
+        self.randomization = randomization
         self.observation_size = env.observation_size
         self.action_size = env.action_size
 
+    def _draw(self, reset_key: jax.Array) -> Perturbation:
+        return randomize.draw(self.randomization, jax.random.fold_in(reset_key, DRAW_STREAM))
+
+    def nominal(self) -> Perturbation:
+        """The nominal perturbation with the structure of the ones this wrapper's resets give (the neutral one
+        without randomization)."""
+        return perturb.neutral() if self.randomization is None else self.randomization.nominal
+
     def reset(self, key: jax.Array, perturbation: Perturbation | None = None) -> AutoResetState:
+        """A new episode; with randomization and no `perturbation` given, under a freshly drawn one."""
         k_env, key = jax.random.split(key)
+        if perturbation is None and self.randomization is not None:
+            perturbation = self._draw(k_env)
         return self.start(self.env.reset(k_env, perturbation), key)
 
     @staticmethod
@@ -75,7 +95,8 @@ class AutoReset:
         key, k_reset = jax.random.split(state.key)
         stepped = self.env.step(state.env_state, action)
         done = jnp.maximum(stepped.terminated, stepped.truncated)
-        fresh = self.env.reset(k_reset, stepped.perturbation)
+        pert = stepped.perturbation if self.randomization is None else self._draw(k_reset)
+        fresh = self.env.reset(k_reset, pert)
         live = jax.tree.map(lambda f, s: jnp.where(done > 0, f, s), fresh, stepped)
         ep_return = state.episode_return + stepped.reward
         ep_length = state.episode_length + 1
