@@ -104,7 +104,10 @@ def test_every_committed_result_says_which_physics_precision_it_used():
     for path in sorted(root.rglob("*.json")):
         if path.name in ("config.json", "summary.json") and path.parent != root:
             continue
-        value = json.loads(path.read_text()).get("physics_precision")
+        record = json.loads(path.read_text())
+        if record.get("simulator") == "gymnasium":  # measured in Gymnasium's float64 CPU env, not on MJX
+            continue
+        value = record.get("physics_precision")
         values = value if isinstance(value, list) else [value]
         if not values or any(v not in PHYSICS_PRECISIONS for v in values):
             missing.append(f"{path.relative_to(root)}: {value!r}")

@@ -43,7 +43,7 @@ def episode_return(gym_id: str, seed: int) -> tuple[float, int]:
 def main(args: Args) -> dict:
     from jaxrl_cc.study.tasks import REFERENCES, reference
 
-    record = {**provenance.record(device=False), "device": "CPU (Gymnasium, float64 MuJoCo)",
+    record = {**provenance.record(device=False), "device": "CPU (Gymnasium, float64 MuJoCo)", "simulator": "gymnasium",
               "episodes": args.episodes, "tasks": {}}
     for env in args.envs:
         gym_id = reference(env).gymnasium_id
