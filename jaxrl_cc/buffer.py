@@ -48,7 +48,7 @@ def transition_nbytes(example: Any) -> int:
 
 def available_device_bytes(device: jax.Device | None = None) -> int:
     """Free memory of `device` in bytes (accelerator memory stats, or host RAM for CPU)."""
-    device = device or jax.devices()[0]
+    device = device or jax.local_devices()[0]  # this process's (another process's has no memory stats here)
     stats = device.memory_stats() if hasattr(device, "memory_stats") else None
     if stats and "bytes_limit" in stats:
         return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))

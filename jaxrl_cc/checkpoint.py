@@ -10,7 +10,13 @@ The state is stored by name: each leaf under its path in the pytree (`.ts.agent.
 and `meta` lists every leaf's path, shape and dtype. `restore(directory, target)` checks each of them
 against the target before reading anything, and names the first leaf that is missing, extra, or of
 another shape or dtype, with both values: a state whose fields were renamed, or changed type, cannot
-restore silently into the wrong place. Checkpoints of `format_version` 1 (one flat list of leaves in
+restore silently into the wrong place.
+
+Over several processes (`jaxrl_cc.distributed`) every process calls `save` with the same global
+arrays, and orbax writes each shard from the process that holds it (to a file system every process
+sees); `restore` into a target of global arrays gives each process only its own shards, with the
+target's shardings. Any other target leaf is read whole into this process, whatever topology
+(processes, devices) wrote it. Checkpoints of `format_version` 1 (one flat list of leaves in
 `DIR/state` and `DIR/meta.json`) are still read, with the same checks against their recorded paths.
 """
 
@@ -133,7 +139,7 @@ def _remove_unfinished(directory: str) -> None:
     import re
     import shutil
 
-    if os.path.isdir(directory):
+    if os.path.isdir(directory) and jax.process_index() == 0:
         for name in os.listdir(directory):
             if re.fullmatch(r"\d+\.orbax-checkpoint-tmp.*", name):
                 shutil.rmtree(os.path.join(directory, name), ignore_errors=True)
@@ -159,8 +165,11 @@ class Checkpoints:
         there are kept."""
         ocp = self._ocp
         self.manager.wait_until_finished()
-        copy = np.array if self.async_save else np.asarray  # an async write must not read donated buffers
-        host = jax.tree.map(copy, jax.device_get(state))
+        if any(_is_global(x) for x in jax.tree.leaves(state)):  # orbax writes each process's own shards
+            host = jax.tree.map(lambda x: x if _is_global(x) else np.array(jax.device_get(x)), state)
+        else:
+            copy = np.array if self.async_save else np.asarray  # an async write must not read donated buffers
+            host = jax.tree.map(copy, jax.device_get(state))
         table = leaf_table(host)
         info = {"format_version": FORMAT_VERSION, "packages": package_versions(), "step": int(step),
                 "leaves": {p: [list(s), d] for p, (s, d) in table.items()}, **(meta or {})}
@@ -273,12 +282,40 @@ def restore(directory: str, target: Any, step: int | None = None) -> Any:
         raise CheckpointError(f"checkpoint at {directory}/{step} has format_version {meta.get('format_version')!r}; "
                               f"this jaxrl_cc reads {FORMAT_VERSION} and 1")
     check_leaves(meta.get("leaves", {}), target, f"{directory}/{step}")
-    abstract = _nested(target, lambda x: jax.ShapeDtypeStruct(np.shape(x), x.dtype))
+    abstract = _nested(target, _abstract)
     restored = _read_state(os.path.join(directory, str(step), "state"), abstract, f"{directory}/{step}")
     flat, treedef = jax.tree_util.tree_flatten_with_path(target)
-    out = [np.asarray(_pick(restored, p)) if int(np.prod(np.shape(x))) else np.zeros(np.shape(x), x.dtype)
+    out = [_host_or_global(_pick(restored, p), x) if int(np.prod(np.shape(x))) else np.zeros(np.shape(x), x.dtype)
            for p, x in flat]
     return jax.tree.unflatten(treedef, out)
+
+
+def _is_global(x: Any) -> bool:
+    """An array (or ShapeDtypeStruct) with shards on other processes' devices."""
+    sharding = getattr(x, "sharding", None)
+    return isinstance(sharding, jax.sharding.Sharding) and not sharding.is_fully_addressable
+
+
+def _host_device() -> jax.Device:
+    """This process's CPU device (host memory), or its first device where jax has no CPU backend."""
+    try:
+        return jax.local_devices(backend="cpu")[0]
+    except RuntimeError:
+        return jax.local_devices()[0]
+
+
+def _abstract(x: Any) -> jax.ShapeDtypeStruct:
+    """What orbax restores a target leaf as: with the target's sharding where it has one (a global one:
+    each process reads only its shards), else whole in host memory. Never the saved sharding, which
+    may name the devices of another topology (other processes, another device count)."""
+    sharding = getattr(x, "sharding", None)
+    if not isinstance(sharding, jax.sharding.Sharding):
+        sharding = jax.sharding.SingleDeviceSharding(_host_device())
+    return jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=sharding)
+
+
+def _host_or_global(restored: Any, target: Any) -> Any:
+    return restored if _is_global(target) else np.asarray(restored)
 
 
 def _restore_v1(directory: str, target: Any) -> Any:

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import algos, compile_cache, outputs, presets, randomize, runs, sharding
+from jaxrl_cc import algos, compile_cache, distributed, outputs, presets, randomize, runs, sharding
 from jaxrl_cc import buffer as rb
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc.envs import make_env
@@ -283,6 +283,9 @@ def _configs(spec: RunSpec, algo_config: Any) -> tuple[ModuleType, bool, Any, An
     if spec.shard_envs and not entry.on_policy:
         raise ValueError(f"--shard-envs applies to the on-policy algorithms ({', '.join(presets.ON_POLICY)}), "
                          f"not {spec.algo}; off-policy runs shard seeds with --devices alone")
+    if spec.shard_envs and distributed.is_multi_process():
+        raise ValueError(f"--shard-envs is not supported across {jax.process_count()} processes; allowed: "
+                         "sharding the programs (seeds x sweep values), --shard-envs off")
     return entry.module, entry.on_policy, config, tc
 
 
@@ -342,7 +345,7 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
         placement = sharding.Placement.programs(
             device_list, n, f"num_seeds={spec.num_seeds} x {len(sweep_values)} sweep value(s)")
     if not on_policy:  # copies per device: the program axis is split, unless the "devices" share host RAM
-        per_device = n if jax.default_backend() == "cpu" else n // placement.num_devices
+        per_device = n // jax.process_count() if jax.default_backend() == "cpu" else n // placement.num_devices
         rb.check_capacity(tc.buffer_size, example_transition(env.observation_size, env.action_size), copies=per_device)
     keys = placement.put(keys, placement.batch)
     if cfg_axis == 0:
@@ -355,7 +358,8 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
                 "randomization": None if randomization is None else randomization.to_dict(),
                 "algo_config": runs.config_dict(config), "train_config": runs.config_dict(tc), "schedule": sched,
                 "device": str(jax.devices()[0].device_kind), "packages": ckpt.package_versions(),
-                "placement": {"devices": [str(d) for d in device_list], "sharded_axis": placement.axis}}
+                "placement": {"devices": [str(d) for d in device_list], "sharded_axis": placement.axis,
+                              "num_processes": jax.process_count()}}
     if saved is not None:
         runs.check_same_run(saved, resolved)
     return Plan(spec, module, on_policy, config, configs, cfg_axis, tc, env_name, env, labels, sweep_values, keys,
@@ -382,7 +386,8 @@ def _jitted(plan: Plan) -> tuple[Callable, Callable, Callable, Callable, Any, di
     chunk's `eval_keys` [programs, 2] begin its cohort of in-loop evaluation episodes (unused without)."""
     tc, cfg_axis, placement = plan.tc, plan.cfg_axis, plan.placement
     tr = (make_train_onpolicy if plan.on_policy else make_train)(plan.module, plan.env, plan.randomization)
-    ts_axes = state_axes(jax.eval_shape(lambda k, c: tr.init(k, c, tc), plan.keys[0], plan.config))
+    key = jax.ShapeDtypeStruct(plan.keys.shape[1:], plan.keys.dtype)  # one program's (shape only: no shard read)
+    ts_axes = state_axes(jax.eval_shape(lambda k, c: tr.init(k, c, tc), key, plan.config))
     ts_sh, batch_sh, jit = placement.state(ts_axes), placement.batch, placement.jit
     traces = {"chunk": 0, "eval": 0}  # Python side effects run once per trace
 
@@ -487,14 +492,14 @@ def _pass(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, configs:
     eval_key, keys = _eval_keys(plan, eval_key)
     t1 = time.perf_counter()
     ts, metrics = programs.chunk(ts, configs, keys)
-    metrics = jax.device_get(metrics)
+    metrics = distributed.fetch(metrics)
     dt = time.perf_counter() - t1
     prog.train_s += dt
-    env_steps = int(np.asarray(jax.device_get(ts.env_steps))[0])
+    env_steps = int(np.asarray(distributed.fetch(ts.env_steps))[0])
     if plan.tc.eval_in_loop:
         metrics["eval_env_steps"] = metrics.pop("eval_params_env_steps")
     else:
-        metrics.update(_eval_stats(jax.device_get(programs.evaluate(ts, keys, configs)), env_steps))
+        metrics.update(_eval_stats(distributed.fetch(programs.evaluate(ts, keys, configs)), env_steps))
     check_finite(metrics, env_steps, plan.labels, plan.steps_per_iter, plan.tc.iters_per_eval)
     return ts, eval_key, metrics, env_steps, dt
 
@@ -526,11 +531,12 @@ def final_evaluation(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Arra
     t0 = time.perf_counter()
     keys = plan.placement.put(jax.random.split(jax.random.fold_in(eval_key, 1), plan.num_programs),
                               plan.placement.batch)
-    env_steps = int(np.asarray(jax.device_get(ts.env_steps))[0])
-    metrics = _eval_stats(jax.device_get(programs.evaluate(ts, keys, plan.configs)), env_steps)
+    env_steps = int(np.asarray(distributed.fetch(ts.env_steps))[0])
+    metrics = _eval_stats(distributed.fetch(programs.evaluate(ts, keys, plan.configs)), env_steps)
     check_finite(metrics, env_steps, plan.labels)
     _record(plan, prog, metrics, env_steps, wall_s, runs.FINAL)
-    runs.write_metrics(plan.run_dir, prog.rows)
+    if distributed.is_primary():
+        runs.write_metrics(plan.run_dir, prog.rows)
     return time.perf_counter() - t0
 
 
@@ -574,10 +580,12 @@ def loop(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Pro
         for out in outs:
             out.on_eval(ev)
         compiles.append(_COMPILES[0] - compiles0)
-        fired = next(((rule.reason, msg) for rule in rules if (msg := rule.check(ev)) is not None), None)
-        if fired is not None:
-            stopped_by, message = fired
-            console.print(message)
+        messages = [rule.check(ev) for rule in rules]
+        # process 0's choice in every process: the clock rules read each process's own clock
+        fired = distributed.from_primary(next((j for j, msg in enumerate(messages) if msg is not None), -1))
+        if fired >= 0:
+            stopped_by = rules[fired].reason
+            console.print(messages[fired])
             break
     return ts, eval_key, stopped_by, compiles
 
@@ -602,6 +610,7 @@ def _summary(plan: Plan, programs: Programs, prog: Progress, ts: Any, compile_s:
         "updates_per_s_per_program": iters * updates_per_iter / prog.train_s,
         "run_dir": plan.run_dir,
         "num_devices": plan.placement.num_devices, "sharded_axis": plan.placement.axis,
+        "num_processes": jax.process_count(),
         "state_devices": sharding.devices_of(ts),
         "traces": dict(programs.traces),
         "compiles_per_loop_pass": compiles,
@@ -656,10 +665,12 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
     """
     from rich.console import Console
 
+    distributed.initialize(spec.coordinator, spec.num_processes, spec.process_id)  # several processes: join them
     plan = resolve(spec, algo_config)
-    spec, console = plan.spec, Console(quiet=plan.spec.quiet)
+    spec, console = plan.spec, Console(quiet=plan.spec.quiet or not distributed.is_primary())  # one prints
     _announce(plan, console)
-    runs.write_config(plan.run_dir, plan.resolved)
+    if distributed.is_primary():
+        runs.write_config(plan.run_dir, plan.resolved)
     cache = compile_cache.CacheStats(compile_cache.enable(spec.compile_cache)).listen()
     try:
         programs, ts, eval_key, prog, compile_s = _start(plan, console)
@@ -698,7 +709,8 @@ def _train(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: P
             out.close()
     wall_s = time.perf_counter() - t_start
     final_s = final_evaluation(plan, programs, ts, eval_key, prog, round(wall_s, 3)) if plan.tc.eval_in_loop else 0.0
-    runs.plot_curve(plan.run_dir, prog.curve, plan.labels, f"{spec.algo} on {plan.env_name}")
+    if distributed.is_primary():
+        runs.plot_curve(plan.run_dir, prog.curve, plan.labels, f"{spec.algo} on {plan.env_name}")
     summary = _summary(plan, programs, prog, ts, compile_s, wall_s, stopped_by, compiles)
     summary["compile_cache"] = cache.record()
     summary["train_clock_start_unix"] = round(t_start_unix, 3)
@@ -709,7 +721,8 @@ def _train(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: P
     periodic = next((o for o in outs if isinstance(o, outputs.PeriodicCheckpoint)), None)
     if periodic is not None and prog.passes > periodic.last_saved:
         save((ts, eval_key, prog.train_s, wall_s), prog.passes)
-    runs.write_summary(plan.run_dir, summary)
+    if distributed.is_primary():
+        runs.write_summary(plan.run_dir, summary)
     final = prog.curve[-1][1]
     console.print(f"final eval return {summary['final_eval_return_mean']:.1f} (per program: "
                   f"{', '.join(f'{x:.0f}' for x in final)}) after {summary['env_steps_per_program']} steps; "
@@ -718,13 +731,16 @@ def _train(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: P
 
 
 def _outputs(plan: Plan, prog: Progress, console: Any, save: Callable) -> list:
-    """metrics.csv, TensorBoard (if installed), the progress bar, periodic checkpoints (if on)."""
+    """metrics.csv, TensorBoard (if installed), the progress bar (those on process 0 only), periodic
+    checkpoints (if on; every process writes its own shards)."""
     spec = plan.spec
     done = int(prog.rows[-1]["env_steps"]) if prog.rows else plan.schedule["warmup_env_steps"]
-    outs: list = [outputs.MetricsCsv(plan.run_dir)]
-    if outputs.TensorBoard.available():
-        outs.append(outputs.TensorBoard(plan.run_dir, plan.num_programs))
-    outs.append(outputs.Progress(console, spec.algo, plan.schedule["total_env_steps"], done, disable=spec.quiet))
+    outs: list = []
+    if distributed.is_primary():
+        outs.append(outputs.MetricsCsv(plan.run_dir))
+        if outputs.TensorBoard.available():
+            outs.append(outputs.TensorBoard(plan.run_dir, plan.num_programs))
+        outs.append(outputs.Progress(console, spec.algo, plan.schedule["total_env_steps"], done, disable=spec.quiet))
     if spec.checkpoint:
         outs.append(outputs.PeriodicCheckpoint(save, spec.checkpoint_every, plan.tc.num_evals, prog.start))
     return outs

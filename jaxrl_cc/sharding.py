@@ -1,4 +1,4 @@
-"""Placing vmapped training programs on several devices with `jax.sharding` (one host).
+"""Placing vmapped training programs on several devices with `jax.sharding`.
 
 Two placements, each a 1-D `Mesh` over the chosen devices:
 
@@ -26,7 +26,9 @@ Two placements, each a 1-D `Mesh` over the chosen devices:
   devices.
 
 With one device (`--devices 1`, the default) `Placement.single()` places nothing and the
-runner compiles exactly the programs it did before. Random numbers do not depend on the
+runner compiles exactly the programs it did before. Across several processes (`jaxrl_cc.distributed`)
+the mesh spans every process's devices (`--devices all`), and `put` builds each process's own
+shards only. Random numbers do not depend on the
 placement (`jax_threefry_partitionable`, on by default since JAX 0.5), so a sharded run draws
 the same keys as an unsharded one.
 """
@@ -38,18 +40,25 @@ from typing import Any
 
 import jax
 import numpy as np
-from jax.sharding import Mesh, NamedSharding
+from jax.sharding import Mesh, NamedSharding, Sharding
 from jax.sharding import PartitionSpec as P
+
+from jaxrl_cc import distributed
 
 PROGRAMS = "programs"
 ENVS = "envs"
 
 
 def resolve_devices(devices: int | str = 1) -> list[jax.Device]:
-    """`"all"` -> every device of `jax.devices()`; an int N (or its string) -> the first N of them."""
+    """`"all"` -> every device of `jax.devices()`; an int N (or its string) -> the first N of them.
+
+    Across several processes a run spans every process's devices: only 'all' (or their number)."""
     available = jax.devices()
     k = len(available)
     allowed = f"allowed: 'all' or an int in 1..{k} (this process sees {k} {available[0].platform} device(s))"
+    if distributed.is_multi_process():
+        allowed = (f"allowed: 'all' or {k} (a run over {jax.process_count()} processes spans every process's "
+                   f"devices: {k} {available[0].platform} device(s))")
     if isinstance(devices, str):
         if devices.strip().lower() == "all":
             return list(available)
@@ -57,7 +66,8 @@ def resolve_devices(devices: int | str = 1) -> list[jax.Device]:
             devices = int(devices)
         except ValueError:
             raise ValueError(f"devices={devices!r} is invalid; {allowed}") from None
-    if isinstance(devices, bool) or not isinstance(devices, (int, np.integer)) or not 1 <= devices <= k:
+    if isinstance(devices, bool) or not isinstance(devices, (int, np.integer)) or not 1 <= devices <= k \
+            or (distributed.is_multi_process() and devices != k):
         raise ValueError(f"devices={devices!r} is invalid; {allowed}")
     return list(available[: int(devices)])
 
@@ -131,8 +141,15 @@ class Placement:
         return replicated.replace(env_state=jax.tree.map(lambda _: self._named(P(None, ENVS)), axes.env_state))
 
     def put(self, tree: Any, shardings: Any) -> Any:
-        """`jax.device_put(tree, shardings)`, or `tree` unchanged when nothing is placed."""
-        return tree if self.mesh is None or shardings is None else jax.device_put(tree, shardings)
+        """`jax.device_put(tree, shardings)`, or `tree` unchanged when nothing is placed. Over several
+        processes each leaf (the same host value in every process) becomes a global array of which
+        this process fills only its own shards (`distributed.global_array`)."""
+        if self.mesh is None or shardings is None:
+            return tree
+        if not self.mesh.is_multi_process:
+            return jax.device_put(tree, shardings)
+        return jax.tree.map(lambda s, sub: jax.tree.map(lambda x: distributed.global_array(x, s), sub),
+                            shardings, tree, is_leaf=lambda s: isinstance(s, Sharding))
 
     def jit(self, fn: Any, out_shardings: Any = None, **kwargs: Any) -> Any:
         """`jax.jit(fn, **kwargs)`, with `out_shardings` when something is placed.
@@ -148,10 +165,10 @@ class Placement:
         if self.mesh is None:
             return "1 device"
         kinds = sorted({d.device_kind for d in self.mesh.devices.flat})
-        return f"{self.num_devices} devices ({', '.join(kinds)}), sharded over {self.axis}"
+        processes = f" of {jax.process_count()} processes" if self.mesh.is_multi_process else ""
+        return f"{self.num_devices} devices{processes} ({', '.join(kinds)}), sharded over {self.axis}"
 
 
 def devices_of(tree: Any) -> list[int]:
-    """Sorted ids of the devices that hold a shard of any array in `tree`."""
-    return sorted({s.device.id for x in jax.tree.leaves(tree) if isinstance(x, jax.Array)
-                   for s in x.addressable_shards})
+    """Sorted ids of the devices that hold a shard of any array in `tree` (every process's)."""
+    return sorted({d.id for x in jax.tree.leaves(tree) if isinstance(x, jax.Array) for d in x.sharding.device_set})

@@ -77,6 +77,14 @@ class RunSpec:
     """'all' or N: shard the programs (seeds x sweep values, a multiple of the device count) over the first N devices"""
     shard_envs: bool = False
     """(ppo/a2c) shard each program's environments over --devices instead, gradients averaged across devices"""
+    coordinator: str | None = None
+    """one run over several processes (one per host; jaxrl_cc.distributed): HOST:PORT of process 0's host and a
+    free port, the same in every process; or 'auto' to read it, the process count and this process's id from
+    the cluster's environment (SLURM, Open MPI); needs --devices all"""
+    num_processes: int | None = None
+    """with --coordinator HOST:PORT: how many processes take part in the run"""
+    process_id: int | None = None
+    """with --coordinator HOST:PORT: this process's id, 0..num_processes-1 (process 0 writes the run folder's files)"""
     time_budget_s: float | None = None
     """stop rule: wall-clock budget after compiling; stop before an evaluation period that would end past it"""
     stop_at_return: float | None = None
@@ -121,6 +129,12 @@ class RunSpec:
             raise ValueError(f"keep_checkpoints must be a positive int, got {self.keep_checkpoints!r}")
         if self.video and not self.checkpoint:
             raise ValueError("--video renders from the run's checkpoint; drop --no-checkpoint")
+        from jaxrl_cc import distributed
+
+        distributed.check(self.coordinator, self.num_processes, self.process_id)
+        if self.video and self.coordinator is not None:
+            raise ValueError("--video renders in one process; drop --coordinator, or render the finished run with "
+                             "experiments/render.py RUN_DIR")
         return self
 
     @classmethod

@@ -1,0 +1,226 @@
+"""One run over two processes (`jaxrl_cc.distributed`): 2 processes x 2 CPU devices, joined on localhost.
+
+Three launches of this file as a script, each a fresh interpreter with forced CPU devices:
+
+1. `single`: one process of 4 devices trains the reference run R (SAC on PointMass, 4 seeds, one
+   per device, a checkpoint after each of its 2 evaluation periods);
+2. `pair` (2 processes of 2 devices, `--coordinator localhost:PORT`): trains the same run M from
+   scratch, then resumes a copy of R cut back to its first checkpoint (saved by 1 process,
+   restored into 2);
+3. `resume`: one process of 4 devices resumes a copy of M cut back to its first checkpoint (saved
+   by 2 processes, restored into 1).
+
+Exactness: in every launch each device trains one program, the same batch-1 computation (as in
+tests/test_sharding.py, where 4 sharded seeds equal 4 separate runs bit for bit), and the keys do
+not depend on the placement; so M equals R bit for bit, and each resumed run equals the run it
+was cut from. The final states are read back here, in pytest's one-device process, with
+`policy_io.load_run` (what the study and the evaluation scripts read), whatever topology wrote them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# the run, tiny: 256 warm-up steps and 2 evaluation periods of 128 steps, 4 envs per seed
+RUN = ["--algo", "sac", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "4", "--devices", "all",
+       "--total-env-steps", "512", "--eval-every", "128", "--num-envs", "4", "--batch-size", "16",
+       "--buffer-size", "512", "--checkpoint-every", "1"]
+TIMEOUT_S = 240  # per launch; a launch takes ~10-20 s on 2 cores
+
+
+def _run_script():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("experiments_run", os.path.join(ROOT, "experiments", "run.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# --------------------------------------------------------------------------- the subprocesses
+
+
+def _pair_errors(cluster: list[str]) -> dict:
+    """What a run over 2 processes refuses (nothing compiles): a subset of the devices, env sharding."""
+    import tyro
+
+    from jaxrl_cc import runner
+    from jaxrl_cc.spec import RunSpec
+
+    out = {}
+    ppo = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--devices", "all", "--shard-envs"]
+    for name, args in {"devices": [*RUN, "--devices", "2"], "shard_envs": ppo}.items():
+        try:
+            runner.resolve(tyro.cli(RunSpec, args=[*args, *cluster]).validate())
+            out[name] = None
+        except ValueError as err:
+            out[name] = str(err)
+    return out
+
+
+def _child(mode: str, out: str, port: str = "", process_id: str = "") -> None:
+    import jax
+
+    run = _run_script()
+    result: dict = {}
+    if mode == "single":
+        result["R"] = run.main([*RUN, "--run-dir", os.path.join(out, "R")])
+    elif mode == "pair":
+        cluster = ["--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", process_id]
+        result["M"] = run.main([*RUN, *cluster, "--run-dir", os.path.join(out, "M")])
+        result["errors"] = _pair_errors(cluster)
+        result["R_part"] = run.main(["--resume", os.path.join(out, "R_part"), "--devices", "all", *cluster])
+        result["local_devices"] = [d.id for d in jax.local_devices()]
+    else:
+        result["M_part"] = run.main(["--resume", os.path.join(out, "M_part"), "--devices", "all"])
+    result.update(process_index=jax.process_index(), process_count=jax.process_count(), devices=len(jax.devices()))
+    with open(os.path.join(out, f"{mode}{process_id}.json"), "w") as f:
+        json.dump(result, f, indent=1, default=str)
+
+
+if __name__ == "__main__":
+    _child(*sys.argv[1:])
+    sys.exit(0)
+
+
+# --------------------------------------------------------------------------- the tests
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+
+def _env(devices: int) -> dict:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}".strip()
+    env["JAX_PLATFORMS"] = "cpu"
+    return env
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _launch(args: list[list[str]], devices: int) -> list[tuple[str, str]]:
+    """Start one process per argument list, all at once; their (stdout, stderr), all exit codes 0.
+    Every process is killed once the launch runs past `TIMEOUT_S`."""
+    procs = [subprocess.Popen([sys.executable, os.path.abspath(__file__), *a], env=_env(devices), text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE) for a in args]
+    outputs = []
+    try:
+        for p in procs:
+            outputs.append(p.communicate(timeout=TIMEOUT_S))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    for p, (stdout, stderr) in zip(procs, outputs):
+        assert p.returncode == 0, f"{p.args[2:]} exited {p.returncode}:\n{stdout[-2000:]}\n{stderr[-4000:]}"
+    return outputs
+
+
+def _cut_back(full: str, part: str, step: int) -> None:
+    """`part`: a copy of the run folder `full` as it stood once checkpoint step `step` was written."""
+    from jaxrl_cc import checkpoint, runs
+
+    shutil.copytree(full, part)
+    os.remove(os.path.join(part, runs.SUMMARY))
+    for later in checkpoint.steps(os.path.join(part, runs.CHECKPOINT)):
+        if later > step:
+            shutil.rmtree(os.path.join(part, runs.CHECKPOINT, str(later)))
+
+
+@pytest.fixture(scope="module")
+def launched(tmp_path_factory):
+    out = tmp_path_factory.mktemp("distributed")
+    _launch([["single", str(out)]], devices=4)
+    _cut_back(str(out / "R"), str(out / "R_part"), step=1)
+    port = str(_free_port())
+    pair = _launch([["pair", str(out), port, "0"], ["pair", str(out), port, "1"]], devices=2)
+    _cut_back(str(out / "M"), str(out / "M_part"), step=1)
+    _launch([["resume", str(out)]], devices=4)
+    results = {name: json.loads((out / f"{name}.json").read_text()) for name in ("single", "pair0", "pair1", "resume")}
+    return out, results, pair
+
+
+def _same_state(a: str, b: str) -> int:
+    """Assert the final train states of two run folders are equal bit for bit; the number of leaves."""
+    import jax
+
+    from jaxrl_cc import policy_io
+
+    *_, ts_a = policy_io.load_run(a)
+    *_, ts_b = policy_io.load_run(b)
+    paths = jax.tree_util.tree_flatten_with_path(ts_a)[0]
+    for (path, x), y in zip(paths, jax.tree.leaves(ts_b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=jax.tree_util.keystr(path))
+    return len(paths)
+
+
+def _same_rows(a: str, b: str) -> None:
+    from jaxrl_cc import runs
+
+    rows_a, rows_b = runs.read_metrics(a), runs.read_metrics(b)
+    assert len(rows_a) == len(rows_b) == 2 * 4  # 2 evaluation periods x 4 programs
+    for key in ("program", "env_steps", "eval_return", "eval_length", "critic_loss", "actor_loss", "alpha"):
+        assert [r[key] for r in rows_a] == [r[key] for r in rows_b], key
+
+
+def test_two_processes_train_what_one_process_trains_bit_for_bit(launched):
+    out, results, _ = launched
+    assert _same_state(str(out / "R"), str(out / "M")) > 10
+    _same_rows(str(out / "R"), str(out / "M"))
+    r, m = results["single"]["R"], results["pair0"]["M"]
+    assert m["final_eval_return"] == r["final_eval_return"] and len(set(m["final_eval_return"])) == 4  # seeds differ
+    assert (r["num_processes"], r["num_devices"], r["state_devices"]) == (1, 4, [0, 1, 2, 3])
+    assert (m["num_processes"], m["num_devices"], m["sharded_axis"]) == (2, 4, "programs")
+    assert m["state_devices"] == sorted(results["pair0"]["local_devices"] + results["pair1"]["local_devices"])
+    assert results["pair1"]["M"]["final_eval_return"] == r["final_eval_return"]  # every process gathered all
+    assert results["pair0"]["local_devices"] != results["pair1"]["local_devices"]
+    assert [results[p]["process_index"] for p in ("pair0", "pair1")] == [0, 1]
+    assert {results[p]["process_count"] for p in ("pair0", "pair1")} == {2}
+
+
+def test_only_process_0_writes_and_prints(launched):
+    from jaxrl_cc import runs
+
+    out, _, ((stdout0, _), (stdout1, _)) = launched
+    assert stdout0.count("final eval return") == 2 and "4 devices of 2 processes (cpu)" in stdout0  # M, R_part
+    printed = [line for line in stdout1.splitlines() if line.strip() and not line.startswith("[Gloo]")]
+    assert printed == [], stdout1  # (gloo's C++ library logs its connections itself)
+    cfg = runs.read_config(str(out / "M"))
+    assert cfg["placement"]["num_processes"] == 2 and len(cfg["placement"]["devices"]) == 4
+    assert runs.finished(str(out / "M")) and os.path.isfile(out / "M" / runs.CURVE)
+    if os.path.isdir(out / "M" / runs.TENSORBOARD):  # one events file: one writer
+        assert len(os.listdir(out / "M" / runs.TENSORBOARD)) == 1
+    assert runs.read_curves(str(out / "M"))["env_steps"] == [384, 512]  # the study reads it as any run
+
+
+def test_saved_by_two_processes_resumes_in_one(launched):
+    out, results, _ = launched
+    assert results["resume"]["process_count"] == 1
+    _same_state(str(out / "M"), str(out / "M_part"))
+    _same_rows(str(out / "M"), str(out / "M_part"))
+    assert results["resume"]["M_part"]["final_eval_return"] == results["pair0"]["M"]["final_eval_return"]
+
+
+def test_saved_by_one_process_resumes_in_two(launched):
+    out, results, _ = launched
+    _same_state(str(out / "R"), str(out / "R_part"))
+    _same_rows(str(out / "R"), str(out / "R_part"))
+    assert results["pair0"]["R_part"]["num_processes"] == 2
+    assert results["pair0"]["R_part"]["final_eval_return"] == results["single"]["R"]["final_eval_return"]
+
+
+def test_a_run_over_processes_refuses_a_subset_of_devices_and_env_sharding(launched):
+    errors = launched[1]["pair0"]["errors"]
+    assert errors["devices"] and "devices=2 is invalid; allowed: 'all' or 4 (a run over 2 processes" in errors["devices"]
+    assert errors["shard_envs"] and "--shard-envs is not supported across 2 processes" in errors["shard_envs"]
