@@ -21,6 +21,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from jaxrl_cc._mjx import mjx
 
@@ -62,14 +63,15 @@ class Perturbation:
 
     def validate(self) -> "Perturbation":
         """Raise ValueError on concrete out-of-range values (scales must be > 0, noise, pushes, absolute
-        masses and frictions >= 0)."""
+        masses and frictions >= 0); traced leaves are not checked. numpy, not jnp: inside a trace, a concrete
+        leaf (a constant the program closes over) is checked as it is, not staged into the program."""
         for name in ("mass_scale", "friction_scale", "actuator_scale"):
             value = getattr(self, name)
-            if not isinstance(value, jax.core.Tracer) and not bool(jnp.all(jnp.asarray(value) > 0)):
+            if not isinstance(value, jax.core.Tracer) and not bool(np.all(np.asarray(value) > 0)):
                 raise ValueError(f"Perturbation.{name} must be > 0, got {value!r}")
         for name in ("obs_noise", "action_noise", "push_impulse", "push_rate", "init_noise", *ABSOLUTE):
             value = getattr(self, name)
-            if value is not None and not isinstance(value, jax.core.Tracer) and not bool(jnp.all(jnp.asarray(value) >= 0)):
+            if value is not None and not isinstance(value, jax.core.Tracer) and not bool(np.all(np.asarray(value) >= 0)):
                 raise ValueError(f"Perturbation.{name} must be >= 0, got {value!r}")
         return self
 
