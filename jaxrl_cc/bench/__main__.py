@@ -34,6 +34,7 @@ BENCHMARKS: dict[str, tuple[str, str | None, str]] = {
     "inloop_eval": ("inloop_eval", "Args", "main"),
     "to_goal": ("to_goal", "Args", "main"),
     "random_scores": ("random_scores", "Args", "main"),
+    "warp_throughput": ("warp_throughput", "Args", "main"),
 }
 
 
