@@ -35,6 +35,8 @@
 #                 against Gymnasium, env steps/s at 4096 and 16384 envs (bench_physics_precision.py)
 #   to_goal       run.py in fresh processes, 5 seeds evaluating in the loop: seconds from launch to the goal, cold
 #                 and with a warm compilation cache (TG_ALGOS="sac", TG_PARTS="cold warm", TG_S, TG_WARM_S, TG_ARGS)
+#   warp          MJX's Warp implementation against its JAX one, physics steps/s at 1,024 to 65,536 worlds; warp-lang
+#                 carried in three parts over three commands to one warm machine (see the stage)
 #   compile_time  per program (init, warm-up, chunk, evaluation, bare env step) trace and compile seconds, and the
 #                 runner's start-up cold and with a warm cache, fresh processes per algorithm (CT_ALGOS="sac td3 ppo")
 #   eval_wallclock
@@ -251,6 +253,20 @@ for stage in "$@"; do
         --stop-at-wall-s "${TG_S:-400}" ${TG_WARM_S:+--warm-stop-at-wall-s $TG_WARM_S} ${TG_ARGS:-} \
         --out "$OUT/to_goal.json" > "$OUT/to_goal.log" 2>&1
       echo "to_goal rc $?" ;;
+    warp)
+      # MJX's Warp implementation against its JAX one (bench warp_throughput): warp-lang's wheel (~142 MiB) arrives
+      # in three parts, .warp1/ .warp2/ .warp3/ (split -b 50000000 here; .warp3/sha256 holds the wheel's sha256),
+      # each carried by its own command to one warm machine (ignored paths stay between its commands); this stage
+      # joins, checks and installs it (once), then measures. WT_ARGS passes more options (e.g. "--batches 1024 4096")
+      wheel=/tmp/warp_lang-1.18.0-py3-none-manylinux_2_28_x86_64.whl
+      if ! python3 -c "import warp" 2>/dev/null; then
+        cat .warp1/part* .warp2/part* .warp3/part* > "$wheel" || { echo "warp: parts missing"; ls -la .warp*; continue; }
+        if [ "$(sha256sum "$wheel" | cut -d' ' -f1)" != "$(cat .warp3/sha256)" ]; then echo "warp: sha256 mismatch"; continue; fi
+        python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site "$wheel" || continue
+      fi
+      timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench warp_throughput ${WT_ARGS:-} --out "$OUT/warp_throughput.json" \
+        > "$OUT/warp_throughput.log" 2>&1
+      echo "warp rc $?" ;;
     compile_time)
       timeout "$(tlimit 590)" python3 -m jaxrl_cc.bench compile_time --algos ${CT_ALGOS:-sac td3 ppo} --parts ${CT_PARTS:-cold warm programs} \
         --out "$OUT/compile_time.json" > "$OUT/compile_time.log" 2>&1
@@ -314,7 +330,7 @@ for stage in "$@"; do
       echo "$stage rc $?"
       study_pack ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume soak_bg soak_watch" \
-         "fast to_goal compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
+         "fast to_goal warp compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac
 done
