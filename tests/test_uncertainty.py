@@ -1,6 +1,9 @@
 """Worst-case evaluation on uncertainty sets (jaxrl_cc.uncertainty), on a pure-JAX toy task; the RRLS sets'
 boxes and where Walker2d-v5's nominal values sit in them (no physics compiled; the Walker2d evaluation is slow)."""
 
+import json
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -102,3 +105,88 @@ def test_walker2d_worst_point_of_an_rrls_set_is_the_minimum_of_separate_evaluati
     perts, _ = uncertainty.grid_points(uset, walker, 2)
     alone = evaluate.run_grid(walker, policy, stacked, key, perts, 1, 5).returns.mean(-1)
     np.testing.assert_allclose(r.summary["worst"], alone.min(1), rtol=1e-5)
+
+
+# ------------------------------------------------------------------ the study: randomized runs and the trade-off
+def _fake_runner(monkeypatch, calls):
+    """`runner.run` replaced by test_robustness's fake run folders; a randomized run records its ranges."""
+    from jaxrl_cc import randomize as rz, runner
+    from tests.test_robustness import _fake_run
+
+    def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, randomize=None, **kw):
+        calls.append((algo, randomize, os.path.basename(run_dir)))
+        _fake_run(run_dir, algo, num_seeds, preset)
+        if randomize is not None:
+            path = os.path.join(run_dir, "config.json")
+            with open(path) as f:
+                cfg = json.load(f)
+            with open(path, "w") as f:
+                json.dump({**cfg, "randomization": rz.resolve(randomize).to_dict()}, f)
+        return {}
+
+    monkeypatch.setattr(runner, "run", fake_run)
+
+
+def test_study_trains_randomized_runs_beside_the_nominal_ones_and_reports_the_tradeoff(tmp_path, monkeypatch):
+    from jaxrl_cc.study import training
+    from jaxrl_cc.study.config import StudyConfig
+    from jaxrl_cc.study.pipeline import run_study
+
+    calls = []
+    _fake_runner(monkeypatch, calls)
+    args = StudyConfig(algos=("td3",), quick=True, run_root=str(tmp_path / "runs"), perturbations=("mass",),
+                       randomize="strong")
+    paths = run_study(args, argv=[])
+    assert calls == [("td3", None, "td3"), ("td3", "strong", "td3+strong")]
+    md = open(paths["md"]).read()
+    assert "## Robustness against nominal return" in md and os.path.exists(paths["tradeoff"])
+    assert "| td3 | nominal |" in md and "| td3+strong | randomized: strong, 1 per reset |" in md
+    assert "No uncertainty set is defined for point_mass" in md
+    js = json.load(open(paths["json"]))
+    assert js["results"]["algos"]["td3+strong"]["randomization"]["ranges"]["push_impulse"] == [0.0, 20.0]
+    assert js["meta"]["randomize"] == "strong"
+    run_study(args, argv=[])
+    assert len(calls) == 2  # both reused
+    with pytest.raises(ValueError, match="trained with randomize=None, not 'strong': pass --retrain"):
+        training.check_trained_as(str(tmp_path / "runs" / "td3"), None, None, "highest", None, "strong")
+    for bad, match in ((dict(randomize="wild"), "--randomize 'wild' is not a preset; allowed: mild, strong"),
+                       (dict(uncertainty_sets=("rrls_hopper",)), "unknown uncertainty set 'rrls_hopper'"),
+                       (dict(uncertainty_points=0), "--uncertainty-points must be a positive int")):
+        with pytest.raises(ValueError, match=match):
+            run_study(StudyConfig(**{**args.__dict__, **bad}), argv=[])
+
+
+def test_tradeoff_report_of_the_uncertainty_sets(tmp_path):
+    """On fake inputs: each set's worst case is the minimum over its points of each seed's mean return, averaged
+    over seeds, in report.json and report.md; the figure is written."""
+    from PIL import Image
+
+    from jaxrl_cc.study import report
+    from tests.test_robustness import _fake_study
+
+    study = _fake_study(num_seeds=3)
+    rng = np.random.default_rng(1)
+    coords = uncertainty.grid_coordinates(uncertainty.get("rrls_walker_2d"), 3)
+    for name, a in study["algos"].items():
+        returns = rng.normal(300, 100, (3, len(coords), 4))
+        a["uncertainty"] = {"sets": {"rrls_walker_2d": {"box": [["geom_friction[0]", 0.1, 4.0], ["body_mass[1]", 0.1, 5.0]],
+                                                        "source": "RRLS", "coordinates": coords.tolist(),
+                                                        "returns": returns.tolist(), "terminated": np.zeros_like(returns).tolist(),
+                                                        "nominal": [{"name": "body_mass[1]", "low": 0.1, "high": 5.0,
+                                                                     "nominal": 3.67, "position": 0.73}]}}}
+    study["algos"]["td3"]["randomization"] = {"preset": "strong", "ranges": {"mass_scale": [1.0, 2.0]},
+                                              "fields_per_reset": 1}
+    paths = report.write_report(str(tmp_path / "report"), study)
+    js = json.load(open(paths["json"]))
+    for name, a in study["algos"].items():
+        per_seed = np.asarray(a["uncertainty"]["sets"]["rrls_walker_2d"]["returns"]).mean(-1).min(1)
+        got = js["results"]["algos"][name]["uncertainty"]["rrls_walker_2d"]
+        assert got["worst"]["mean"] == pytest.approx(per_seed.mean()) and got["num_points"] == 9
+        assert got["worst"]["low"] <= got["worst"]["mean"] <= got["worst"]["high"]
+        assert got["quantile"]["mean"] >= got["worst"]["mean"]
+    md = open(paths["md"]).read()
+    worst = js["results"]["algos"]["ppo"]["uncertainty"]["rrls_walker_2d"]["worst"]
+    assert "worst case over rrls_walker_2d" in md and "| td3 | randomized: strong, 1 per reset |" in md
+    assert f"{worst['mean']:.3g}" in md and "body_mass[1] in [0.1, 5], nominal 3.67 (73% of the way up)" in md
+    with Image.open(paths["tradeoff"]) as im:
+        assert im.size[0] > 500 and np.asarray(im.convert("L")).std() > 5

@@ -63,6 +63,13 @@ class StudyConfig:
     """maximum steps of an evaluation episode"""
     perturbations: tuple[str, ...] = ("mass", "friction", "actuator", "obs_noise", "action_noise", "push", "init_noise")
     """perturbations of the grid (each at its default severities, jaxrl_cc.robustness.SUITE)"""
+    randomize: str | None = None
+    """also train each algorithm with this domain randomization preset (jaxrl_cc.randomize: mild, strong) into
+    RUN_ROOT/ALGO+PRESET, beside the nominal run; the report then compares their robustness (trade-off table)"""
+    uncertainty_sets: tuple[str, ...] = ("rrls_walker_1d", "rrls_walker_2d", "rrls_walker_3d")
+    """worst-case evaluation on these uncertainty sets (jaxrl_cc.uncertainty.SETS), those defined for the task"""
+    uncertainty_points: int = 5
+    """grid points per dimension of each uncertainty set (5: 5, 25 and 125 points for the 1-, 2-, 3-d RRLS sets)"""
     step_budgets: tuple[int, ...] = ()
     """env-step budgets for sample efficiency (default: 10, 25, 50, 100% of the shortest run)"""
     early_fraction: float = 0.1

@@ -4,6 +4,8 @@
   `jaxrl_cc.robustness`, in ONE compiled call per run (`jaxrl_cc.evaluate.run_grid`, vmapped over
   seeds, perturbations and episodes; the same initial states in every cell). Cached in
   RUN_DIR/robustness.npz; `precompile_evaluations` compiles the grids of several runs at once.
+* `evaluate_uncertainty`: the worst case over each uncertainty set of the task (`jaxrl_cc.uncertainty`,
+  the RRLS sets on Walker2d), every point of every set in one compiled call. Cached in RUN_DIR/uncertainty.npz.
 * `gym_evaluate_run`: every seed's deterministic policy in Gymnasium's CPU `Walker2d-v5`
   (float64 MuJoCo, `jaxrl_cc.gym_eval`) from the initial states of its first G nominal MJX
   episodes. Cached in RUN_DIR/gymnasium.npz.
@@ -23,7 +25,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from jaxrl_cc import checkpoint, evaluate, gym_eval, robustness
+from jaxrl_cc import checkpoint, evaluate, gym_eval, robustness, uncertainty
 from jaxrl_cc.study import interface
 from jaxrl_cc.runs import finished, read_summary
 
@@ -138,6 +140,42 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
              settings=json.dumps(settings), eval_s=eval_s, device=device)
     return {"returns": result.returns, "lengths": result.lengths, "terminated": result.terminated, "cells": cells,
             "eval_s": eval_s, "cached": False, "device": device}
+
+
+# ------------------------------------------------------------------ worst case on uncertainty sets
+def evaluate_uncertainty(run_dir: str, set_names: tuple[str, ...], per_dim: int, num_episodes: int, num_steps: int,
+                         seed: int, reevaluate: bool = False) -> dict[str, Any]:
+    """Every program of the run on the grid of each uncertainty set defined for its task (`jaxrl_cc.uncertainty`),
+    every set in one compiled call, with the episodes of the perturbation grid (the same key); cached in
+    RUN_DIR/uncertainty.npz.
+
+    Returns `{"sets": {name: {box, source, nominal (where the task's model sits in the box), coordinates [P, D],
+    returns [S, P, E], terminated [S, P, E]}}, eval_s, cached, device}`; no sets where none is defined for the task.
+    """
+    sets = uncertainty.sets_for(interface.read_config(run_dir)["env"], set_names)
+    if not sets:
+        return {"sets": {}, "eval_s": 0.0, "cached": False, "device": None}
+    settings = {"sets": {s.name: [list(b) for b in s.box] for s in sets}, "per_dim": per_dim,
+                "num_episodes": num_episodes, "num_steps": num_steps, "seed": seed, "run": _run_fingerprint(run_dir)}
+    cache = os.path.join(run_dir, "uncertainty.npz")
+    if not reevaluate and os.path.exists(cache):
+        with np.load(cache, allow_pickle=False) as z:
+            if json.loads(str(z["settings"])) == settings:
+                return {"sets": json.loads(str(z["sets"])), "eval_s": float(z["eval_s"]), "cached": True,
+                        "device": str(z["device"])}
+    g = _grid_inputs(run_dir, seed)
+    print(f"[{interface.read_config(run_dir)['algo']}] worst case on {', '.join(s.name for s in sets)} "
+          f"({per_dim} points per dimension) in one compiled call", flush=True)
+    t0 = time.perf_counter()
+    results = uncertainty.evaluate_sets(g.env, g.policy, g.actor_params, g.key, sets, num_episodes, num_steps,
+                                        per_dim=per_dim)
+    eval_s, device = time.perf_counter() - t0, checkpoint.device_label()
+    out = {s.name: {"box": [list(b) for b in s.box], "source": s.source, "nominal": uncertainty.describe(s, g.env),
+                    "coordinates": results[s.name].coordinates.tolist(),
+                    "returns": np.asarray(results[s.name].result.returns).tolist(),
+                    "terminated": np.asarray(results[s.name].result.terminated).tolist()} for s in sets}
+    np.savez(cache, sets=json.dumps(out), settings=json.dumps(settings), eval_s=eval_s, device=device)
+    return {"sets": out, "eval_s": eval_s, "cached": False, "device": device}
 
 
 # ------------------------------------------------------------------ cross-simulator check

@@ -1,4 +1,4 @@
-"""The study's only contact with `jaxrl_cc.runner`, `jaxrl_cc.policy_io` and `jaxrl_cc.presets`.
+"""The study's only contact with `jaxrl_cc.runner`, `jaxrl_cc.policy_io`, `jaxrl_cc.presets` and `jaxrl_cc.randomize`.
 
 Every other module of `jaxrl_cc.study` reaches training, run folders and presets through the
 functions here, one per call it makes, so a change of those modules' signatures is adapted in
@@ -14,7 +14,7 @@ from typing import Any
 
 import jax
 
-from jaxrl_cc import policy_io, presets, runner, runs
+from jaxrl_cc import policy_io, presets, randomize, runner, runs
 
 NonFiniteError = runner.NonFiniteError
 """What `train_run` raises when a program's training produced a non-finite value."""
@@ -72,6 +72,12 @@ def algo_config(algo: str, preset: str) -> Any:
     return presets.algo_config(algo, preset)
 
 
+def check_randomize(preset: str) -> None:
+    """Raise ValueError unless `preset` is a domain randomization preset of `jaxrl_cc.randomize`."""
+    if preset not in randomize.PRESETS:
+        raise ValueError(f"--randomize {preset!r} is not a preset; allowed: {', '.join(randomize.PRESETS)}")
+
+
 # ------------------------------------------------------------------ training
 def numeric_fields(config: Any) -> list[str]:
     """The config fields a sweep can vary."""
@@ -86,13 +92,14 @@ def parse_value(text: str) -> float:
 def train_run(algo: str, preset: str, num_seeds: int, seed: int, run_dir: str, time_budget_s: float | None,
               eval_every: int | None, sweep: str | None, buffer_size: int | None, physics_precision: str,
               total_env_steps: int | None, checkpoint_every: int, stop_at_return: float | None,
-              eval_in_loop: bool = False, env: str | None = None) -> None:
+              eval_in_loop: bool = False, env: str | None = None, randomize: str | None = None) -> None:
     """Train a new run into `run_dir` (`runner.run`): N seeds (x the sweep's values) in one vmapped program,
-    on task `env` (None: the preset's)."""
+    on task `env` (None: the preset's), its training envs randomized with the preset `randomize` (None: nominal)."""
+    optional = {k: v for k, v in (("env", env), ("randomize", randomize)) if v is not None}
     runner.run(algo=algo, preset=preset, num_seeds=num_seeds, seed=seed, run_dir=run_dir, time_budget_s=time_budget_s,
                eval_every=eval_every, sweep=sweep, buffer_size=buffer_size, physics_precision=physics_precision,
                total_env_steps=total_env_steps, checkpoint_every=checkpoint_every, stop_at_return=stop_at_return,
-               eval_in_loop=eval_in_loop, **({} if env is None else {"env": env}))
+               eval_in_loop=eval_in_loop, **optional)
 
 
 def resume_run(run_dir: str, time_budget_s: float | None, total_env_steps: int | None, checkpoint_every: int,

@@ -145,6 +145,51 @@ def render_robustness(A: dict[str, Any], names: list[str]) -> list[str]:
     return lines
 
 
+def _randomized(a: dict[str, Any]) -> str:
+    """How a run's training envs were drawn: "nominal", or the randomization's preset (or its fields)."""
+    rz = a.get("randomization")
+    if not rz:
+        return "nominal"
+    per = f", {rz['fields_per_reset']} per reset" if rz.get("fields_per_reset") else ""
+    return f"randomized: {rz.get('preset') or ', '.join(rz['ranges'])}{per}"
+
+
+def render_tradeoff(meta: dict[str, Any], A: dict[str, Any], names: list[str]) -> list[str]:
+    """Robustness against nominal return per run (the randomized ones beside the nominal ones), the worst case
+    over each uncertainty set, and where the nominal model sits in each set."""
+    sets = list(dict.fromkeys(s for n in names for s in (A[n].get("uncertainty") or {})))
+    q = meta.get("uncertainty_quantile", 0.1)
+    lines = ["## Robustness against nominal return", "", "![robustness against nominal return](robustness_tradeoff.png)",
+             "", "Per run: the nominal return, the mean return over the perturbation grid's perturbed cells, and the "
+             "worst case over each uncertainty set (the lowest mean return over E episodes among the set's points, "
+             f"a grid of {meta.get('uncertainty_points', '?')} points per dimension). Mean over seeds [95% bootstrap "
+             "CI]. A run named ALGO+PRESET trained with domain randomization (`jaxrl_cc.randomize`); every "
+             "evaluation is of the deterministic policy.", "",
+             "| run | training envs | nominal return | mean over the perturbation grid | "
+             + " | ".join(f"worst case over {s}" for s in sets) + " |", "|---|---|---|---|" + "---|" * len(sets)]
+    for n in names:
+        u = A[n].get("uncertainty") or {}
+        lines.append(_row(n, [_randomized(A[n]), _ci(A[n]["average_return"]), _ci(A[n]["return_under_perturbation"]),
+                              *(_ci(u[s]["worst"]) if s in u else "-" for s in sets)]))
+    if not sets:
+        return lines + ["", f"No uncertainty set is defined for {meta.get('env', 'this task')} (the RRLS sets are "
+                        "Walker2d's).", ""]
+    for s in sets:
+        have = [n for n in names if s in (A[n].get("uncertainty") or {})]
+        u0 = A[have[0]]["uncertainty"][s]
+        lines += ["", f"**{s}** ({u0['num_points']} points; {u0['source']}): "
+                  + "; ".join(f"{r['name']} in [{r['low']:g}, {r['high']:g}], nominal {r['nominal']:.3g} "
+                              f"({100 * r['position']:.0f}% of the way up)" for r in u0["nominal"] or []), "",
+                  f"| run | mean over the set | {100 * q:g}th percentile | worst case | worst point per seed "
+                  f"({', '.join(b[0] for b in u0['box'])}) |",
+                  "|---|---|---|---|---|"]
+        for n in have:
+            u = A[n]["uncertainty"][s]
+            points = "; ".join("(" + ", ".join(f"{v:.3g}" for v in p) + ")" for p in u["worst_point"])
+            lines.append(_row(n, [_ci(u["mean"]), _ci(u["quantile"]), _ci(u["worst"]), points]))
+    return lines + [""]
+
+
 def render_gym_section(meta: dict[str, Any], A: dict[str, Any]) -> list[str]:
     """MJX against Gymnasium on the same initial states (or why the check was skipped)."""
     lines = ["## Cross-simulator check: MJX vs Gymnasium (CPU MuJoCo, float64)", ""]
@@ -227,7 +272,10 @@ def render_markdown(study: dict[str, Any], an: dict[str, Any]) -> str:
     lines = (render_header(meta, names) + render_paper_table(A, names) + render_side_by_side(A, names)
              + render_sample_efficiency(an["step_budgets"], A, names) + render_stability(A, names)
              + render_wall_clock(A, names) + render_probability_of_improvement(an["probability_of_improvement"])
-             + render_robustness(A, names) + render_gym_section(meta, A)
+             + render_robustness(A, names)
+             + (render_tradeoff(meta, A, names) if any(A[n].get("randomization") or A[n].get("uncertainty")
+                                                       for n in names) else [])
+             + render_gym_section(meta, A)
              + render_filmstrip_section({n: study["algos"][n] for n in names}))
     if an.get("sweep") and (an["sweep"]["algos"] or an["sweep"]["skipped"]):
         lines += render_sweep_section(an["sweep"])

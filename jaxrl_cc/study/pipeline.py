@@ -1,9 +1,11 @@
 """The whole study, one call: `run_study(StudyConfig(...))` trains, evaluates and reports.
 
 1. Train (`training.train`): each algorithm's N seeds in one vmapped program into RUN_ROOT/ALGO,
-   reused when finished, resumed when interrupted.
-2. Evaluate (`evaluation.evaluate_run`, and `gym_evaluate_run` for Walker2d): the perturbation
-   grid, and the Gymnasium cross-check; cached in the run folders.
+   reused when finished, resumed when interrupted; with `--randomize PRESET`, also trained with domain
+   randomization into RUN_ROOT/ALGO+PRESET (`study_runs`).
+2. Evaluate (`evaluation.evaluate_run`, `evaluate_uncertainty`, and `gym_evaluate_run` for the Gymnasium
+   tasks): the perturbation grid, the worst case on the task's uncertainty sets, and the Gymnasium
+   cross-check; cached in the run folders.
 3. Report (`report.write_report`): rewritten after each algorithm, so a cut-off study still
    leaves one; with `--sweep`, each algorithm's sweep run (`sweeps`) adds its section.
 
@@ -23,10 +25,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from jaxrl_cc import checkpoint, robustness
+from jaxrl_cc import checkpoint, robustness, uncertainty
 from jaxrl_cc.study import interface
 from jaxrl_cc.study.config import StudyConfig
-from jaxrl_cc.study.evaluation import GridInputs, evaluate_run, gym_evaluate_run, precompile_evaluations
+from jaxrl_cc.study.evaluation import (GridInputs, evaluate_run, evaluate_uncertainty, gym_evaluate_run,
+                                       precompile_evaluations)
 from jaxrl_cc.study.filmstrips import render_filmstrips
 from jaxrl_cc.study.report import write_report
 from jaxrl_cc.runs import finished
@@ -53,6 +56,7 @@ class StudyPlan(NamedTuple):
     buffer_cap: dict[str, int]  # --buffer-size
     out: str  # the report folder
     env: str | None = None  # the task (one of --envs), None: the preset's
+    randomize: str | None = None  # --randomize: the preset of each algorithm's randomized run (None: none)
 
 
 def parse_per_algo(items: list[str], what: str, cast: Callable[[str], Any] = lambda v: int(float(v))) -> dict[str, Any]:
@@ -152,6 +156,14 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
         interface.check_algo(a)
     for p in config.perturbations:
         robustness.spec(p)
+    randomize = None if config.randomize in (None, "none") else config.randomize
+    if randomize is not None:
+        interface.check_randomize(randomize)
+        if config.runs:
+            raise ValueError("--randomize trains the randomized runs: it cannot be combined with --runs")
+    for name in config.uncertainty_sets:
+        uncertainty.get(name)
+    _check_count(config.uncertainty_points, "uncertainty-points", 1)
     _check_count(config.gym_episodes, "gym-episodes", 0)
     sweeps, skipped = _plan_sweeps(config, preset)
     sweep_seeds = config.sweep_seeds if config.sweep_seeds is not None else num_seeds
@@ -164,7 +176,7 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
                          "or --sweep")
     return StudyPlan(preset, num_seeds, eval_episodes, eval_steps, min(config.gym_episodes, eval_episodes), sweeps,
                      skipped, sweep_seeds, steps_cap, eval_cap, stop_at, buffer_cap,
-                     config.out or os.path.join(config.run_root, "report"), env)
+                     config.out or os.path.join(config.run_root, "report"), env, randomize)
 
 
 def study_meta(config: StudyConfig, plan: StudyPlan, argv: list[str] | None) -> dict[str, Any]:
@@ -174,7 +186,9 @@ def study_meta(config: StudyConfig, plan: StudyPlan, argv: list[str] | None) -> 
             "packages": checkpoint.package_versions(), "args": asdict(config), "preset": plan.preset,
             "num_seeds": plan.num_seeds, "eval_episodes": plan.eval_episodes, "eval_steps": plan.eval_steps,
             "early_fraction": config.early_fraction, "late_fraction": config.late_fraction,
-            "time": time.strftime("%Y-%m-%d %H:%M:%S"), "notes": [], "gym_episodes": plan.gym_episodes}
+            "time": time.strftime("%Y-%m-%d %H:%M:%S"), "notes": [], "gym_episodes": plan.gym_episodes,
+            "randomize": plan.randomize, "uncertainty_points": config.uncertainty_points,
+            "uncertainty_quantile": uncertainty.DEFAULT_QUANTILE}
 
 
 def _write(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> dict[str, str]:
@@ -182,18 +196,42 @@ def _write(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> dict[
     return write_report(plan.out, study, config.early_fraction, config.late_fraction, tuple(config.step_budgets))
 
 
-def _train_one(config: StudyConfig, plan: StudyPlan, algo: str, run_dir: str) -> None:
-    """Train (or reuse, or resume) RUN_ROOT/ALGO (an `--algos` entry: ALGO or ALGO@PRESET), then slim it with --slim."""
+def study_runs(config: StudyConfig, plan: StudyPlan) -> list[tuple[str | None, str, str | None]]:
+    """`(--algos entry, run folder, randomization preset)` of every run of the study: RUN_ROOT/ALGO, followed with
+    `--randomize PRESET` by RUN_ROOT/ALGO+PRESET (trained with domain randomization); `--runs` folders as given."""
+    if config.runs:
+        return [(None, d, None) for d in config.runs]
+    out = []
+    for a in config.algos:
+        out.append((a, os.path.join(config.run_root, a), None))
+        if plan.randomize is not None:
+            out.append((a, os.path.join(config.run_root, f"{a}+{plan.randomize}"), plan.randomize))
+    return out
+
+
+def run_name(data: dict[str, Any], run_dir: str) -> str:
+    """A run's name in the report: ALGO, ALGO@PRESET for an entry's folder of that name, + the randomization's
+    preset for a randomized run (e.g. td3+strong)."""
+    entry = f"{data['algo']}@{data['preset']}"  # an ALGO@PRESET entry's run is named as the entry
+    name = entry if os.path.basename(run_dir).split("+")[0] == entry else data["algo"]
+    rz = data.get("randomization")
+    return f"{name}+{rz.get('preset') or 'randomized'}" if rz else name
+
+
+def _train_one(config: StudyConfig, plan: StudyPlan, algo: str, run_dir: str, randomize: str | None = None) -> None:
+    """Train (or reuse, or resume) RUN_ROOT/ALGO (an `--algos` entry: ALGO or ALGO@PRESET; with `randomize`, its
+    randomized run RUN_ROOT/ALGO+PRESET), then slim it with --slim."""
     algo_name, preset = interface.split_entry(algo, plan.preset)
     preset = plan.preset if config.quick else preset  # --quick trains every entry under cheap
     how = train(algo_name, run_dir, preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
                 plan.eval_cap.get(algo), config.checkpoint_every, config.retrain, stop_at_return=plan.stop_at.get(algo),
                 buffer_size=plan.buffer_cap.get(algo), physics_precision=config.physics_precision,
-                eval_in_loop=config.eval_in_loop, env=plan.env)
-    print(f"[{algo}] {how}: {run_dir}", flush=True)
+                eval_in_loop=config.eval_in_loop, env=plan.env, randomize=randomize)
+    label = os.path.basename(run_dir)
+    print(f"[{label}] {how}: {run_dir}", flush=True)
     if config.slim:
         freed = slim(run_dir)
-        print(f"[{algo}] " + (f"slimmed: {freed / 2**20:.1f} MiB of checkpoint deleted" if freed
+        print(f"[{label}] " + (f"slimmed: {freed / 2**20:.1f} MiB of checkpoint deleted" if freed
                               else "already slim"), flush=True)
 
 
@@ -225,12 +263,13 @@ def _evaluate_one(config: StudyConfig, plan: StudyPlan, study: dict[str, Any], r
     evaluation = evaluate_run(run_dir, tuple(config.perturbations), plan.eval_episodes, plan.eval_steps, config.seed,
                               config.reevaluate, inputs=inputs)
     data = collect(run_dir, evaluation)
+    data["uncertainty"] = evaluate_uncertainty(run_dir, tuple(config.uncertainty_sets), config.uncertainty_points,
+                                               plan.eval_episodes, plan.eval_steps, config.seed, config.reevaluate)
     _gym_check(config, plan, meta, data, run_dir)
     if interface.gymnasium_id(data["env"]) and config.filmstrips:
         data["filmstrips"] = render_filmstrips(run_dir, plan.out, data["returns"], config.filmstrip_push,
                                                plan.eval_steps)
-    entry = f"{data['algo']}@{data['preset']}"  # an ALGO@PRESET entry's run is named as the entry
-    name = entry if os.path.basename(run_dir) == entry else data["algo"]
+    name = run_name(data, run_dir)
     name = name if name not in study["algos"] else f"{name}:{os.path.basename(run_dir)}"
     study["algos"][name] = data
     meta["env"] = data["env"]
@@ -308,20 +347,21 @@ def run_study(config: StudyConfig, argv: list[str] | None = None, env: str | Non
         return run_tasks(config, argv)
     plan = plan_study(config, env)
     study: dict[str, Any] = {"meta": study_meta(config, plan, argv), "algos": {}}
-    run_dirs = list(config.runs) if config.runs else [os.path.join(config.run_root, a) for a in config.algos]
+    entries = study_runs(config, plan)
+    run_dirs = [d for _, d, _ in entries]
     paths: dict[str, str] = {}
     precompiled: dict[str, GridInputs] = {}
     if not config.train_only and (config.runs or (not config.retrain and all(finished(d) for d in run_dirs))):
         # nothing to train: compile every grid still to evaluate at once (accelerators only)
         precompiled = precompile_evaluations(run_dirs, tuple(config.perturbations), plan.eval_episodes,
                                              plan.eval_steps, config.seed, config.reevaluate)
-    for i, run_dir in enumerate(run_dirs):
+    for algo, run_dir, randomize in entries:
         if config.runs:
             if not finished(run_dir):
                 raise FileNotFoundError(f"{run_dir!r} is not a finished run (needs summary.json, metrics.csv, and "
                                         "checkpoint/ or policy.msgpack)")
         else:
-            _train_one(config, plan, config.algos[i], run_dir)
+            _train_one(config, plan, algo, run_dir, randomize)
             if config.train_only:
                 continue
         paths = _evaluate_one(config, plan, study, run_dir, precompiled.get(run_dir))

@@ -1,4 +1,5 @@
-"""The report's figures (matplotlib, Agg): learning curves, robustness by severity, sweep sensitivity."""
+"""The report's figures (matplotlib, Agg): learning curves, robustness by severity, sweep sensitivity, and the
+robustness-against-nominal trade-off."""
 
 from __future__ import annotations
 
@@ -99,6 +100,62 @@ def plot_robustness(path: str, an: dict[str, Any]) -> None:
     for ax in list(axes.flat)[len(perts):]:
         ax.axis("off")
     fig.suptitle("Return against perturbation severity (mean, 95% bootstrap CI over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def tradeoff_columns(an: dict[str, Any]) -> list[tuple[str, str]]:
+    """The robustness measures of the trade-off, `(key, label)`: the mean over the perturbation grid, then the
+    worst case over each uncertainty set that some run has (in the order they appear)."""
+    sets = dict.fromkeys(s for a in an["algos"].values() for s in (a.get("uncertainty") or {}))
+    return [("return_under_perturbation", "mean over the perturbation grid")] + [
+        (s, f"worst case over {s}") for s in sets]
+
+
+def _robustness_measure(a: dict[str, Any], key: str) -> dict[str, float] | None:
+    """A run's `{"mean", "low", "high"}` of a trade-off measure (`tradeoff_columns`); None where it has none."""
+    if key == "return_under_perturbation":
+        return a[key]
+    return (a.get("uncertainty") or {}).get(key, {}).get("worst")
+
+
+def _ci_bar(d: dict[str, float]) -> list[list[float]]:
+    """matplotlib's asymmetric error bar of a `{"mean", "low", "high"}` (none where the CI is missing)."""
+    lo, hi = d.get("low"), d.get("high")
+    if lo is None or not np.isfinite(lo):
+        return [[0.0], [0.0]]
+    return [[d["mean"] - lo], [hi - d["mean"]]]
+
+
+def plot_tradeoff(path: str, an: dict[str, Any]) -> None:
+    """Robustness against nominal return: one panel per measure (`tradeoff_columns`), one point per run (mean and
+    95% CI over seeds on both axes), an arrow from each algorithm's nominal run to its randomized one."""
+    plt = _pyplot()
+    cols = tradeoff_columns(an)
+    fig, axes = plt.subplots(1, len(cols), figsize=(4.2 * len(cols), 3.8), squeeze=False)
+    A = an["algos"]
+    for ax, (key, label) in zip(axes.flat, cols):
+        at = {}
+        for n, a in A.items():
+            y = _robustness_measure(a, key)
+            if y is None:
+                continue
+            x = a["average_return"]
+            at[n] = (x["mean"], y["mean"])
+            ax.errorbar([x["mean"]], [y["mean"]], xerr=_ci_bar(x), yerr=_ci_bar(y), capsize=3, label=n,
+                        fmt="s" if a.get("randomization") else "o")
+        for n, (x0, y0) in at.items():  # nominal -> randomized: ALGO -> ALGO+PRESET
+            for m, (x1, y1) in at.items():
+                if m.startswith(n + "+"):
+                    ax.annotate("", (x1, y1), (x0, y0), arrowprops=dict(arrowstyle="->", color="0.4"))
+        lo, hi = ax.get_xlim()
+        ax.plot([lo, hi], [lo, hi], ls=":", color="0.6", lw=1)  # y = x: nothing lost to the perturbations
+        ax.set_xlabel("nominal return", fontsize=8)
+        ax.set_ylabel(label, fontsize=8)
+        ax.set_title(label, fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle("Robustness against nominal return (mean, 95% bootstrap CI over seeds; dotted: y = x)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import robustness, stats
+from jaxrl_cc import robustness, stats, uncertainty
 from jaxrl_cc.study import metrics
 from jaxrl_cc.study.markdown import render_markdown
 from jaxrl_cc.study.paper import PAPER
-from jaxrl_cc.study.plots import plot_learning_curves, plot_robustness, plot_sweep
+from jaxrl_cc.study.plots import plot_learning_curves, plot_robustness, plot_sweep, plot_tradeoff
 
 
 def _ci_dict(x, stat=np.mean) -> dict[str, float]:
@@ -76,7 +76,31 @@ def analyse_algo(a: dict[str, Any], budgets: list[int], early_fraction: float = 
     res["fall_rate_nominal"] = metrics.fall_rate_nominal(a["terminated"])
     if a.get("gym") is not None:
         res["gymnasium"] = gym_analysis(a["gym"], a["returns"])
+    res["randomization"] = a.get("randomization")
+    sets = (a.get("uncertainty") or {}).get("sets") or {}
+    if sets:
+        res["uncertainty"] = uncertainty_analysis(sets)
     return res, m
+
+
+def uncertainty_analysis(sets: dict[str, Any], quantile: float = uncertainty.DEFAULT_QUANTILE) -> dict[str, Any]:
+    """Per uncertainty set (`evaluation.evaluate_uncertainty`'s `sets`: returns `[S, P, E]`, coordinates `[P, D]`):
+    each seed's mean, `quantile` and worst case over the set's points (`uncertainty.worst_case`), as the mean over
+    seeds with a 95% CI, each seed's worst point, and the set's box and where the nominal model sits in it."""
+    out = {}
+    for name, u in sets.items():
+        w = uncertainty.worst_case(u["returns"], quantile)
+        coords = np.asarray(u["coordinates"], np.float64)
+        out[name] = {**{k: {**_ci_dict(w[k]), "per_seed": w[k].tolist()} for k in ("mean", "quantile", "worst")},
+                     "worst_point": coords[w["worst_index"]].tolist(), "num_points": int(len(coords)),
+                     "quantile_level": quantile, "box": u["box"], "nominal": u.get("nominal"),
+                     "source": u.get("source", "")}
+    return out
+
+
+def has_tradeoff(an: dict[str, Any]) -> bool:
+    """Whether the study has a robustness trade-off to report: a randomized run, or uncertainty sets."""
+    return any(a.get("randomization") or a.get("uncertainty") for a in an["algos"].values())
 
 
 def probabilities_of_improvement(per_seed: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
@@ -164,9 +188,10 @@ def _jsonable(x: Any) -> Any:
 
 def write_report(out: str, study: dict[str, Any], early_fraction: float = 0.1, late_fraction: float = 0.25,
                  step_budgets: tuple[int, ...] = ()) -> dict[str, str]:
-    """Write OUT/{report.md, report.json, learning_curves.png, robustness.png} (+ sweep.png with a sweep).
+    """Write OUT/{report.md, report.json, learning_curves.png, robustness.png} (+ sweep.png with a sweep,
+    robustness_tradeoff.png with randomized runs or uncertainty sets).
 
-    Returns their paths by key (md, json, learning_curves, robustness, sweep).
+    Returns their paths by key (md, json, learning_curves, robustness, sweep, tradeoff).
     """
     os.makedirs(out, exist_ok=True)
     an = analyse(study, early_fraction, late_fraction, step_budgets)
@@ -176,6 +201,9 @@ def write_report(out: str, study: dict[str, Any], early_fraction: float = 0.1, l
     if an.get("sweep", {}).get("algos"):
         paths["sweep"] = os.path.join(out, "sweep.png")
         plot_sweep(paths["sweep"], an["sweep"])
+    if has_tradeoff(an):
+        paths["tradeoff"] = os.path.join(out, "robustness_tradeoff.png")
+        plot_tradeoff(paths["tradeoff"], an)
     with open(paths["md"], "w") as f:
         f.write(render_markdown(study, an))
     with open(paths["json"], "w") as f:

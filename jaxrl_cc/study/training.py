@@ -42,9 +42,9 @@ def slim(run_dir: str) -> int:
 
 
 def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, physics_precision: str,
-                     env: str | None = None) -> None:
-    """Raise ValueError unless the run found in RUN_DIR was trained with this sweep, capacity, precision and
-    task (`env=None`: any).
+                     env: str | None = None, randomize: str | None = None) -> None:
+    """Raise ValueError unless the run found in RUN_DIR was trained with this sweep, capacity, precision,
+    task (`env=None`: any) and domain randomization preset (`randomize`, None: none).
 
     `buffer_size=None` accepts any capacity (the preset's); a run recorded before physics_precision
     existed is taken to match.
@@ -53,6 +53,10 @@ def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, p
     saved = saved_config.get("args", {}).get("sweep")
     if (saved or None) != (sweep or None):
         raise ValueError(f"{run_dir!r} was trained with sweep={saved!r}, not {sweep!r}: pass --retrain or "
+                         "another --run-root")
+    kept = (saved_config.get("randomization") or {}).get("preset")
+    if kept != randomize:
+        raise ValueError(f"{run_dir!r} was trained with randomize={kept!r}, not {randomize!r}: pass --retrain or "
                          "another --run-root")
     kept = saved_config.get("train_config", {}).get("buffer_size")
     if buffer_size is not None and kept != buffer_size:
@@ -70,7 +74,8 @@ def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, p
 def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budget_s: float | None,
           total_env_steps: int | None, eval_every: int | None, checkpoint_every: int, retrain: bool,
           sweep: str | None = None, stop_at_return: float | None = None, buffer_size: int | None = None,
-          physics_precision: str = "highest", eval_in_loop: bool = False, env: str | None = None) -> str:
+          physics_precision: str = "highest", eval_in_loop: bool = False, env: str | None = None,
+          randomize: str | None = None) -> str:
     """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
 
     `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
@@ -78,12 +83,13 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
     the same `buffer_size` (if given) and `physics_precision` (`check_trained_as`). `retrain`
     deletes RUN_DIR first. A resumed run gets what is left of `budget_s` (at least 1 s); a new run
     evaluates in the loop with `eval_in_loop` (a found one keeps how it was trained). `env` is the task
-    (None: the preset's); a run found in RUN_DIR on another task is an error.
+    (None: the preset's); a run found in RUN_DIR on another task is an error. `randomize` is the domain
+    randomization preset of the training envs (None: nominal); a run found must have been trained with it.
     """
     if retrain:
         shutil.rmtree(run_dir, ignore_errors=True)
     if os.path.isfile(os.path.join(run_dir, "config.json")) and (finished(run_dir) or resumable(run_dir)):
-        check_trained_as(run_dir, sweep, buffer_size, physics_precision, env)
+        check_trained_as(run_dir, sweep, buffer_size, physics_precision, env, randomize)
     if finished(run_dir):
         return "reused"
     if resumable(run_dir):
@@ -96,7 +102,7 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
                         time_budget_s=budget_s, eval_every=eval_every, sweep=sweep, buffer_size=buffer_size,
                         physics_precision=physics_precision, total_env_steps=total_env_steps,
                         checkpoint_every=checkpoint_every, stop_at_return=stop_at_return, eval_in_loop=eval_in_loop,
-                        env=env)
+                        env=env, randomize=randomize)
     return "trained"
 
 
@@ -109,6 +115,7 @@ def collect(run_dir: str, evaluation: dict[str, Any]) -> dict[str, Any]:
     cfg = interface.read_config(run_dir)
     summary = read_summary(run_dir)
     return {"algo": cfg["algo"], "run_dir": run_dir, "labels": cfg["labels"], "env": cfg["env"],
+            "randomization": cfg.get("randomization"),
             "preset": cfg["preset"], "device": cfg.get("device"), "algo_config": cfg["algo_config"],
             "train_config": cfg["train_config"], "curves": read_curves(run_dir),
             "train_s": summary["train_s"], "compile_s": summary["compile_and_warmup_s"],
