@@ -7,6 +7,7 @@
     python experiments/compare.py --sweep lr                        # 5 learning rates around each default
     python experiments/compare.py --quick --sweep lr                # 3 values, PointMass, CPU minutes
     python experiments/compare.py --sweep actor_lr=1e-4,3e-4,1e-3   # one field (algorithms without it skipped)
+    python experiments/compare.py --randomize strong                # + each algorithm with domain randomization
 
 Train (RUN_ROOT/ALGO; reused when finished, resumed when interrupted), evaluate under the
 perturbation grid and in Gymnasium, and write the report (OUT/report.md, report.json, figures).
