@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import algos, presets, runs, train_onpolicy
+from jaxrl_cc import algos, presets, randomize, runs, train_onpolicy
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc.envs import make_env
 from jaxrl_cc.runs import from_dict as _from_dict
@@ -39,11 +39,13 @@ from jaxrl_cc.train import TrainConfig, TrainState, make_train, state_axes
 Policy = Callable[[jax.Array], jax.Array]
 
 
-def state_template(algo: ModuleType, config: Any, tc: TrainConfig, env: Any, num_programs: int) -> TrainState:
-    """Abstract (ShapeDtypeStruct) TrainState of `num_programs` vmapped programs, as `runner.run` builds it."""
+def state_template(algo: ModuleType, config: Any, tc: TrainConfig, env: Any, num_programs: int,
+                   randomization: Any = None) -> TrainState:
+    """Abstract (ShapeDtypeStruct) TrainState of `num_programs` vmapped programs, as `runner.run` builds it
+    (`randomization`: the `randomize.Sampler` of a randomized run, whose envs carry perturbations)."""
     # the train config's type says which loop trains the algorithm
     on_policy = isinstance(tc, train_onpolicy.TrainConfig)
-    tr = (train_onpolicy.make_train if on_policy else make_train)(algo, env)
+    tr = (train_onpolicy.make_train if on_policy else make_train)(algo, env, randomization)
     key = jax.random.PRNGKey(0)
     axes = state_axes(jax.eval_shape(lambda k: tr.init(k, config, tc), key))
     keys = jax.ShapeDtypeStruct((num_programs, *key.shape), key.dtype)
@@ -71,8 +73,13 @@ def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainStat
         raise FileNotFoundError(f"run folder {run_dir!r} has no checkpoint/ (trained with --no-checkpoint?)"
                                 + ("" if os.path.exists(os.path.join(run_dir, POLICY_FILE)) else
                                    f" and no {POLICY_FILE} (a slimmed run's policy)"))
-    target = state_template(algo, config, tc, env, len(cfg["labels"]))
+    target = state_template(algo, config, tc, env, len(cfg["labels"]), randomization_of(cfg, env))
     return algo, config, tc, env, ckpt.restore_train_state(directory, target)[0]
+
+
+def randomization_of(cfg: dict[str, Any], env: Any) -> Any:
+    """The `randomize.Sampler` a run's config.json records (`randomization`) for `env`; None for a nominal run."""
+    return randomize.Randomization.from_dict(cfg["randomization"]).sampler(env) if cfg.get("randomization") else None
 
 
 POLICY_FILE = runs.POLICY

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import boxes, checkpoint, inloop_eval, perturb, randomize, robustness, runner, runs
+from jaxrl_cc import boxes, checkpoint, inloop_eval, perturb, policy_io, randomize, robustness, runner, runs
 from jaxrl_cc._mjx import mjx
 from jaxrl_cc.algos import td3
 from jaxrl_cc.envs.point_mass import PointMass
@@ -223,9 +223,15 @@ def test_config_json_records_the_ranges_and_resume_continues_them(tmp_path):
     # a run folder with a checkpoint of its initial state, whose config.json holds other ranges than the preset's
     recorded["ranges"]["obs_noise"] = [0.0, 0.01]
     runs.write_config(run_dir, plan.resolved)
-    ts = make_train(td3, plan.env, plan.randomization).init(jax.random.PRNGKey(0), plan.config, plan.tc)
-    checkpoint.save_train_state(os.path.join(run_dir, runs.CHECKPOINT), jax.tree.map(lambda x: x[None], ts),
-                                jax.random.PRNGKey(0), meta={"chunks_done": 1, "train_s": 0.0, "wall_s": 0.0}, step=1)
+    tr = make_train(td3, plan.env, plan.randomization)
+    init = lambda k: tr.init(k, plan.config, plan.tc)  # noqa: E731
+    ts = jax.vmap(init, out_axes=runner.state_axes(jax.eval_shape(init, jax.random.PRNGKey(0))))(plan.keys)
+    checkpoint.save_train_state(os.path.join(run_dir, runs.CHECKPOINT), ts, jax.random.PRNGKey(0),
+                                meta={"chunks_done": 1, "train_s": 0.0, "wall_s": 0.0}, step=1)
+    # the run's state, perturbations of its envs included, loads back (what the study and the renderer read)
+    *_, restored = policy_io.load_run(run_dir)
+    np.testing.assert_array_equal(restored.env_state.env_state.perturbation.mass_scale,
+                                  ts.env_state.env_state.perturbation.mass_scale)
     resumed = runner.resolve(RunSpec(resume=run_dir))
     assert resumed.resolved["randomization"] == recorded  # the saved ranges, not the preset's of today
     np.testing.assert_array_equal(resumed.randomization.high[3], np.float32(0.01))

@@ -165,8 +165,8 @@ def render_tradeoff(meta: dict[str, Any], A: dict[str, Any], names: list[str]) -
              f"a grid of {meta.get('uncertainty_points', '?')} points per dimension). Mean over seeds [95% bootstrap "
              "CI]. A run named ALGO+PRESET trained with domain randomization (`jaxrl_cc.randomize`); every "
              "evaluation is of the deterministic policy.", "",
-             "| run | training envs | nominal return | mean over the perturbation grid | "
-             + " | ".join(f"worst case over {s}" for s in sets) + " |", "|---|---|---|---|" + "---|" * len(sets)]
+             _row("run", ["training envs", "nominal return", "mean over the perturbation grid",
+                          *(f"worst case over {s}" for s in sets)]), "|---|---|---|---|" + "---|" * len(sets)]
     for n in names:
         u = A[n].get("uncertainty") or {}
         lines.append(_row(n, [_randomized(A[n]), _ci(A[n]["average_return"]), _ci(A[n]["return_under_perturbation"]),
