@@ -89,3 +89,12 @@ def test_study_across_tasks_writes_each_task_and_the_aggregate(tmp_path, monkeyp
     assert "| hopper | 17 | 3,754 (tqc) |" in md and "## Aggregate normalized score" in md and "| td3 | 2 of 2 |" in md
     assert os.path.getsize(paths["profiles"]) > 10_000
 
+
+
+def test_the_random_scores_are_the_committed_measurement():
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks",
+                        "random_scores_cpu.json")
+    measured = json.load(open(path))["tasks"]
+    assert set(measured) == set(tasks.REFERENCES)
+    for env, r in tasks.REFERENCES.items():
+        assert r.random == measured[env]["mean"] and measured[env]["gymnasium_id"] == r.gymnasium_id, env
