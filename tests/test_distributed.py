@@ -2,8 +2,9 @@
 
 Three launches of this file as a script, each a fresh interpreter with forced CPU devices:
 
-1. `single`: one process of 4 devices trains the reference run R (SAC on PointMass, 4 seeds, one
-   per device, a checkpoint after each of its 2 evaluation periods);
+1. `single`: one process of 4 devices trains the reference run R (PPO on PointMass, 4 seeds, one
+   per device, a checkpoint after each of its 2 evaluation periods; PPO's programs compile in half
+   the time of SAC's, and the multi-process path does not depend on the algorithm);
 2. `pair` (2 processes of 2 devices, `--coordinator localhost:PORT`): trains the same run M from
    scratch, then resumes a copy of R cut back to its first checkpoint (saved by 1 process,
    restored into 2);
@@ -25,12 +26,13 @@ import shutil
 import socket
 import subprocess
 import sys
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# the run, tiny: 256 warm-up steps and 2 evaluation periods of 128 steps, 4 envs per seed
-RUN = ["--algo", "sac", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "4", "--devices", "all",
-       "--total-env-steps", "512", "--eval-every", "128", "--num-envs", "4", "--batch-size", "16",
-       "--buffer-size", "512", "--checkpoint-every", "1"]
+# the run, tiny: 2 evaluation periods of 4 rollouts of 8 steps x 4 envs per seed
+RUN = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "4", "--devices", "all",
+       "--total-env-steps", "256", "--eval-every", "128", "--num-envs", "4", "--rollout-length", "8",
+       "--checkpoint-every", "1"]
 TIMEOUT_S = 240  # per launch; a launch takes ~10-20 s on 2 cores
 
 
@@ -54,8 +56,7 @@ def _pair_errors(cluster: list[str]) -> dict:
     from jaxrl_cc.spec import RunSpec
 
     out = {}
-    ppo = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--devices", "all", "--shard-envs"]
-    for name, args in {"devices": [*RUN, "--devices", "2"], "shard_envs": ppo}.items():
+    for name, args in {"devices": [*RUN, "--devices", "2"], "shard_envs": [*RUN, "--shard-envs"]}.items():
         try:
             runner.resolve(tyro.cli(RunSpec, args=[*args, *cluster]).validate())
             out[name] = None
@@ -113,7 +114,7 @@ def _launch(args: list[list[str]], devices: int) -> list[tuple[str, str]]:
     Every process is killed once the launch runs past `TIMEOUT_S`."""
     procs = [subprocess.Popen([sys.executable, os.path.abspath(__file__), *a], env=_env(devices), text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE) for a in args]
-    outputs = []
+    outputs, t0 = [], time.perf_counter()
     try:
         for p in procs:
             outputs.append(p.communicate(timeout=TIMEOUT_S))
@@ -124,6 +125,7 @@ def _launch(args: list[list[str]], devices: int) -> list[tuple[str, str]]:
                 p.communicate()
     for p, (stdout, stderr) in zip(procs, outputs):
         assert p.returncode == 0, f"{p.args[2:]} exited {p.returncode}:\n{stdout[-2000:]}\n{stderr[-4000:]}"
+    print(f"{args[0][0]}: {len(procs)} process(es) in {time.perf_counter() - t0:.1f} s")
     return outputs
 
 
@@ -170,7 +172,7 @@ def _same_rows(a: str, b: str) -> None:
 
     rows_a, rows_b = runs.read_metrics(a), runs.read_metrics(b)
     assert len(rows_a) == len(rows_b) == 2 * 4  # 2 evaluation periods x 4 programs
-    for key in ("program", "env_steps", "eval_return", "eval_length", "critic_loss", "actor_loss", "alpha"):
+    for key in ("program", "env_steps", "eval_return", "eval_length", "policy_loss", "value_loss", "entropy"):
         assert [r[key] for r in rows_a] == [r[key] for r in rows_b], key
 
 
@@ -201,7 +203,7 @@ def test_only_process_0_writes_and_prints(launched):
     assert runs.finished(str(out / "M")) and os.path.isfile(out / "M" / runs.CURVE)
     if os.path.isdir(out / "M" / runs.TENSORBOARD):  # one events file: one writer
         assert len(os.listdir(out / "M" / runs.TENSORBOARD)) == 1
-    assert runs.read_curves(str(out / "M"))["env_steps"] == [384, 512]  # the study reads it as any run
+    assert runs.read_curves(str(out / "M"))["env_steps"] == [128, 256]  # the study reads it as any run
 
 
 def test_saved_by_two_processes_resumes_in_one(launched):
