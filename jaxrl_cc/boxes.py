@@ -7,6 +7,7 @@ the MuJoCo model: `body_mass[I]` (kg) or `geom_friction[I]` (sliding friction).
 
     box = check_box([("mass_scale", 0.5, 2.0), ("body_mass[1]", 0.1, 5.0)], "--randomize-range")
     base = nominal(box, env)                 # neutral, with the model's masses where the box names one
+    nominal_values(box, env)                 # [D] each dimension's nominal value
     pert = at(values, dims(box), base)       # values [..., D] -> the Perturbation at those points
 
 Every check raises a ValueError that names where the box came from (`what`), the dimension, the
@@ -124,12 +125,17 @@ def nominal(box: Box, env: Any) -> Perturbation:
     return neutral().replace(**{field: model_values(env, field) for field in absolute})
 
 
-def nominal_values(box: Box, base: Perturbation) -> np.ndarray:
-    """`[D]` float32: each dimension's value in `base` (e.g. `nominal(box, env)`)."""
+def nominal_values(box: Box, env: Any) -> np.ndarray:
+    """`[D]` float32: each dimension's nominal value, `Perturbation`'s default or `env`'s model value (numpy,
+    so that it can be taken inside a trace too)."""
+    defaults = Perturbation()
     out = []
     for field, index in dims(box):
-        value = np.asarray(getattr(base, field), np.float32)
-        out.append(value if index is None else value[index])
+        if index is None:
+            out.append(getattr(defaults, field))
+        else:
+            values = np.asarray(getattr(env.model, field), np.float32)
+            out.append(values[index, 0] if field == "geom_friction" else values[index])
     return np.asarray(out, np.float32)
 
 

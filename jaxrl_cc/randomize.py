@@ -81,7 +81,7 @@ class Randomization:
         base = boxes.nominal(self.box, env)
         lo = np.array([b[1] for b in self.box], np.float32)
         hi = np.array([b[2] for b in self.box], np.float32)
-        return Sampler(jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(boxes.nominal_values(self.box, base)), base,
+        return Sampler(jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(boxes.nominal_values(self.box, env)), base,
                        boxes.dims(self.box), self.fields_per_reset)
 
 

@@ -173,6 +173,6 @@ def describe(uset: UncertaintySet, env: Any) -> list[dict[str, Any]]:
     """Where `env`'s nominal values sit in the set: per dimension its name, low, high, the model's value and
     its position in the range (0 at low, 1 at high)."""
     boxes.check_env(uset.box, env, f"uncertainty set {uset.name!r}")
-    nominal = boxes.nominal_values(uset.box, boxes.nominal(uset.box, env))
+    nominal = boxes.nominal_values(uset.box, env)
     return [{"name": name, "low": lo, "high": hi, "nominal": float(v), "position": float((v - lo) / (hi - lo))}
             for (name, lo, hi), v in zip(uset.box, nominal)]

@@ -110,18 +110,29 @@ def test_walker2d_worst_point_of_an_rrls_set_is_the_minimum_of_separate_evaluati
 # ------------------------------------------------------------------ the study: randomized runs and the trade-off
 def _fake_runner(monkeypatch, calls):
     """`runner.run` replaced by test_robustness's fake run folders; a randomized run records its ranges."""
-    from jaxrl_cc import randomize as rz, runner
+    import shutil
+
+    from jaxrl_cc import checkpoint, presets, randomize as rz, runner
+    from jaxrl_cc.train import make_train
     from tests.test_robustness import _fake_run
 
     def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, randomize=None, **kw):
         calls.append((algo, randomize, os.path.basename(run_dir)))
         _fake_run(run_dir, algo, num_seeds, preset)
-        if randomize is not None:
+        if randomize is not None:  # its config.json records the ranges, and its envs carry perturbations
             path = os.path.join(run_dir, "config.json")
             with open(path) as f:
                 cfg = json.load(f)
             with open(path, "w") as f:
                 json.dump({**cfg, "randomization": rz.resolve(randomize).to_dict()}, f)
+            config, tc, env = presets.algo_config(algo, preset), presets.train_config(algo, preset), PointMass()
+            init = lambda k: make_train(presets.algo_module(algo), env, rz.resolve(randomize).sampler(env)).init(  # noqa: E731
+                k, config, tc)
+            axes = runner.state_axes(jax.eval_shape(init, jax.random.PRNGKey(0)))
+            ts = jax.jit(jax.vmap(init, out_axes=axes))(jnp.stack([jax.random.PRNGKey(s) for s in range(num_seeds)]))
+            shutil.rmtree(os.path.join(run_dir, "checkpoint"))
+            checkpoint.save(os.path.join(run_dir, "checkpoint"), {"ts": ts, "eval_key": jax.random.PRNGKey(10_000)},
+                            meta={"config": cfg, "chunks_done": 4, "train_s": 4.0, "wall_s": 6.0})
         return {}
 
     monkeypatch.setattr(runner, "run", fake_run)
