@@ -1,13 +1,13 @@
 """One run over two processes (`jaxrl_cc.distributed`): 2 processes x 2 CPU devices, joined on localhost.
 
-Three launches of this file as a script, each a fresh interpreter with forced CPU devices:
+This file runs as a script in fresh interpreters with forced CPU devices:
 
 1. `single`: one process of 4 devices trains the reference run R (PPO on PointMass, 4 seeds, one
    per device, a checkpoint after each of its 2 evaluation periods; PPO's programs compile in half
    the time of SAC's, and the multi-process path does not depend on the algorithm);
-2. `pair` (2 processes of 2 devices, `--coordinator localhost:PORT`): trains the same run M from
-   scratch, then resumes a copy of R cut back to its first checkpoint (saved by 1 process,
-   restored into 2);
+2. `pair` (2 processes of 2 devices, `--coordinator localhost:PORT`), started beside `single`:
+   trains the same run M from scratch, then, once `single` is done, resumes a copy of R cut back
+   to its first checkpoint (saved by 1 process, restored into 2);
 3. `resume`: one process of 4 devices resumes a copy of M cut back to its first checkpoint (saved
    by 2 processes, restored into 1).
 
@@ -33,7 +33,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "4", "--devices", "all",
        "--total-env-steps", "256", "--eval-every", "128", "--num-envs", "4", "--rollout-length", "8",
        "--checkpoint-every", "1"]
-TIMEOUT_S = 240  # per launch; a launch takes ~10-20 s on 2 cores
+TIMEOUT_S = 240  # for all the processes of a launch; each takes 10 to 30 s on 2 cores
+READY = "R_part.ready"  # written once R_part exists: the pair then resumes it
 
 
 def _run_script():
@@ -76,6 +77,9 @@ def _child(mode: str, out: str, port: str = "", process_id: str = "") -> None:
         cluster = ["--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", process_id]
         result["M"] = run.main([*RUN, *cluster, "--run-dir", os.path.join(out, "M")])
         result["errors"] = _pair_errors(cluster)
+        deadline = time.time() + TIMEOUT_S
+        while not os.path.exists(os.path.join(out, READY)) and time.time() < deadline:
+            time.sleep(0.05)
         result["R_part"] = run.main(["--resume", os.path.join(out, "R_part"), "--devices", "all", *cluster])
         result["local_devices"] = [d.id for d in jax.local_devices()]
     else:
@@ -109,23 +113,16 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _launch(args: list[list[str]], devices: int) -> list[tuple[str, str]]:
-    """Start one process per argument list, all at once; their (stdout, stderr), all exit codes 0.
-    Every process is killed once the launch runs past `TIMEOUT_S`."""
-    procs = [subprocess.Popen([sys.executable, os.path.abspath(__file__), *a], env=_env(devices), text=True,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE) for a in args]
-    outputs, t0 = [], time.perf_counter()
-    try:
-        for p in procs:
-            outputs.append(p.communicate(timeout=TIMEOUT_S))
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.communicate()
+def _start(args: list[str], devices: int) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, os.path.abspath(__file__), *args], env=_env(devices), text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _wait(procs: list[subprocess.Popen], deadline: float) -> list[tuple[str, str]]:
+    """The (stdout, stderr) of each process once it exits with code 0 before `deadline` (perf_counter)."""
+    outputs = [p.communicate(timeout=max(1.0, deadline - time.perf_counter())) for p in procs]
     for p, (stdout, stderr) in zip(procs, outputs):
         assert p.returncode == 0, f"{p.args[2:]} exited {p.returncode}:\n{stdout[-2000:]}\n{stderr[-4000:]}"
-    print(f"{args[0][0]}: {len(procs)} process(es) in {time.perf_counter() - t0:.1f} s")
     return outputs
 
 
@@ -142,13 +139,26 @@ def _cut_back(full: str, part: str, step: int) -> None:
 
 @pytest.fixture(scope="module")
 def launched(tmp_path_factory):
-    out = tmp_path_factory.mktemp("distributed")
-    _launch([["single", str(out)]], devices=4)
-    _cut_back(str(out / "R"), str(out / "R_part"), step=1)
-    port = str(_free_port())
-    pair = _launch([["pair", str(out), port, "0"], ["pair", str(out), port, "1"]], devices=2)
-    _cut_back(str(out / "M"), str(out / "M_part"), step=1)
-    _launch([["resume", str(out)]], devices=4)
+    """The three launches (`single` and `pair` side by side), every process killed past `TIMEOUT_S`."""
+    out, port = tmp_path_factory.mktemp("distributed"), str(_free_port())
+    t0 = time.perf_counter()
+    procs = [_start(["single", str(out)], devices=4)]
+    try:
+        procs += [_start(["pair", str(out), port, str(i)], devices=2) for i in (0, 1)]
+        _wait(procs[:1], t0 + TIMEOUT_S)
+        _cut_back(str(out / "R"), str(out / "R_part"), step=1)
+        (out / READY).touch()
+        pair = _wait(procs[1:], t0 + TIMEOUT_S)
+        print(f"single and pair: {time.perf_counter() - t0:.1f} s")
+        _cut_back(str(out / "M"), str(out / "M_part"), step=1)
+        procs.append(_start(["resume", str(out)], devices=4))
+        _wait(procs[3:], time.perf_counter() + TIMEOUT_S)
+        print(f"all: {time.perf_counter() - t0:.1f} s")
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
     results = {name: json.loads((out / f"{name}.json").read_text()) for name in ("single", "pair0", "pair1", "resume")}
     return out, results, pair
 
