@@ -2,8 +2,8 @@
 
 This file runs as a script in fresh interpreters with forced CPU devices:
 
-1. `single`: one process of 4 devices trains the reference run R (PPO on PointMass, 4 seeds, one
-   per device, a checkpoint after each of its 2 evaluation periods; PPO's programs compile in half
+1. `single`: one process of 4 devices trains the reference run R (PPO on PointMass, 2 seeds x 2
+   learning rates, one program per device, a checkpoint after each of its 2 evaluation periods; PPO's programs compile in half
    the time of SAC's, and the multi-process path does not depend on the algorithm);
 2. `pair` (2 processes of 2 devices, `--coordinator localhost:PORT`), started beside `single`:
    trains the same run M from scratch, then, once `single` is done, resumes a copy of R cut back
@@ -29,8 +29,10 @@ import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# the run, tiny: 2 evaluation periods of 4 rollouts of 8 steps x 4 envs per seed
-RUN = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "4", "--devices", "all",
+# the run, tiny: 2 seeds x 2 learning rates (4 programs: keys and swept configs both sharded), 2 evaluation
+# periods of 4 rollouts of 8 steps x 4 envs per program
+RUN = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "2", "--sweep", "lr=3e-4,1e-3",
+       "--devices", "all",
        "--total-env-steps", "256", "--eval-every", "128", "--num-envs", "4", "--rollout-length", "8",
        "--checkpoint-every", "1"]
 TIMEOUT_S = 240  # for all the processes of a launch; each takes 10 to 30 s on 2 cores
@@ -182,7 +184,8 @@ def _same_rows(a: str, b: str) -> None:
 
     rows_a, rows_b = runs.read_metrics(a), runs.read_metrics(b)
     assert len(rows_a) == len(rows_b) == 2 * 4  # 2 evaluation periods x 4 programs
-    for key in ("program", "env_steps", "eval_return", "eval_length", "policy_loss", "value_loss", "entropy"):
+    assert rows_a[3]["program"] == "seed=1,lr=0.001"
+    for key in ("program", "sweep_value", "env_steps", "eval_return", "eval_length", "policy_loss", "value_loss", "entropy"):
         assert [r[key] for r in rows_a] == [r[key] for r in rows_b], key
 
 
@@ -191,7 +194,7 @@ def test_two_processes_train_what_one_process_trains_bit_for_bit(launched):
     assert _same_state(str(out / "R"), str(out / "M")) > 10
     _same_rows(str(out / "R"), str(out / "M"))
     r, m = results["single"]["R"], results["pair0"]["M"]
-    assert m["final_eval_return"] == r["final_eval_return"] and len(set(m["final_eval_return"])) == 4  # seeds differ
+    assert m["final_eval_return"] == r["final_eval_return"] and len(set(m["final_eval_return"])) == 4  # programs differ
     assert (r["num_processes"], r["num_devices"], r["state_devices"]) == (1, 4, [0, 1, 2, 3])
     assert (m["num_processes"], m["num_devices"], m["sharded_axis"]) == (2, 4, "programs")
     assert m["state_devices"] == sorted(results["pair0"]["local_devices"] + results["pair1"]["local_devices"])
@@ -205,12 +208,16 @@ def test_only_process_0_writes_and_prints(launched):
     from jaxrl_cc import runs
 
     out, _, ((stdout0, _), (stdout1, _)) = launched
-    assert stdout0.count("final eval return") == 2 and "4 devices of 2 processes (cpu)" in stdout0  # M, R_part
+    text = " ".join(stdout0.split())  # rich wraps lines at its console's width
+    assert text.count("final eval return") == 2 and "4 devices of 2 processes (cpu)" in text  # M, R_part
     printed = [line for line in stdout1.splitlines() if line.strip() and not line.startswith("[Gloo]")]
     assert printed == [], stdout1  # (gloo's C++ library logs its connections itself)
     cfg = runs.read_config(str(out / "M"))
     assert cfg["placement"]["num_processes"] == 2 and len(cfg["placement"]["devices"]) == 4
     assert runs.finished(str(out / "M")) and os.path.isfile(out / "M" / runs.CURVE)
+    # orbax's layout: each process wrote its own shards of the checkpoint (ocdbt.process_I)
+    state = out / "M" / runs.CHECKPOINT / "2" / "state"
+    assert all(os.listdir(state / f"ocdbt.process_{i}" / "d") for i in (0, 1))
     if os.path.isdir(out / "M" / runs.TENSORBOARD):  # one events file: one writer
         assert len(os.listdir(out / "M" / runs.TENSORBOARD)) == 1
     assert runs.read_curves(str(out / "M"))["env_steps"] == [128, 256]  # the study reads it as any run
