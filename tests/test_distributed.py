@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import pathlib
 import shutil
 import socket
 import subprocess
@@ -115,16 +116,24 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _start(args: list[str], devices: int) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, os.path.abspath(__file__), *args], env=_env(devices), text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+def _start(args: list[str], devices: int, logs: pathlib.Path) -> subprocess.Popen:
+    """This file as a script with `args`; its stdout and stderr go to files in `logs` (a pipe that
+    nobody reads while another process is awaited could fill and block it)."""
+    name = "-".join(args[:1] + args[3:])
+    with open(logs / f"{name}.out", "w") as out, open(logs / f"{name}.err", "w") as err:
+        return subprocess.Popen([sys.executable, os.path.abspath(__file__), *args], env=_env(devices), text=True,
+                                stdout=out, stderr=err)
 
 
-def _wait(procs: list[subprocess.Popen], deadline: float) -> list[tuple[str, str]]:
-    """The (stdout, stderr) of each process once it exits with code 0 before `deadline` (perf_counter)."""
-    outputs = [p.communicate(timeout=max(1.0, deadline - time.perf_counter())) for p in procs]
-    for p, (stdout, stderr) in zip(procs, outputs):
+def _wait(procs: list[subprocess.Popen], deadline: float, logs: pathlib.Path) -> list[str]:
+    """The stdout of each process once it exits with code 0 before `deadline` (perf_counter)."""
+    outputs = []
+    for p in procs:
+        p.wait(timeout=max(1.0, deadline - time.perf_counter()))
+        name = "-".join(p.args[2:3] + p.args[5:])
+        stdout, stderr = ((logs / f"{name}.{ext}").read_text() for ext in ("out", "err"))
         assert p.returncode == 0, f"{p.args[2:]} exited {p.returncode}:\n{stdout[-2000:]}\n{stderr[-4000:]}"
+        outputs.append(stdout)
     return outputs
 
 
@@ -143,24 +152,25 @@ def _cut_back(full: str, part: str, step: int) -> None:
 def launched(tmp_path_factory):
     """The three launches (`single` and `pair` side by side), every process killed past `TIMEOUT_S`."""
     out, port = tmp_path_factory.mktemp("distributed"), str(_free_port())
+    logs = tmp_path_factory.mktemp("logs")
     t0 = time.perf_counter()
-    procs = [_start(["single", str(out)], devices=4)]
+    procs = [_start(["single", str(out)], 4, logs)]
     try:
-        procs += [_start(["pair", str(out), port, str(i)], devices=2) for i in (0, 1)]
-        _wait(procs[:1], t0 + TIMEOUT_S)
+        procs += [_start(["pair", str(out), port, str(i)], 2, logs) for i in (0, 1)]
+        _wait(procs[:1], t0 + TIMEOUT_S, logs)
         _cut_back(str(out / "R"), str(out / "R_part"), step=1)
         (out / READY).touch()
-        pair = _wait(procs[1:], t0 + TIMEOUT_S)
+        pair = _wait(procs[1:], t0 + TIMEOUT_S, logs)
         print(f"single and pair: {time.perf_counter() - t0:.1f} s")
         _cut_back(str(out / "M"), str(out / "M_part"), step=1)
-        procs.append(_start(["resume", str(out)], devices=4))
-        _wait(procs[3:], time.perf_counter() + TIMEOUT_S)
+        procs.append(_start(["resume", str(out)], 4, logs))
+        _wait(procs[3:], time.perf_counter() + TIMEOUT_S, logs)
         print(f"all: {time.perf_counter() - t0:.1f} s")
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
-                p.communicate()
+                p.wait()
     results = {name: json.loads((out / f"{name}.json").read_text()) for name in ("single", "pair0", "pair1", "resume")}
     return out, results, pair
 
@@ -207,7 +217,7 @@ def test_two_processes_train_what_one_process_trains_bit_for_bit(launched):
 def test_only_process_0_writes_and_prints(launched):
     from jaxrl_cc import runs
 
-    out, _, ((stdout0, _), (stdout1, _)) = launched
+    out, _, (stdout0, stdout1) = launched
     text = " ".join(stdout0.split())  # rich wraps lines at its console's width
     assert text.count("final eval return") == 2 and "4 devices of 2 processes (cpu)" in text  # M, R_part
     printed = [line for line in stdout1.splitlines() if line.strip() and not line.startswith("[Gloo]")]
