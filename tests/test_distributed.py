@@ -3,8 +3,9 @@
 This file runs as a script in fresh interpreters with forced CPU devices:
 
 1. `single`: one process of 4 devices trains the reference run R (PPO on PointMass, 2 seeds x 2
-   learning rates, one program per device, a checkpoint after each of its 2 evaluation periods; PPO's programs compile in half
-   the time of SAC's, and the multi-process path does not depend on the algorithm);
+   learning rates, one program per device, a checkpoint after each of its 2 evaluation periods;
+   PPO's programs compile in half the time of SAC's, and the multi-process path does not depend on
+   the algorithm);
 2. `pair` (2 processes of 2 devices, `--coordinator localhost:PORT`), started beside `single`:
    trains the same run M from scratch, then, once `single` is done, resumes a copy of R cut back
    to its first checkpoint (saved by 1 process, restored into 2);
@@ -33,10 +34,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # the run, tiny: 2 seeds x 2 learning rates (4 programs: keys and swept configs both sharded), 2 evaluation
 # periods of 4 rollouts of 8 steps x 4 envs per program
 RUN = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "2", "--sweep", "lr=3e-4,1e-3",
-       "--devices", "all",
-       "--total-env-steps", "256", "--eval-every", "128", "--num-envs", "4", "--rollout-length", "8",
+       "--devices", "all", "--total-env-steps", "256", "--eval-every", "128", "--num-envs", "4", "--rollout-length", "8",
        "--checkpoint-every", "1"]
-TIMEOUT_S = 240  # for all the processes of a launch; each takes 10 to 30 s on 2 cores
+TIMEOUT_S = 240  # for the processes of a launch together; each takes 10 to 30 s on 2 cores
 READY = "R_part.ready"  # written once R_part exists: the pair then resumes it
 
 
@@ -195,7 +195,8 @@ def _same_rows(a: str, b: str) -> None:
     rows_a, rows_b = runs.read_metrics(a), runs.read_metrics(b)
     assert len(rows_a) == len(rows_b) == 2 * 4  # 2 evaluation periods x 4 programs
     assert rows_a[3]["program"] == "seed=1,lr=0.001"
-    for key in ("program", "sweep_value", "env_steps", "eval_return", "eval_length", "policy_loss", "value_loss", "entropy"):
+    for key in ("program", "sweep_value", "env_steps", "eval_return", "eval_length", "policy_loss", "value_loss",
+                "entropy"):
         assert [r[key] for r in rows_a] == [r[key] for r in rows_b], key
 
 
