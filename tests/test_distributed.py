@@ -34,8 +34,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # the run, tiny: 2 seeds x 2 learning rates (4 programs: keys and swept configs both sharded), 2 evaluation
 # periods of 4 rollouts of 8 steps x 4 envs per program
 RUN = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "2", "--sweep", "lr=3e-4,1e-3",
-       "--devices", "all", "--total-env-steps", "256", "--eval-every", "128", "--num-envs", "4", "--rollout-length", "8",
-       "--checkpoint-every", "1"]
+       "--devices", "all", "--total-env-steps", "256", "--eval-every", "128", "--num-envs", "4",
+       "--rollout-length", "8", "--checkpoint-every", "1"]
 TIMEOUT_S = 240  # for the processes of a launch together; each takes 10 to 30 s on 2 cores
 READY = "R_part.ready"  # written once R_part exists: the pair then resumes it
 
@@ -252,5 +252,6 @@ def test_saved_by_one_process_resumes_in_two(launched):
 
 def test_a_run_over_processes_refuses_a_subset_of_devices_and_env_sharding(launched):
     errors = launched[1]["pair0"]["errors"]
-    assert errors["devices"] and "devices=2 is invalid; allowed: 'all' or 4 (a run over 2 processes" in errors["devices"]
+    assert errors["devices"] and "devices=2 is invalid; allowed: 'all' or 4 (a run over 2 processes" \
+        in errors["devices"]
     assert errors["shard_envs"] and "--shard-envs is not supported across 2 processes" in errors["shard_envs"]
