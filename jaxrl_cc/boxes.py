@@ -41,7 +41,8 @@ def allowed_names() -> str:
 
 
 def parse_name(name: Any, what: str) -> Dim:
-    """`(field, index)` of a dimension's name: `mass_scale` -> ("mass_scale", None), `body_mass[1]` -> ("body_mass", 1)."""
+    """`(field, index)` of a dimension's name: `mass_scale` -> ("mass_scale", None), `body_mass[1]` ->
+    ("body_mass", 1)."""
     if isinstance(name, str) and name in SCALARS:
         return name, None
     m = _INDEXED.match(name) if isinstance(name, str) else None

@@ -71,7 +71,9 @@ class Perturbation:
                 raise ValueError(f"Perturbation.{name} must be > 0, got {value!r}")
         for name in ("obs_noise", "action_noise", "push_impulse", "push_rate", "init_noise", *ABSOLUTE):
             value = getattr(self, name)
-            if value is not None and not isinstance(value, jax.core.Tracer) and not bool(np.all(np.asarray(value) >= 0)):
+            if value is None or isinstance(value, jax.core.Tracer):
+                continue
+            if not bool(np.all(np.asarray(value) >= 0)):
                 raise ValueError(f"Perturbation.{name} must be >= 0, got {value!r}")
         return self
 

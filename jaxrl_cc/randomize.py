@@ -63,7 +63,8 @@ class Randomization:
 
     def __post_init__(self) -> None:
         k = self.fields_per_reset
-        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= len(self.box)):
+        integer = isinstance(k, (int, np.integer)) and not isinstance(k, bool)
+        if k is not None and (not integer or not 1 <= k <= len(self.box)):
             raise ValueError(f"--randomize-fields {k!r} is invalid; allowed: an int in 1..{len(self.box)} "
                              f"(the number of ranges) or none")
 
@@ -73,7 +74,8 @@ class Randomization:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Randomization:
-        return cls(boxes.from_dict(d["ranges"], "config.json randomization"), d.get("fields_per_reset"), d.get("preset"))
+        box = boxes.from_dict(d["ranges"], "config.json randomization")
+        return cls(box, d.get("fields_per_reset"), d.get("preset"))
 
     def sampler(self, env: Any) -> Sampler:
         """The arrays `draw` needs for `env` (absolute fields need its model: `boxes.check_env`)."""

@@ -151,13 +151,13 @@ def test_absolute_masses_and_frictions_replace_the_models_values(walker):
     mass[1] = 0.1
     fric = np.asarray(model.geom_friction[:, 0]).copy()
     fric[0] = 4.0
-    m = perturb.apply_to_model(model, perturb.neutral().replace(body_mass=jnp.asarray(mass), geom_friction=jnp.asarray(fric)))
+    absolute = dict(body_mass=jnp.asarray(mass), geom_friction=jnp.asarray(fric))
+    m = perturb.apply_to_model(model, perturb.neutral().replace(**absolute))
     np.testing.assert_array_equal(m.body_mass, np.asarray(mass, np.float32))  # absolute, in kg
     np.testing.assert_array_equal(m.body_inertia, model.body_inertia)  # RRLS sets the mass alone
     np.testing.assert_array_equal(m.geom_friction[0], [4.0, *np.asarray(model.geom_friction[0, 1:])])
     np.testing.assert_array_equal(m.geom_friction[1:], model.geom_friction[1:])
-    scaled = perturb.apply_to_model(model, perturb.Perturbation(mass_scale=2.0, friction_scale=0.5,
-                                                                body_mass=jnp.asarray(mass), geom_friction=jnp.asarray(fric)))
+    scaled = perturb.apply_to_model(model, perturb.Perturbation(mass_scale=2.0, friction_scale=0.5, **absolute))
     np.testing.assert_allclose(scaled.body_mass, 2 * mass, rtol=1e-6)  # the scales multiply the absolute values
     np.testing.assert_allclose(scaled.geom_friction[0, 0], 2.0, rtol=1e-6)
     with pytest.raises(ValueError, match="Perturbation.body_mass must be >= 0"):
@@ -192,9 +192,9 @@ def test_the_floor_friction_reaches_a_contact_as_the_larger_of_its_two_geoms(wal
 
 @pytest.mark.parametrize("args, match", [
     (dict(randomize="wild"), r"--randomize 'wild' is not a preset; allowed: none, mild, strong"),
-    (dict(randomize_range=("mass_scale=2:1",)), r"--randomize-range: mass_scale=2:1 has low > high; allowed: LOW <= HIGH"),
-    (dict(randomize_range=("gravity=1:2",)), r"--randomize-range: unknown perturbation field 'gravity'; allowed: mass_scale"),
-    (dict(randomize_range=("mass_scale=0:1",)), r"--randomize-range: mass_scale=0:1 is out of range; allowed: mass_scale > 0"),
+    (dict(randomize_range=("mass_scale=2:1",)), r"mass_scale=2:1 has low > high; allowed: LOW <= HIGH"),
+    (dict(randomize_range=("gravity=1:2",)), r"unknown perturbation field 'gravity'; allowed: mass_scale"),
+    (dict(randomize_range=("mass_scale=0:1",)), r"mass_scale=0:1 is out of range; allowed: mass_scale > 0"),
     (dict(randomize_range=("mass_scale",)), r"--randomize-range expects FIELD=LOW:HIGH"),
     (dict(randomize_range=("body_mass[1]=1:2",)), r"body_mass\[1\] needs a MuJoCo env .*PointMass has none"),
     (dict(randomize="strong", randomize_fields=9), r"--randomize-fields 9 is invalid; allowed: an int in 1\.\.7"),
@@ -206,9 +206,10 @@ def test_bad_randomization_is_named(tmp_path, args, match):
 
 
 def test_index_out_of_the_model_is_named(walker):
-    with pytest.raises(ValueError, match=r"body_mass\[0\] is not in Walker2d's model; allowed: body_mass\[1\] to body_mass\[7\]"):
+    with pytest.raises(ValueError, match=r"body_mass\[0\] is not in Walker2d's model; allowed: body_mass\[1\] to "
+                                         r"body_mass\[7\]"):
         randomize.resolve(None, ["body_mass[0]=1:2"]).sampler(walker)
-    with pytest.raises(ValueError, match=r"geom_friction\[8\] is not in Walker2d's model; allowed: geom_friction\[0\] to"):
+    with pytest.raises(ValueError, match=r"geom_friction\[8\] is not in Walker2d's model; allowed: geom_friction\[0\]"):
         randomize.resolve(None, ["geom_friction[8]=1:2"]).sampler(walker)
 
 

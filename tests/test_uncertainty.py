@@ -126,8 +126,8 @@ def _fake_runner(monkeypatch, calls):
             with open(path, "w") as f:
                 json.dump({**cfg, "randomization": rz.resolve(randomize).to_dict()}, f)
             config, tc, env = presets.algo_config(algo, preset), presets.train_config(algo, preset), PointMass()
-            init = lambda k: make_train(presets.algo_module(algo), env, rz.resolve(randomize).sampler(env)).init(  # noqa: E731
-                k, config, tc)
+            trainer = make_train(presets.algo_module(algo), env, rz.resolve(randomize).sampler(env))
+            init = lambda k: trainer.init(k, config, tc)  # noqa: E731
             axes = runner.state_axes(jax.eval_shape(init, jax.random.PRNGKey(0)))
             ts = jax.jit(jax.vmap(init, out_axes=axes))(jnp.stack([jax.random.PRNGKey(s) for s in range(num_seeds)]))
             shutil.rmtree(os.path.join(run_dir, "checkpoint"))
@@ -180,11 +180,11 @@ def test_tradeoff_report_of_the_uncertainty_sets(tmp_path):
     coords = uncertainty.grid_coordinates(uncertainty.get("rrls_walker_2d"), 3)
     for name, a in study["algos"].items():
         returns = rng.normal(300, 100, (3, len(coords), 4))
-        a["uncertainty"] = {"sets": {"rrls_walker_2d": {"box": [["geom_friction[0]", 0.1, 4.0], ["body_mass[1]", 0.1, 5.0]],
-                                                        "source": "RRLS", "coordinates": coords.tolist(),
-                                                        "returns": returns.tolist(), "terminated": np.zeros_like(returns).tolist(),
-                                                        "nominal": [{"name": "body_mass[1]", "low": 0.1, "high": 5.0,
-                                                                     "nominal": 3.67, "position": 0.73}]}}}
+        box = [["geom_friction[0]", 0.1, 4.0], ["body_mass[1]", 0.1, 5.0]]
+        nominal = [{"name": "body_mass[1]", "low": 0.1, "high": 5.0, "nominal": 3.67, "position": 0.73}]
+        a["uncertainty"] = {"sets": {"rrls_walker_2d": {
+            "box": box, "source": "RRLS", "coordinates": coords.tolist(), "returns": returns.tolist(),
+            "terminated": np.zeros_like(returns).tolist(), "nominal": nominal}}}
     study["algos"]["td3"]["randomization"] = {"preset": "strong", "ranges": {"mass_scale": [1.0, 2.0]},
                                               "fields_per_reset": 1}
     paths = report.write_report(str(tmp_path / "report"), study)

@@ -159,8 +159,8 @@ def render_tradeoff(meta: dict[str, Any], A: dict[str, Any], names: list[str]) -
     over each uncertainty set, and where the nominal model sits in each set."""
     sets = list(dict.fromkeys(s for n in names for s in (A[n].get("uncertainty") or {})))
     q = meta.get("uncertainty_quantile", 0.1)
-    lines = ["## Robustness against nominal return", "", "![robustness against nominal return](robustness_tradeoff.png)",
-             "", "Per run: the nominal return, the mean return over the perturbation grid's perturbed cells, and the "
+    lines = ["## Robustness against nominal return", "",
+             "![robustness against nominal return](robustness_tradeoff.png)", "", "Per run: the nominal return, the mean return over the perturbation grid's perturbed cells, and the "
              "worst case over each uncertainty set (the lowest mean return over E episodes among the set's points, "
              f"a grid of {meta.get('uncertainty_points', '?')} points per dimension). Mean over seeds [95% bootstrap "
              "CI]. A run named ALGO+PRESET trained with domain randomization (`jaxrl_cc.randomize`); every "
