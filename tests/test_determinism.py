@@ -12,32 +12,33 @@ from jaxrl_cc.bench import determinism
 
 
 def test_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
-    # A (default flags) and C (deterministic ops): the pair across flags; the same-flag pairs
-    # (A-B, C-D) are compared by the same code
+    # C and D (both with deterministic ops, the flags the GPU comparison adds): the second fresh process finds
+    # the first one's programs in the suite's compilation cache (same flags, same programs), so the pair costs
+    # one compile; the pairs across flags (A-C) are compared by the same code
     # short evaluation periods (200 steps after the 256-step warm-up): the runs only need to be comparable
     argv = ["--preset", "cheap", "--num-seeds", "1", "--eval-every", "200", "--work-dir", str(tmp_path / "w"),
-            "--out", str(tmp_path / "det.json"), "--runs", "A", "C"]
+            "--out", str(tmp_path / "det.json"), "--runs", "C", "D"]
     args = determinism.Args(preset="cheap", num_seeds=1, eval_every=200, work_dir=str(tmp_path / "w"),
-                            out=str(tmp_path / "det.json"), runs=("A", "C"))
+                            out=str(tmp_path / "det.json"), runs=("C", "D"))
     result = determinism.main(args, argv)
     assert all(r["status"] == "ok" for r in result["runs"].values()), result["runs"]
-    assert set(result["runs"]) == {"A", "C"} and "A_vs_B_same_flags" not in result
-    assert "C_vs_D_deterministic_ops_same_flags" not in result
-    assert result["A_vs_C_deterministic_ops"]["identical"]
-    assert result["A_vs_C_deterministic_ops"]["leaves"] > 20  # the whole state, not just the actor
-    assert result["device"] and result["device"] == result["runs"]["C"]["device"]  # read from the runs
-    assert result["runs"]["A"]["curve_eval_return"] == result["runs"]["C"]["curve_eval_return"]
+    assert set(result["runs"]) == {"C", "D"} and "A_vs_B_same_flags" not in result
+    assert "A_vs_C_deterministic_ops" not in result
+    assert result["C_vs_D_deterministic_ops_same_flags"]["identical"]
+    assert result["C_vs_D_deterministic_ops_same_flags"]["leaves"] > 20  # the whole state, not just the actor
+    assert result["device"] and result["device"] == result["runs"]["D"]["device"]  # read from the runs
+    assert result["runs"]["C"]["curve_eval_return"] == result["runs"]["D"]["curve_eval_return"]
     assert json.load(open(tmp_path / "det.json"))["total_env_steps_per_seed"] == result["total_env_steps_per_seed"]
-    # a state that differs (A's checkpoint with its actor moved by 1e-3): the comparison names the leaves
+    # a state that differs (C's checkpoint with its actor moved by 1e-3): the comparison names the leaves
     other = tmp_path / "w" / "other"
-    shutil.copytree(tmp_path / "w" / "A", other)
+    shutil.copytree(tmp_path / "w" / "C", other)
     ck = str(other / runs.CHECKPOINT)
     step = checkpoint.steps(ck)[-1]
     *_, template = policy_io.load_run(str(other))
     ts, eval_key = checkpoint.restore_train_state(ck, template, step)
     agent = ts.agent.replace(actor_params=jax.tree.map(lambda x: x + 1e-3, ts.agent.actor_params))
     checkpoint.save_train_state(ck, ts.replace(agent=agent), eval_key, meta=checkpoint.load_meta(ck, step), step=step)
-    diff = determinism.compare_states(str(tmp_path / "w" / "A"), str(other))
+    diff = determinism.compare_states(str(tmp_path / "w" / "C"), str(other))
     assert not diff["identical"] and diff["actor_params_max_abs_diff"] == pytest.approx(1e-3, rel=1e-2)
     assert diff["differing"] and all("actor_params" in d["leaf"] for d in diff["differing"])
     assert diff["differing_leaves"] == len(jax.tree.leaves(agent.actor_params))
