@@ -86,7 +86,7 @@ SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extra
 LONGEST_FIRST = {"walker_programs": 100, "test_resume.py": 57, "test_notebooks_a.py": 43, "test_sharding.py": 43,
                  "test_notebooks_b.py": 33, "test_train.py": 33, "test_ablation.py": 25, "test_cli.py": 25,
                  "test_inloop_eval.py": 23, "test_determinism.py": 20, "test_ppo.py": 19, "test_soak.py": 17,
-                 "test_readme.py": 16, "test_locomotion.py": 16, "test_distributed.py": 35}
+                 "test_readme.py": 16, "test_locomotion.py": 16, "test_distributed.py": 40}
 
 
 def pytest_collection_modifyitems(config, items):
