@@ -83,10 +83,10 @@ SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extra
 
 # The units of work that take longest on a 2-core CPU, longest first (rough seconds). They are
 # handed out first, so that the workers end together instead of one waiting for the other.
-LONGEST_FIRST = {"walker_programs": 100, "test_resume.py": 57, "test_notebooks_a.py": 43, "test_sharding.py": 43,
-                 "test_notebooks_b.py": 33, "test_train.py": 33, "test_ablation.py": 25, "test_cli.py": 25,
-                 "test_inloop_eval.py": 23, "test_determinism.py": 20, "test_ppo.py": 19, "test_soak.py": 17,
-                 "test_readme.py": 16, "test_locomotion.py": 16, "test_distributed.py": 40}
+LONGEST_FIRST = {"walker_programs": 100, "test_resume.py": 57, "test_notebooks_a.py": 44, "test_sharding.py": 43,
+                 "test_distributed.py": 40, "test_locomotion.py": 36, "test_notebooks_b.py": 36, "test_train.py": 33,
+                 "test_cli.py": 25, "test_inloop_eval.py": 23, "test_determinism.py": 20, "test_ppo.py": 19,
+                 "test_readme.py": 16, "test_ablation.py": 6}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -92,6 +92,7 @@ def test_jobs_fuse_only_variants_of_the_same_structure():
                                                                              "target_noise=0.0,0.2"), (["ddpg"], None)]
 
 
+@pytest.mark.slow  # two training processes on PointMass (~19 s on a 2-core CPU): the GPU ablation's harness
 def test_parallel_cheap_ablation_end_to_end(tmp_path):
     """Three variants as two processes on PointMass (TD3 and no-smoothing fused into one program):
     the children's command lines, their JSONs, the merge."""

@@ -2,6 +2,8 @@
 
 import os
 
+import pytest
+
 from jaxrl_cc import checkpoint
 from jaxrl_cc.bench import soak
 
@@ -52,6 +54,7 @@ def test_soak_json_is_written_while_the_run_goes_and_a_failure_is_recorded(tmp_p
     assert not os.path.exists(str(tmp_path / "soak.json") + ".tmp")
 
 
+@pytest.mark.slow  # a real soak on PointMass in two parts (~17 s on a 2-core CPU): the GPU soak's harness
 def test_a_resumed_soak_continues_the_run_and_its_throughput_series(tmp_path):
     # part one, a cheap soak end to end, ends by its step count (3 chunks of 256 after the warm-up,
     # however slow the machine), part two by the clock
