@@ -32,14 +32,17 @@ def _near_health_limit(env, qpos, qvel):
         return False
     state = np.concatenate([qpos[2:], qvel])
     gaps = [abs(qpos[1] - env.healthy_z_range[0]), *(abs(qpos[2] - v) for v in env.healthy_angle_range),
-            *(np.abs(state - v).min() for v in env.healthy_state_range)]
+            *(np.abs(state - v).min() for v in getattr(env, "healthy_state_range", ()))]
     return min(gaps) < HEALTH_MARGIN
 
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_one_step_and_open_loop_conformance(name):
-    env_id, obs_atol, rew_atol, terms = CASES[name]
-    env = make_env(name)
+    check_conformance(make_env(name), *CASES[name], name=name)
+
+
+def check_conformance(env, env_id, obs_atol, rew_atol, terms, name):
+    """B Gymnasium states stepped once by `env`, then 20 steps open loop, against Gymnasium (module docstring)."""
     step = jax.jit(jax.vmap(env.step))
     states = ref.collect_states(B, seed=5, env_id=env_id, every=5)
     assert (np.abs(states["action"]) > 1).any(), "some actions must lie outside [-1, 1]"

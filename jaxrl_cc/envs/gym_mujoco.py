@@ -14,7 +14,9 @@ What every task shares, following `gymnasium/envs/mujoco/mujoco_env.py` and the 
   episode as terminated with `info["nonfinite"] = 1`, and its observation, reward and info are
   zeroed so nothing non-finite reaches a learner (not in Gymnasium);
 * `physics_precision`: the precision of the matrix products inside the physics step, scoped to
-  it (`PHYSICS_PRECISIONS`); solver caps `solver_iterations` and `ls_iterations`.
+  it (`PHYSICS_PRECISIONS`); solver caps `solver_iterations` and `ls_iterations`;
+* `impl`: MJX's physics implementation (`IMPLS`): "jax" (the default, differentiable) or MuJoCo Warp
+  ("warp", `check_impl`; `jax.jit`, `vmap` and `lax.scan` work, `jax.grad` does not).
 
 A task subclass sets `xml_name`, `gymnasium_id` and `info_keys`, the class attributes in which the
 tasks differ (which root coordinates the observation leaves out, a velocity clip, normal velocity
@@ -48,6 +50,33 @@ from jaxrl_cc.perturb import Perturbation, apply_to_model
 #              identical to "highest" on a CPU, which has no TF32.
 PHYSICS_PRECISIONS = ("highest", "default")
 DEFAULT_PHYSICS_PRECISION = "highest"
+# MJX's physics implementations: "jax" (differentiable, any backend) and MuJoCo Warp ("warp": CUDA kernels through
+# warp-lang, not differentiable; mujoco-mjx's [warp] extra). Warp allocates contacts for all worlds at once:
+# `naconmax` (default WARP_CONTACTS_PER_WORLD x WARP_WORLDS) bounds the contacts of all the envs a program steps.
+IMPLS = ("jax", "warp")
+WARP_CONTACTS_PER_WORLD, WARP_WORLDS, WARP_NJMAX = 8, 65_536, 64
+
+
+def check_impl(owner: str, impl: Any, naconmax: Any, njmax: Any, computes_contact_forces: bool) -> dict[str, int]:
+    """Validate MJX's implementation and Warp's sizes; returns the `make_data` keywords ({} for "jax")."""
+    if not isinstance(impl, str) or impl not in IMPLS:
+        raise ValueError(f"{owner}(impl={impl!r}) is not allowed; allowed: {', '.join(IMPLS)}")
+    for name, value in (("naconmax", naconmax), ("njmax", njmax)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
+            raise ValueError(f"{owner}({name}={value!r}) must be an int >= 1 (or None: the default)")
+        if value is not None and impl == "jax":
+            raise ValueError(f"{owner}({name}={value!r}) sizes MuJoCo Warp's buffers; it needs impl='warp'")
+    if impl == "jax":
+        return {}
+    if computes_contact_forces:
+        raise ValueError(f"{owner}(impl='warp'): the task reads contact forces (mjx.rne_postconstraint), which MJX "
+                         "computes with impl='jax' only")
+    try:
+        import warp  # noqa: F401
+    except ImportError:
+        raise ValueError(f"{owner}(impl='warp') needs warp-lang, which is not installed: "
+                         "pip install 'mujoco-mjx[warp]'") from None
+    return {"naconmax": int(naconmax or WARP_CONTACTS_PER_WORLD * WARP_WORLDS), "njmax": int(njmax or WARP_NJMAX)}
 
 
 def check_physics_precision(value: Any, owner: str = "Walker2d") -> str:
@@ -113,10 +142,13 @@ class GymMujocoEnv:
 
     def _setup(self, *, frame_skip: int, max_episode_steps: int | None, solver_iterations: int | None,
                ls_iterations: int | None, xml_file: str | None, physics_precision: str, reset_noise_scale: float,
-               exclude_current_positions_from_observation: bool) -> None:
+               exclude_current_positions_from_observation: bool, impl: str = "jax", naconmax: int | None = None,
+               njmax: int | None = None) -> None:
         """Validate the options every task has, load the model and set the sizes."""
         owner = type(self).__name__
         self.physics_precision = check_physics_precision(physics_precision, owner)
+        self._warp_sizes = check_impl(owner, impl, naconmax, njmax, self.computes_contact_forces)
+        self.impl = impl
         self.reset_noise_scale = check_number(owner, "reset_noise_scale", reset_noise_scale, 0.0, 10.0)
         self.exclude_current_positions_from_observation = check_flag(
             owner, "exclude_current_positions_from_observation", exclude_current_positions_from_observation)
@@ -136,20 +168,28 @@ class GymMujocoEnv:
         if ls_iterations is not None:
             mj_model.opt.ls_iterations = int(ls_iterations)
         self.mj_model = mj_model
-        self.model = mjx.put_model(mj_model)
+        self.model = mjx.put_model(mj_model, impl=impl)
         self.dt = float(mj_model.opt.timestep) * self.frame_skip
         self.init_qpos = jnp.asarray(mj_model.qpos0, jnp.float32)
         self.init_qvel = jnp.zeros(mj_model.nv, jnp.float32)
         self.action_size = int(mj_model.nu)
         self.push_body = max(1, mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, self.main_body))
-        self.observation_size = int(jax.eval_shape(self._obs, mjx.make_data(self.model)).shape[0])
+        self.observation_size = int(jax.eval_shape(self._obs, self._make_data()).shape[0])
         self._step_jit = jax.jit(self._step)  # see `step`
+
+    def _make_data(self) -> mjx.Data:
+        """A fresh `mjx.Data` of the model, in the env's implementation (Warp's from the MuJoCo model, with its sizes)."""
+        if self.impl == "warp":
+            return mjx.make_data(self.mj_model, impl="warp", **self._warp_sizes)
+        return mjx.make_data(self.model)
 
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(frame_skip={self.frame_skip}, dt={self.dt}, "
             f"max_episode_steps={self.max_episode_steps}, iterations={self.mj_model.opt.iterations}, "
-            f"ls_iterations={self.mj_model.opt.ls_iterations}, physics_precision={self.physics_precision!r})"
+            f"ls_iterations={self.mj_model.opt.ls_iterations}, physics_precision={self.physics_precision!r}"
+            + (f", impl='warp', naconmax={self._warp_sizes['naconmax']}, njmax={self._warp_sizes['njmax']})"
+               if self.impl == "warp" else ")")
         )
 
     # ------------------------------------------------------------------ what a task writes
@@ -260,7 +300,7 @@ class GymMujocoEnv:
         if perturbation is not None:
             perturbation.validate()
         rng = jax.random.PRNGKey(0) if rng is None else rng
-        data = mjx.make_data(self.model).replace(qpos=jnp.asarray(qpos, jnp.float32),
+        data = self._make_data().replace(qpos=jnp.asarray(qpos, jnp.float32),
                                                  qvel=jnp.asarray(qvel, jnp.float32))
         data = self._settle(data)
         obs = self._obs(data)

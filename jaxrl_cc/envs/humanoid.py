@@ -72,6 +72,9 @@ class Humanoid(GymMujocoEnv):
         ls_iterations: int | None = 8,
         xml_file: str | None = None,
         physics_precision: str = DEFAULT_PHYSICS_PRECISION,
+        impl: str = "jax",
+        naconmax: int | None = None,
+        njmax: int | None = None,
     ):
         owner = "Humanoid"
         self.forward_reward_weight = check_number(owner, "forward_reward_weight", forward_reward_weight, -1e6, 1e6)
@@ -93,6 +96,7 @@ class Humanoid(GymMujocoEnv):
         self.solver = solver
         self._setup(frame_skip=frame_skip, max_episode_steps=max_episode_steps, solver_iterations=solver_iterations,
                     ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
+                    impl=impl, naconmax=naconmax, njmax=njmax,
                     reset_noise_scale=reset_noise_scale,
                     exclude_current_positions_from_observation=exclude_current_positions_from_observation)
         self.body_mass = jnp.asarray(self.mj_model.body_mass, jnp.float32)

@@ -1,0 +1,73 @@
+"""MJX's Warp implementation (`impl="warp"`, MuJoCo Warp through warp-lang) against Gymnasium, as the JAX one is.
+
+The same teacher-forced check as tests/test_locomotion.py (and Walker2d's in tests/test_env.py) with the
+env built on Warp: Gymnasium states loaded with `reset_to`, one step, then 20 steps open loop, within the
+JAX implementation's tolerances; and per-env perturbations under vmap giving the JAX implementation's
+steps. These run where warp-lang is installed (mujoco-mjx's [warp] extra; Warp runs its kernels on the
+CPU too); without it, only the option checks run. Ant and Humanoid read contact forces, which MJX
+computes with impl="jax" only: refused, with the reason.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxrl_cc.envs import make_env
+from jaxrl_cc.perturb import Perturbation
+from tests.test_locomotion import B, CASES, check_conformance
+
+try:
+    import warp  # noqa: F401
+
+    HAS_WARP = True
+except ImportError:
+    HAS_WARP = False
+needs_warp = pytest.mark.skipif(not HAS_WARP, reason="warp-lang is not installed (pip install 'mujoco-mjx[warp]')")
+WARP_CASES = {**CASES, "walker2d": ("Walker2d-v5", 1e-3, 2e-4, ("reward_forward", "reward_ctrl", "reward_survive"))}
+
+
+def test_impl_options_are_checked():
+    with pytest.raises(ValueError, match=r"Hopper\(impl='wrap'\) is not allowed; allowed: jax, warp"):
+        make_env("hopper", impl="wrap")
+    with pytest.raises(ValueError, match=r"naconmax=64\) sizes MuJoCo Warp's buffers; it needs impl='warp'"):
+        make_env("walker2d", naconmax=64)
+    with pytest.raises(ValueError, match=r"Ant\(impl='warp'\): the task reads contact forces"):
+        make_env("ant", impl="warp")
+    if not HAS_WARP:
+        with pytest.raises(ValueError, match=r"Hopper\(impl='warp'\) needs warp-lang, which is not installed"):
+            make_env("hopper", impl="warp")
+
+
+@needs_warp
+@pytest.mark.parametrize("name", sorted(WARP_CASES))
+def test_warp_physics_conforms_to_gymnasium(name):
+    env = make_env(name, impl="warp", naconmax=8 * B)
+    assert env.impl == "warp" and "impl='warp'" in repr(env)
+    check_conformance(env, *WARP_CASES[name], name=name)
+
+
+@needs_warp
+def test_per_env_perturbations_step_as_with_jax():
+    n = 4
+    pert = Perturbation(mass_scale=jnp.linspace(0.5, 1.5, n), friction_scale=jnp.linspace(0.3, 1.0, n),
+                        actuator_scale=jnp.full(n, 0.8))
+    pert = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (n,)) if jnp.ndim(x) == 0 else x, pert)
+    out = {}
+    for impl, kw in (("jax", {}), ("warp", {"impl": "warp", "naconmax": 8 * n})):
+        env = make_env("walker2d", **kw)
+
+        def roll(keys, pert):
+            s = jax.vmap(env.reset)(keys, pert)
+
+            def body(s, k):
+                s = jax.vmap(env.step)(s, jax.random.uniform(k, (n, env.action_size), minval=-1, maxval=1))
+                return s, (s.obs, s.reward)
+
+            return jax.lax.scan(body, s, jax.random.split(jax.random.PRNGKey(1), 20))[1]
+
+        out[impl] = jax.device_get(jax.jit(roll)(jax.random.split(jax.random.PRNGKey(0), n), pert))
+    # 20 steps of random actions: float32 on both sides, different solver arithmetic
+    np.testing.assert_allclose(out["warp"][0], out["jax"][0], atol=2e-3)
+    np.testing.assert_allclose(out["warp"][1], out["jax"][1], atol=2e-4)
+    assert np.abs(np.diff(out["jax"][1][-1])).max() > 1e-3  # the perturbations differ per env, and matter
