@@ -168,26 +168,16 @@ def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[st
             raise NonFiniteError(f"non-finite {name} at env step {env_steps} in {', '.join(which)}")
 
 
-def env_options(env_name: str, physics_precision: str, impl: str = "jax", worlds: int = 1) -> dict[str, Any]:
+def env_options(env_name: str, physics_precision: str) -> dict[str, Any]:
     """The env's constructor options a run records in config.json (`env_options`); checked here.
 
     `physics_precision` goes to the envs that take it (the MJX ones); PointMass has no physics.
-    `impl="warp"` (MuJoCo Warp) sizes Warp's contact buffer, shared by all the envs a program steps,
-    for `worlds` of them (`gym_mujoco.WARP_CONTACTS_PER_WORLD` each).
     """
     from jaxrl_cc.envs import base
-    from jaxrl_cc.envs.gym_mujoco import IMPLS, WARP_CONTACTS_PER_WORLD
     from jaxrl_cc.envs.walker2d import check_physics_precision
 
     check_physics_precision(physics_precision, owner="--physics-precision: Walker2d")
-    opts = {"physics_precision": physics_precision} if base.env_accepts(env_name, "physics_precision") else {}
-    if impl not in IMPLS:
-        raise ValueError(f"--impl {impl!r} is not allowed; allowed: {', '.join(IMPLS)}")
-    if impl != "jax":
-        if not base.env_accepts(env_name, "impl"):
-            raise ValueError(f"--impl {impl}: env {env_name!r} has no MJX physics to choose; the MuJoCo tasks take it")
-        opts.update(impl=impl, naconmax=WARP_CONTACTS_PER_WORLD * max(1, int(worlds)))
-    return opts
+    return {"physics_precision": physics_precision} if base.env_accepts(env_name, "physics_precision") else {}
 
 
 def schedule(tc: Any, steps_per_iter: int) -> dict[str, Any]:
@@ -259,7 +249,6 @@ def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
         args["total_env_steps"] = spec.total_env_steps
     # a run saved before the option existed ran the backend's default precision
     args["physics_precision"] = runs.env_options(saved).get("physics_precision", "highest")
-    args["impl"] = runs.env_options(saved).get("impl", "jax")
     args.setdefault("env", saved["env"])
     defining = RunSpec.from_dict(args)
     keep = {f: getattr(defining, f) for f in DEFINING}
@@ -269,7 +258,7 @@ def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
 
 # the fields of a RunSpec that define the run (recorded in config.json's "args"); the others (stop
 # rules, outputs, placement) belong to the process that trains it
-DEFINING = ("algo", "preset", "env", "physics_precision", "impl", "num_seeds", "seed", "total_env_steps", "num_envs",
+DEFINING = ("algo", "preset", "env", "physics_precision", "num_seeds", "seed", "total_env_steps", "num_envs",
             "updates_per_step", "batch_size", "buffer_size", "eval_every", "eval_in_loop", "set", "sweep",
             "rollout_length", "randomize", "randomize_range", "randomize_fields")
 
@@ -346,7 +335,7 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     env_name = spec.env or presets.preset_env(spec.preset)
     labels, sweep_field, sweep_values, configs, cfg_axis, keys = _programs(spec, config)
     n = len(labels)
-    env_opts = env_options(env_name, spec.physics_precision, spec.impl, n * (tc.num_envs + tc.num_eval_episodes))
+    env_opts = env_options(env_name, spec.physics_precision)
     env = make_env(env_name, **env_opts)
     randomization = randomization_of(spec, saved)
     device_list = sharding.resolve_devices(spec.devices)

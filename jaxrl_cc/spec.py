@@ -39,9 +39,6 @@ class RunSpec:
     physics_precision: Literal["highest", "default"] = "highest"
     """MJX envs' physics: highest (true float32 matrix products, Gymnasium's error on every backend) or
     default (the backend's own precision, TF32 on tensor-core GPUs: faster, ~0.1 max obs error per step)"""
-    impl: Literal["jax", "warp"] = "jax"
-    """MJX envs' physics implementation: jax (differentiable, any backend) or warp (MuJoCo Warp's CUDA kernels;
-    needs warp-lang, mujoco-mjx's [warp] extra; not for Ant and Humanoid, whose contact forces need jax)"""
     num_seeds: int = 1
     """independent seeds trained together with jax.vmap"""
     seed: int = 0
