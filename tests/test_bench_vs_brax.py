@@ -30,6 +30,16 @@ def test_compare_hand_computed():
     assert c["brax_mean_return_at_equal_wall"] == pytest.approx(800.0)
 
 
+def test_brax_seeds_run_one_after_the_other():
+    # two Brax seeds: the mean curve (205, 420, 810) at the summed times (100, 240, 380); ours as above
+    ours, brax = _result()
+    brax.append({"env_steps": [0, 10, 20], "eval_return": [400.0, 440.0, 820.0], "wall_s_total": [50.0, 120.0, 190.0]})
+    c = bench_vs_brax.compare(ours, np.mean(np.asarray(ours["curve_eval_return"]), axis=1), brax)
+    assert c["common_return"] == pytest.approx(0.9 * 810) and c["brax_seeds"] == 2
+    assert c["brax_wall_s_to_common"] == 380.0 and c["brax_crossing_bracket_s"] == (240.0, 380.0)
+    assert c["brax_over_ours_time_ratio"] == pytest.approx(380.0 / 200.0)
+
+
 def test_bracket_starts_when_training_starts():
     # reached at the first evaluation: the crossing lies between the start and that evaluation
     assert bench_vs_brax.time_bracket([100.0, 150.0], [900.0, 950.0], 500.0, 60.0) == (60.0, 100.0)

@@ -164,12 +164,15 @@ def time_bracket(curve_wall, curve_ret, target, start_s):
 def compare(summary: dict, mean_curve: np.ndarray, brax: list[dict]) -> dict:
     """Equal-wall-clock returns and time to a common return (90% of the lower of the two best means).
 
-    Both sides are timed from the start including compilation (`*_total`); Brax's curve is the
-    mean over its seeds, cut to the shortest seed.
+    Both sides are timed from the start including compilation (`*_total`). Brax's curve is the
+    mean over its seeds, cut to the shortest seed; Brax's trainer runs one seed per call, so its
+    seeds run one after the other, as a user has to run them: Brax's time at evaluation k is the
+    sum over its seeds of each seed's time at its evaluation k (equal work against our seeds,
+    trained together in one program). With one seed each, both are one run's times.
     """
     n = min(len(b["eval_return"]) for b in brax)
     b_ret = np.mean([b["eval_return"][:n] for b in brax], axis=0)
-    b_wall = np.mean([b["wall_s_total"][:n] for b in brax], axis=0)
+    b_wall = np.sum([b["wall_s_total"][:n] for b in brax], axis=0)
     ours_wall = np.asarray(summary["curve_wall_s_total"])
     common = 0.9 * min(float(np.max(mean_curve)), float(np.max(b_ret)))
     horizon = min(float(ours_wall[-1]), float(b_wall[-1]))
@@ -181,7 +184,8 @@ def compare(summary: dict, mean_curve: np.ndarray, brax: list[dict]) -> dict:
     t_ours, t_brax = (b_ours[1] if b_ours else None), (b_brax[1] if b_brax else None)
     bounds = (b_brax[0] / b_ours[1], b_brax[1] / b_ours[0]) if (b_ours and b_brax) else None
     return {
-        "timing": "wall-clock from the start of training including compilation, both sides",
+        "timing": "wall-clock from the start of training including compilation, both sides; Brax's seeds "
+                  "one after the other (its times summed over seeds)",
         "common_return": common, "ours_wall_s_to_common": t_ours, "brax_wall_s_to_common": t_brax,
         "brax_over_ours_time_ratio": (t_brax / t_ours) if (t_ours and t_brax) else None,
         "ours_crossing_bracket_s": b_ours, "brax_crossing_bracket_s": b_brax,
