@@ -37,6 +37,7 @@
 #                 and with a warm compilation cache (TG_ALGOS="sac", TG_PARTS="cold warm", TG_S, TG_WARM_S, TG_ARGS)
 #   warp          MJX's Warp implementation against its JAX one, physics steps/s at 1,024 to 65,536 worlds; warp-lang
 #                 carried in three parts over three commands to one warm machine (see the stage)
+#   peer          ours against Brax at equal work (PEER_SEEDS each, Brax's one after the other), PEER_REPEATS times
 #   compile_time  per program (init, warm-up, chunk, evaluation, bare env step) trace and compile seconds, and the
 #                 runner's start-up cold and with a warm cache, fresh processes per algorithm (CT_ALGOS="sac td3 ppo")
 #   eval_wallclock
@@ -153,6 +154,16 @@ for stage in "$@"; do
     td3_8min)    vs_brax td3 410 0 td3_8min ;;
     ppo_vs_brax) vs_brax ppo 200 200 ppo_vs_brax ;;
     ppo_8min)    vs_brax ppo 400 0 ppo_8min ;;
+    peer)
+      # the peer comparison at equal work: PEER_SEEDS (1) of ours in one program against as many Brax seeds one
+      # after the other, PEER_REPEATS (1) times, PEER_ALGO (ppo), PEER_S (ours) and PEER_BRAX_S (each Brax seed)
+      # seconds; PEER_ARGS for dense evaluations on both sides, e.g. '--eval-every 1024000 --brax-set num_evals=40
+      # num_eval_envs=10' (10 episodes per seed on both sides); the record's `peer` holds the ratios and interval
+      n=${PEER_SEEDS:-1}
+      timeout "$(tlimit 590)" python3 experiments/bench_vs_brax.py --algo "${PEER_ALGO:-ppo}" --num-seeds "$n" \
+        --brax-seeds "$n" --repeats "${PEER_REPEATS:-1}" --budget-s "${PEER_S:-120}" --brax-budget-s "${PEER_BRAX_S:-120}" \
+        --run-dir /tmp/peer_run ${PEER_ARGS:-} --out "$OUT/peer.json" > "$OUT/peer.log" 2>&1
+      echo "peer rc $?" ;;
     ablation)
       # variant processes that compile one after another (~70 s each) and train one after another
       # (five training at once on one GPU made 32k env steps/s together against one's 57k), variant k+1
@@ -330,7 +341,7 @@ for stage in "$@"; do
       echo "$stage rc $?"
       study_pack ;;
     *) echo "unknown stage $stage; allowed: sac_vs_brax sac_8min td3_8min ablation ppo_vs_brax ppo_8min soak soak_resume soak_bg soak_watch" \
-         "fast to_goal warp compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
+         "fast to_goal warp peer compile_time inloop_eval determinism multi_gpu physics_precision step_jit_ab study_td3 study_sac study_ppo train_sac train_td3 train_ppo study_eval"
        exit 2 ;;
   esac
 done

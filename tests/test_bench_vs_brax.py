@@ -40,6 +40,20 @@ def test_brax_seeds_run_one_after_the_other():
     assert c["brax_over_ours_time_ratio"] == pytest.approx(380.0 / 200.0)
 
 
+def test_repeats_give_the_hull_of_their_bounds_and_say_whether_it_holds_one():
+    reps = [{"brax_over_ours_time_ratio": 2.0, "time_ratio_bounds_from_eval_points": (1.5, 2.5)},
+            {"brax_over_ours_time_ratio": 2.4, "time_ratio_bounds_from_eval_points": (1.8, 3.0)},
+            {"brax_over_ours_time_ratio": 1.6, "time_ratio_bounds_from_eval_points": (1.2, 2.1)}]
+    peer = bench_vs_brax.summarize_repeats(reps)
+    assert peer["interval"] == (1.2, 3.0) and peer["contains_one"] is False and peer["median_ratio"] == 2.0
+    reps[2]["time_ratio_bounds_from_eval_points"] = (0.9, 2.1)
+    assert bench_vs_brax.summarize_repeats(reps)["contains_one"] is True
+    reps[1] = {}  # a repeat in which one side never reached the common return
+    assert bench_vs_brax.summarize_repeats(reps)["interval"] is None
+    with pytest.raises(ValueError, match="--repeats 0: allowed: an int >= 1"):
+        bench_vs_brax.main(bench_vs_brax.Args(repeats=0))
+
+
 def test_bracket_starts_when_training_starts():
     # reached at the first evaluation: the crossing lies between the start and that evaluation
     assert bench_vs_brax.time_bracket([100.0, 150.0], [900.0, 950.0], 500.0, 60.0) == (60.0, 100.0)

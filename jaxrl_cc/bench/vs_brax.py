@@ -22,6 +22,7 @@ restored from `jax._src.api` here, for the comparison run only (never in the lib
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -61,6 +62,9 @@ class Args:
     eval_every: int | None = None
     brax_set: tyro.conf.UseAppendAction[list[str]] = field(default_factory=list)
     """overrides of Brax's settings, KEY=VALUE (ints/floats), e.g. num_envs=8 for a CPU smoke run"""
+    repeats: int = 1
+    """the whole comparison this many times (seeds advanced by num_seeds each time), in one command: the
+    record adds each repeat's comparison and `peer`, their ratios and the interval they allow"""
     run_dir: str = "/tmp/bench_run"
     out: str = "benchmarks/sac_walker2d.json"
 
@@ -198,7 +202,45 @@ def compare(summary: dict, mean_curve: np.ndarray, brax: list[dict]) -> dict:
     }
 
 
+def summarize_repeats(comparisons: list[dict]) -> dict:
+    """The time ratio (Brax / ours) to the common return over repeated comparisons, and the interval it lies in.
+
+    Each repeat's ratio is only known to lie within the bounds its evaluation points allow
+    (`time_ratio_bounds_from_eval_points`); the interval is the hull of those bounds over the repeats
+    (the lowest lower bound, the highest upper bound), so it also covers run-to-run spread. A repeat in
+    which a side never reached the common return has no bounds and leaves the interval undetermined.
+    """
+    ratios = [c.get("brax_over_ours_time_ratio") for c in comparisons]
+    bounds = [c.get("time_ratio_bounds_from_eval_points") for c in comparisons]
+    if not comparisons or any(b is None for b in bounds):
+        return {"ratios": ratios, "bounds": bounds, "interval": None, "contains_one": None}
+    lo, hi = min(b[0] for b in bounds), max(b[1] for b in bounds)
+    return {"ratios": ratios, "bounds": bounds, "interval": (lo, hi), "contains_one": bool(lo <= 1.0 <= hi),
+            "median_ratio": float(np.median(ratios))}
+
+
 def main(args: Args) -> None:
+    if isinstance(args.repeats, bool) or not isinstance(args.repeats, int) or args.repeats < 1:
+        raise ValueError(f"--repeats {args.repeats!r}: allowed: an int >= 1")
+    repeats = []
+    for r in range(args.repeats):
+        one = args if args.repeats == 1 else dataclasses.replace(args, seed=args.seed + r * args.num_seeds,
+                                                                 run_dir=f"{args.run_dir}-repeat{r}")
+        result = one_comparison(one)
+        if args.repeats > 1:  # every repeat's curves and comparison, and what they allow together
+            repeats.append({"seed": one.seed, "comparison": result.get("comparison"),
+                            "ours": {k: result["ours"][k] for k in ("curve_wall_s_total", "curve_eval_return",
+                                                                    "compile_and_warmup_s")},
+                            "brax": result.get("brax")})
+            result["repeats"] = repeats
+            result["peer"] = summarize_repeats([x["comparison"] or {} for x in repeats])
+            write_json(args.out, result)
+    if args.repeats > 1:
+        print(json.dumps(result["peer"], indent=1))
+
+
+def one_comparison(args: Args) -> dict:
+    """Ours, then Brax's seeds one after the other, and the comparison (`compare`); written to `args.out`."""
     if args.brax_budget_s > 0 and args.algo not in ("sac", "ppo"):
         raise ValueError(f"--brax-budget-s: Brax has no {args.algo} trainer; allowed with --algo sac or ppo, "
                          "or pass --brax-budget-s 0")
@@ -235,6 +277,7 @@ def main(args: Args) -> None:
         write_json(args.out, result)
         plot_vs_brax(result, os.path.splitext(args.out)[0] + ".png")
     print(json.dumps({k: v for k, v in result.items() if k in ("comparison", "ours_return_at_1M")}, indent=1))
+    return result
 
 
 def plot_vs_brax(result: dict, path: str) -> None:
