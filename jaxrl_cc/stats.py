@@ -125,15 +125,22 @@ def probability_of_improvement_ci(x, y, confidence: float = 0.95, num_boot: int 
     return (p, *percentile_interval(boots, confidence))
 
 
+def stratified_resamples(groups, num_boot: int = 2000, seed: int = 0) -> np.ndarray:
+    """`[num_boot, sum n_t]` stratified resamples of the runs of several tasks: each row draws n_t runs with
+    replacement within every task t of `groups` (a list of `[n_t]` arrays) and pools them, tasks in order."""
+    rng = np.random.default_rng(seed)
+    return np.concatenate([g[rng.integers(0, g.size, (num_boot, g.size))] for g in groups], axis=1)
+
+
 def stratified_bootstrap_ci(groups, stat: Callable[[np.ndarray], float], confidence: float = 0.95,
                             num_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     """`(stat(all runs), low, high)` over several tasks: the stratified bootstrap of rliable.
 
     `groups` is a list of `[n_t]` arrays, the runs (seeds) of each task t. Each resample draws
     n_t runs with replacement within every task, pools them, and applies `stat` to the pooled
-    `[sum n_t]` values (Agarwal et al. 2021, sec. 4.1: tasks are fixed, runs are the sample).
-    A task of one run is always drawn as itself; with every task of one run the interval is
-    (nan, nan).
+    `[sum n_t]` values (`stratified_resamples`; Agarwal et al. 2021, sec. 4.1: tasks are fixed, runs
+    are the sample). A task of one run is always drawn as itself; with every task of one run the
+    interval is (nan, nan).
     """
     check_confidence(confidence)
     groups = [np.asarray(g, np.float64).reshape(-1) for g in groups]
@@ -142,7 +149,6 @@ def stratified_bootstrap_ci(groups, stat: Callable[[np.ndarray], float], confide
     value = float(stat(np.concatenate(groups)))
     if all(g.size < 2 for g in groups):
         return value, float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    draws = np.concatenate([g[rng.integers(0, g.size, (num_boot, g.size))] for g in groups], axis=1)
+    draws = stratified_resamples(groups, num_boot, seed)
     boots = iqm_rows(draws) if stat is iqm else np.array([stat(row) for row in draws])
     return (value, *percentile_interval(boots, confidence))

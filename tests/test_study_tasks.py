@@ -50,8 +50,8 @@ def test_aggregates_and_profiles_by_hand():
     assert all(lo <= f <= hi for lo, f, hi in zip(p["low"], p["fraction"], p["high"]))
     agg = aggregate.aggregate_metrics(per_task, num_boot=200)
     # pooled and sorted: 0, .25, .5, .75, 1, 1.5; the IQM averages entries floor(6/4)=1 .. ceil(18/4)-1=4
-    assert agg["iqm"]["value"] == pytest.approx(np.mean([0.25, 0.5, 0.75, 1.0])) and agg["median"]["value"] == 0.625
-    assert agg["mean"]["value"] == pytest.approx(4.0 / 6)
+    assert agg["iqm"]["mean"] == pytest.approx(np.mean([0.25, 0.5, 0.75, 1.0])) and agg["median"]["mean"] == 0.625
+    assert agg["mean"]["mean"] == pytest.approx(4.0 / 6)
 
 
 def test_bad_envs_are_refused_naming_the_value():
@@ -84,7 +84,7 @@ def test_study_across_tasks_writes_each_task_and_the_aggregate(tmp_path, monkeyp
         per_seed = json.load(open(out / env / "report.json"))["results"]["algos"]["td3"]["average_return"]["per_seed"]
         np.testing.assert_allclose(agg["algos"]["td3"]["scores"][env], tasks.normalized(env, per_seed))
     pooled = np.concatenate([agg["algos"]["td3"]["scores"][e] for e in ("hopper", "walker2d")])
-    assert agg["algos"]["td3"]["aggregates"]["iqm"]["value"] == pytest.approx(stats.iqm(pooled))
+    assert agg["algos"]["td3"]["aggregates"]["iqm"]["mean"] == pytest.approx(stats.iqm(pooled))
     md = open(paths["md"]).read()
     assert "| hopper | 17 | 3,754 (tqc) |" in md and "## Aggregate normalized score" in md and "| td3 | 2 of 2 |" in md
     assert os.path.getsize(paths["profiles"]) > 10_000

@@ -52,18 +52,19 @@ PHYSICS_PRECISIONS = ("highest", "default")
 DEFAULT_PHYSICS_PRECISION = "highest"
 # MJX's physics implementations: "jax" (differentiable, any backend) and MuJoCo Warp ("warp": CUDA kernels through
 # warp-lang, not differentiable; mujoco-mjx's [warp] extra). Warp allocates contacts for all worlds at once:
-# `naconmax` (default WARP_CONTACTS_PER_WORLD x WARP_WORLDS) bounds the contacts of all the envs a program steps.
+# `naconmax` (default WARP_NACONMAX: 8 contacts per world for 65,536 worlds) bounds the contacts of all the envs
+# a program steps; `njmax` (default WARP_NJMAX) the constraint rows of each.
 IMPLS = ("jax", "warp")
-WARP_CONTACTS_PER_WORLD, WARP_WORLDS, WARP_NJMAX = 8, 65_536, 64
+WARP_NACONMAX, WARP_NJMAX = 8 * 65_536, 64
 
 
-def check_impl(owner: str, impl: Any, naconmax: Any, njmax: Any, computes_contact_forces: bool) -> dict[str, int]:
-    """Validate MJX's implementation and Warp's sizes; returns the `make_data` keywords ({} for "jax")."""
+def check_impl(owner: str, impl: Any, naconmax: int | None, njmax: int | None,
+               computes_contact_forces: bool) -> dict[str, int]:
+    """Validate MJX's implementation against Warp's sizes (each None or an int >= 1, checked by the caller);
+    returns the `make_data` keywords ({} for "jax")."""
     if not isinstance(impl, str) or impl not in IMPLS:
         raise ValueError(f"{owner}(impl={impl!r}) is not allowed; allowed: {', '.join(IMPLS)}")
     for name, value in (("naconmax", naconmax), ("njmax", njmax)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
-            raise ValueError(f"{owner}({name}={value!r}) must be an int >= 1 (or None: the default)")
         if value is not None and impl == "jax":
             raise ValueError(f"{owner}({name}={value!r}) sizes MuJoCo Warp's buffers; it needs impl='warp'")
     if impl == "jax":
@@ -76,7 +77,7 @@ def check_impl(owner: str, impl: Any, naconmax: Any, njmax: Any, computes_contac
     except ImportError:
         raise ValueError(f"{owner}(impl='warp') needs warp-lang, which is not installed: "
                          "pip install 'mujoco-mjx[warp]'") from None
-    return {"naconmax": int(naconmax or WARP_CONTACTS_PER_WORLD * WARP_WORLDS), "njmax": int(njmax or WARP_NJMAX)}
+    return {"naconmax": int(naconmax or WARP_NACONMAX), "njmax": int(njmax or WARP_NJMAX)}
 
 
 def check_physics_precision(value: Any, owner: str = "Walker2d") -> str:
@@ -147,17 +148,18 @@ class GymMujocoEnv:
         """Validate the options every task has, load the model and set the sizes."""
         owner = type(self).__name__
         self.physics_precision = check_physics_precision(physics_precision, owner)
-        self._warp_sizes = check_impl(owner, impl, naconmax, njmax, self.computes_contact_forces)
-        self.impl = impl
         self.reset_noise_scale = check_number(owner, "reset_noise_scale", reset_noise_scale, 0.0, 10.0)
         self.exclude_current_positions_from_observation = check_flag(
             owner, "exclude_current_positions_from_observation", exclude_current_positions_from_observation)
         for name, value in (("frame_skip", frame_skip), ("max_episode_steps", max_episode_steps),
-                            ("solver_iterations", solver_iterations), ("ls_iterations", ls_iterations)):
+                            ("solver_iterations", solver_iterations), ("ls_iterations", ls_iterations),
+                            ("naconmax", naconmax), ("njmax", njmax)):
             if value is None and name != "frame_skip":
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{owner}({name}={value!r}) must be an int >= 1")
+        self._warp_sizes = check_impl(owner, impl, naconmax, njmax, self.computes_contact_forces)
+        self.impl = impl
         self.frame_skip = int(frame_skip)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.xml_file = xml_file or gymnasium_asset(self.xml_name)

@@ -27,6 +27,8 @@ import numpy as np
 
 from jaxrl_cc import stats
 from jaxrl_cc.study import tasks
+from jaxrl_cc.study.markdown import _ci
+from jaxrl_cc.study.report import _ci_dict
 
 THRESHOLDS = tuple(np.round(np.linspace(0.0, 1.5, 31), 3))
 """The performance profiles' thresholds tau (normalized score)."""
@@ -56,9 +58,10 @@ def normalized_scores(reports: dict[str, dict[str, Any]]) -> dict[str, dict[str,
 
 
 def aggregate_metrics(per_task: dict[str, np.ndarray], num_boot: int = 2000) -> dict[str, dict[str, float]]:
-    """`{iqm|mean|median|optimality_gap: {value, low, high}}` of one algorithm's `{task: scores [S_t]}`."""
+    """`{iqm|mean|median|optimality_gap: {mean, low, high}}` of one algorithm's `{task: scores [S_t]}` ("mean"
+    holds the aggregate's value, as in the one-task report)."""
     groups = list(per_task.values())
-    return {k: dict(zip(("value", "low", "high"), stats.stratified_bootstrap_ci(groups, f, num_boot=num_boot)))
+    return {k: dict(zip(("mean", "low", "high"), stats.stratified_bootstrap_ci(groups, f, num_boot=num_boot)))
             for k, f in AGGREGATES.items()}
 
 
@@ -69,8 +72,7 @@ def performance_profile(per_task: dict[str, np.ndarray], taus=THRESHOLDS, num_bo
     taus = np.asarray(taus, np.float64)
     pooled = np.concatenate(groups)
     fraction = (pooled[:, None] > taus[None, :]).mean(0)
-    rng = np.random.default_rng(seed)
-    draws = np.concatenate([g[rng.integers(0, g.size, (num_boot, g.size))] for g in groups], axis=1)  # [B, N]
+    draws = stats.stratified_resamples(groups, num_boot, seed)  # [B, N]
     boots = (draws[:, :, None] > taus[None, None, :]).mean(1)  # [B, K]
     low, high = np.quantile(boots, [0.025, 0.975], axis=0)
     return {"taus": taus.tolist(), "fraction": fraction.tolist(), "low": low.tolist(), "high": high.tolist()}
@@ -79,8 +81,7 @@ def performance_profile(per_task: dict[str, np.ndarray], taus=THRESHOLDS, num_bo
 def analyse_tasks(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Every number of the cross-task report from `{task: report.json}`."""
     scores = normalized_scores(reports)
-    per_task = {task: {name: {"return": dict(zip(("mean", "low", "high"), stats.mean_ci(r))),
-                              "normalized": dict(zip(("mean", "low", "high"), stats.mean_ci(tasks.normalized(task, r)))),
+    per_task = {task: {name: {"return": _ci_dict(r), "normalized": _ci_dict(tasks.normalized(task, r)),
                               "num_seeds": int(r.size)}
                        for name, r in task_returns(rep).items()}
                 for task, rep in reports.items()}
@@ -91,13 +92,6 @@ def analyse_tasks(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
              for name, s in scores.items()}
     return {"tasks": list(reports), "references": refs, "per_task": per_task, "algos": algos,
             "reference_source": tasks.ZOO}
-
-
-def _ci(d: dict[str, float], key: str = "mean", digits: int = 0) -> str:
-    fmt = f"{{:,.{digits}f}}"
-    if not np.isfinite(d["low"]):
-        return fmt.format(d[key])
-    return f"{fmt.format(d[key])} [{fmt.format(d['low'])}, {fmt.format(d['high'])}]"
 
 
 def render_aggregate(an: dict[str, Any], meta: dict[str, Any]) -> str:
@@ -116,7 +110,7 @@ def render_aggregate(an: dict[str, Any], meta: dict[str, Any]) -> str:
         cells = []
         for n in names:
             c = an["per_task"][task].get(n)
-            cells.append("-" if c is None else f"{_ci(c['return'])} ({_ci(c['normalized'], digits=2)})")
+            cells.append("-" if c is None else f"{_ci(c['return'])} ({_ci(c['normalized'])})")
         lines.append(f"| {task} | {ref['random']:,.0f} | {ref['reference']:,.0f} ({ref['reference_algo']}) | "
                      + " | ".join(cells) + " |")
     lines += ["", f"References: {an['reference_source']}; random: Gymnasium v5, uniform actions, 100 episodes.",
@@ -129,7 +123,7 @@ def render_aggregate(an: dict[str, Any], meta: dict[str, Any]) -> str:
         agg = a["aggregates"]
         covered = f"{len(a['tasks'])} of {len(an['tasks'])}" + (f" (missing {', '.join(a['missing'])})"
                                                                  if a["missing"] else "")
-        lines.append(f"| {n} | {covered} | " + " | ".join(_ci(agg[k], 'value', 2) for k in AGGREGATES) + " |")
+        lines.append(f"| {n} | {covered} | " + " | ".join(_ci(agg[k]) for k in AGGREGATES) + " |")
     lines += ["", "## Performance profiles", "", "![performance profiles](performance_profiles.png)", "",
               "Fraction of runs whose normalized score exceeds tau, with a 95% stratified-bootstrap band.", ""]
     return "\n".join(lines)

@@ -179,9 +179,21 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
                      config.out or os.path.join(config.run_root, "report"), env, randomize)
 
 
+def command_line(argv: list[str] | None) -> str:
+    """The study's command as the reports record it: `COMMAND` and `argv` (default `sys.argv[1:]`)."""
+    return COMMAND + " " + " ".join(sys.argv[1:] if argv is None else argv)
+
+
+def entry_algo_preset(config: StudyConfig, plan: StudyPlan, entry: str) -> tuple[str, str]:
+    """`(algo, preset)` an `--algos` entry trains with: ALGO@PRESET's own preset, else the study's; --quick trains
+    every entry under cheap."""
+    algo, preset = interface.split_entry(entry, plan.preset)
+    return algo, plan.preset if config.quick else preset
+
+
 def study_meta(config: StudyConfig, plan: StudyPlan, argv: list[str] | None) -> dict[str, Any]:
     """The report's `meta`: the command (`argv`, default `sys.argv[1:]`), device, versions, options, sizes."""
-    return {"command": COMMAND + " " + " ".join(sys.argv[1:] if argv is None else argv),
+    return {"command": command_line(argv),
             "device": checkpoint.device_label(), "physics_precision": config.physics_precision,
             "packages": checkpoint.package_versions(), "args": asdict(config), "preset": plan.preset,
             "num_seeds": plan.num_seeds, "eval_episodes": plan.eval_episodes, "eval_steps": plan.eval_steps,
@@ -221,8 +233,7 @@ def run_name(data: dict[str, Any], run_dir: str) -> str:
 def _train_one(config: StudyConfig, plan: StudyPlan, algo: str, run_dir: str, randomize: str | None = None) -> None:
     """Train (or reuse, or resume) RUN_ROOT/ALGO (an `--algos` entry: ALGO or ALGO@PRESET; with `randomize`, its
     randomized run RUN_ROOT/ALGO+PRESET), then slim it with --slim."""
-    algo_name, preset = interface.split_entry(algo, plan.preset)
-    preset = plan.preset if config.quick else preset  # --quick trains every entry under cheap
+    algo_name, preset = entry_algo_preset(config, plan, algo)
     how = train(algo_name, run_dir, preset, plan.num_seeds, config.seed, config.budget_s, plan.steps_cap.get(algo),
                 plan.eval_cap.get(algo), config.checkpoint_every, config.retrain, stop_at_return=plan.stop_at.get(algo),
                 buffer_size=plan.buffer_cap.get(algo), physics_precision=config.physics_precision,
@@ -296,8 +307,7 @@ def run_sweeps(config: StudyConfig, plan: StudyPlan, study: dict[str, Any]) -> d
         run_dir = os.path.join(config.run_root, f"sweep-{name}", algo)
         spec = sweep_spec(fields, values)
         try:
-            algo_name, preset = interface.split_entry(algo, plan.preset)
-            preset = plan.preset if config.quick else preset
+            algo_name, preset = entry_algo_preset(config, plan, algo)
             how = train(algo_name, run_dir, preset, plan.sweep_seeds, config.seed, config.budget_s,
                         plan.steps_cap.get(algo), plan.eval_cap.get(algo), config.checkpoint_every, config.retrain,
                         sweep=spec, physics_precision=config.physics_precision, eval_in_loop=config.eval_in_loop,
@@ -327,9 +337,8 @@ def run_tasks(config: StudyConfig, argv: list[str] | None = None) -> dict[str, s
         task_outs[env] = sub.out
     if config.train_only:
         return {}
-    meta = {"command": COMMAND + " " + " ".join(sys.argv[1:] if argv is None else argv),
-            "device": checkpoint.device_label(), "packages": checkpoint.package_versions(), "envs": list(config.envs),
-            "time": time.strftime("%Y-%m-%d %H:%M:%S")}
+    meta = {"command": command_line(argv), "device": checkpoint.device_label(),
+            "packages": checkpoint.package_versions(), "envs": list(config.envs), "time": time.strftime("%Y-%m-%d %H:%M:%S")}
     paths = write_aggregate(out, task_outs, meta)
     print(f"cross-task report in {out}", flush=True)
     return paths
