@@ -102,6 +102,13 @@ def default_total_env_steps(algo: str, preset: str, eval_every: int | None = Non
     return tc.warmup_iters * tc.num_envs + 2 * tc.iters_per_eval * tc.num_envs
 
 
+def check_parts(parts: list[str], allowed: tuple[str, ...]) -> None:
+    """Raise ValueError unless `parts` (a benchmark's `--parts`) are some of `allowed`, "warm" only after "cold"
+    (a warm-cache measurement reads the cache its cold one filled)."""
+    if not parts or any(p not in allowed for p in parts) or ("warm" in parts and "cold" not in parts):
+        raise ValueError(f"--parts {' '.join(parts)}: allowed: some of {', '.join(allowed)}, warm only after cold")
+
+
 def bench_command(name: str) -> list[str]:
     """The command line that runs benchmark `name` of `jaxrl_cc.bench.__main__` in a fresh process."""
     return [sys.executable, "-m", "jaxrl_cc.bench", name]

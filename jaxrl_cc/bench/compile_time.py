@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import jax
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import bench_command, child_env, write_json
+from jaxrl_cc.bench.common import bench_command, check_parts, child_env, write_json
 
 PARTS = ("cold", "warm", "programs")
 
@@ -135,8 +135,7 @@ def main(args: Args, argv: list[str]) -> dict:
 
     for algo in args.algos:
         algos.get(algo)  # an unknown name fails here, before any process starts
-    if not args.parts or any(p not in PARTS for p in args.parts) or ("warm" in args.parts and "cold" not in args.parts):
-        raise ValueError(f"--parts {' '.join(args.parts)}: allowed: some of {', '.join(PARTS)}, warm only after cold")
+    check_parts(args.parts, PARTS)
     # the parent starts no backend (its children need the whole device); the device is the children's
     record = {**provenance.record(device=False), "preset": args.preset, "num_seeds": args.num_seeds, "algos": {}}
     with tempfile.TemporaryDirectory(prefix="jaxrl_cc_compile_time_") as work:

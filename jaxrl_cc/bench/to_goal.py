@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import child_env, write_json
+from jaxrl_cc.bench.common import check_parts, child_env, write_json
 
 PARTS = ("cold", "warm")
 GOALS = {"sac": 4500.0, "td3": 4500.0, "ppo": 4000.0, "a2c": 4000.0}  # Walker2d-v5 goals of the issues
@@ -107,8 +107,7 @@ def main(args: Args) -> dict:
 
     for algo in args.algos:
         algos.get(algo)  # an unknown name fails here, before any process starts
-    if not args.parts or any(p not in PARTS for p in args.parts) or ("warm" in args.parts and "cold" not in args.parts):
-        raise ValueError(f"--parts {' '.join(args.parts)}: allowed: some of {', '.join(PARTS)}, warm only after cold")
+    check_parts(args.parts, PARTS)
     record = {**provenance.record(device=False), "num_seeds": args.num_seeds, "algos": {}}
     with tempfile.TemporaryDirectory(prefix="jaxrl_cc_to_goal_") as work:
         for algo in args.algos:

@@ -26,7 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import write_json
+from jaxrl_cc._mjx import mjx
+from jaxrl_cc.bench.common import median_time, write_json
 
 
 @dataclass
@@ -46,8 +47,6 @@ class Args:
 
 
 def _init(mj_model, impl: str, batch: int, args: Args):
-    from mujoco import mjx
-
     kw = {} if impl == "jax" else {"naconmax": args.naconmax_per_world * batch, "njmax": args.njmax}
     qpos0 = jnp.asarray(mj_model.qpos0, jnp.float32)
 
@@ -59,47 +58,37 @@ def _init(mj_model, impl: str, batch: int, args: Args):
     return jax.jit(init)(jax.random.split(jax.random.PRNGKey(0), batch))
 
 
-def _rollout(model, ctrl_range, steps: int, precision: str):
-    from mujoco import mjx
-
+def _rollout(model, ctrl_range, steps: int, precision: str, trajectory: bool = False):
+    """`run(d [B], key)`: `steps` batched physics steps under uniform random controls in one `lax.scan`; the final
+    data, or with `trajectory` the qpos after every step `[steps, B, nq]`."""
     lo, hi = jnp.asarray(ctrl_range[:, 0]), jnp.asarray(ctrl_range[:, 1])
 
     def run(d, key):
-        def body(carry, k):
-            d = carry
+        def body(d, k):
             ctrl = jax.random.uniform(k, d.ctrl.shape, minval=lo, maxval=hi)
             with jax.default_matmul_precision(precision):
                 d = jax.vmap(mjx.step, in_axes=(None, 0))(model, d.replace(ctrl=ctrl))
-            return d, None
+            return d, (d.qpos if trajectory else None)
 
-        d, _ = jax.lax.scan(body, d, jax.random.split(key, steps))
-        return d
+        d, qpos = jax.lax.scan(body, d, jax.random.split(key, steps))
+        return qpos if trajectory else d
 
     return functools.partial(jax.jit, compiler_options={"xla_gpu_graph_min_graph_size": 1})(run)
 
 
 def measure(mj_model, impl: str, batch: int, args: Args) -> tuple[dict, np.ndarray]:
     """{steps_per_s, compile_s} of one implementation at one batch, and qpos after 1 and 100 steps [2, B, nq]."""
-    from mujoco import mjx
-
     model = mjx.put_model(mj_model, impl=impl)
     d = _init(mj_model, impl, batch, args)
-    run = _rollout(model, np.asarray(mj_model.actuator_ctrlrange, np.float32), args.steps, args.physics_precision)
+    ctrl_range = np.asarray(mj_model.actuator_ctrlrange, np.float32)
     key = jax.random.PRNGKey(1)
     t0 = time.perf_counter()
-    exe = run.lower(d, key).compile()
+    exe = _rollout(model, ctrl_range, args.steps, args.physics_precision).lower(d, key).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(exe(d, key))
-    times = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(exe(d, key))
-        times.append(time.perf_counter() - t0)
-    one = _rollout(model, np.asarray(mj_model.actuator_ctrlrange, np.float32), 1, args.physics_precision)
-    hundred = _rollout(model, np.asarray(mj_model.actuator_ctrlrange, np.float32), 100, args.physics_precision)
-    qpos = np.stack([np.asarray(one(d, key).qpos), np.asarray(hundred(d, key).qpos)])
-    return {"steps_per_s": batch * args.steps / float(np.median(times)), "compile_s": round(compile_s, 2),
-            "call_s": [round(t, 4) for t in times]}, qpos
+    call_s = median_time(exe, d, key, repeats=args.repeats)
+    qpos = np.asarray(_rollout(model, ctrl_range, 100, args.physics_precision, trajectory=True)(d, key))[[0, 99]]
+    return {"steps_per_s": batch * args.steps / call_s, "compile_s": round(compile_s, 2),
+            "median_call_s": round(call_s, 4)}, qpos
 
 
 def main(args: Args) -> dict:
