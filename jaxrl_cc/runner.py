@@ -333,11 +333,11 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     spec.validate()
     module, on_policy, config, tc = _configs(spec, algo_config)
     env_name = spec.env or presets.preset_env(spec.preset)
-    labels, sweep_field, sweep_values, configs, cfg_axis, keys = _programs(spec, config)
-    n = len(labels)
     env_opts = env_options(env_name, spec.physics_precision)
     env = make_env(env_name, **env_opts)
     randomization = randomization_of(spec, saved)
+    labels, sweep_field, sweep_values, configs, cfg_axis, keys = _programs(spec, config)
+    n = len(labels)
     device_list = sharding.resolve_devices(spec.devices)
     if spec.shard_envs:
         placement = sharding.Placement.envs(device_list, tc.num_envs)
