@@ -116,8 +116,18 @@ def gym_open_loop(inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 # ---------------------------------------------------------------- our side, and the comparison
 def batched_step(env: Any) -> Callable:
-    """`jax.jit(jax.vmap(env.step))`: the program both checks run."""
-    return jax.jit(jax.vmap(env.step))
+    """`jax.jit(jax.vmap(env.step))`, the program both checks run, with its inputs committed to the default device.
+
+    jit compiles apart the programs for committed inputs (what a jitted call returns) and uncommitted ones
+    (fresh arrays, `reset_to`'s eager outputs): committing them makes a reset state and a stepped one share
+    one compiled program instead of two.
+    """
+    jitted, device = jax.jit(jax.vmap(env.step)), jax.devices()[0]
+
+    def step(state: Any, action: jax.Array) -> Any:
+        return jitted(*jax.device_put((state, action), device))
+
+    return step
 
 
 def _error_stats(obs_err: np.ndarray, rew_err: np.ndarray) -> dict[str, float]:

@@ -71,6 +71,7 @@ CASES = [  # (script, argv with {root} for the folders, pattern the one line mus
     ("policy_health", ["{root}/corrupt"], r"config\.json is not valid JSON"),
     ("compare", ["--runs", "{root}/nope"], r"'.*/nope' is not a finished run \(needs summary\.json"),
     ("bench", ["compile_time", "--algos", "nope"], r"unknown algo 'nope'"),
+    ("bench", ["determinism", "--env", "mars", "--work-dir", "{root}/det"], r"env 'mars' is not allowed; allowed: walker2d, "),
 ]
 
 

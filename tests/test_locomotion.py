@@ -43,7 +43,7 @@ def test_one_step_and_open_loop_conformance(name):
 
 def check_conformance(env, env_id, obs_atol, rew_atol, terms, name):
     """B Gymnasium states stepped once by `env`, then 20 steps open loop, against Gymnasium (module docstring)."""
-    step = jax.jit(jax.vmap(env.step))
+    step = ref.batched_step(env)  # one program for reset and stepped states
     states = ref.collect_states(B, seed=5, env_id=env_id, every=5)
     assert (np.abs(states["action"]) > 1).any(), "some actions must lie outside [-1, 1]"
     start = jax.vmap(env.reset_to)(jnp.asarray(states["qpos"], jnp.float32), jnp.asarray(states["qvel"], jnp.float32))
@@ -116,7 +116,7 @@ def test_ant_conformance_and_where_mjx_departs_from_mujoco():
     jaxrl_cc: docs/environment.md), bounded here by what was measured (positions 5.4e-3, velocities 0.45,
     clipped contact forces 1.0, the width of their clip, rewards 0.064, on 11 of 16 states)."""
     env = make_env("ant")
-    step = jax.jit(jax.vmap(env.step))
+    step = ref.batched_step(env)  # one program for reset and stepped states
     states = ref.collect_states(B, seed=5, env_id="Ant-v5", every=5)
     start = jax.vmap(env.reset_to)(jnp.asarray(states["qpos"], jnp.float32), jnp.asarray(states["qvel"], jnp.float32))
     out = jax.device_get(step(start, jnp.asarray(states["action"])))
@@ -146,7 +146,7 @@ def test_humanoid_conformance_with_newton_in_place_of_pgs():
     contact forces, magnitudes up to ~100) within 0.1, rewards within 1e-3, terminated equal."""
     env = make_env("humanoid")
     assert env.mj_model.opt.solver == 2  # mjSOL_NEWTON
-    step = jax.jit(jax.vmap(env.step))
+    step = ref.batched_step(env)  # one program for reset and stepped states
     states = ref.collect_states(B, seed=5, env_id="Humanoid-v5", every=3)
     start = jax.vmap(env.reset_to)(jnp.asarray(states["qpos"], jnp.float32), jnp.asarray(states["qvel"], jnp.float32))
     out = jax.device_get(step(start, jnp.asarray(states["action"])))

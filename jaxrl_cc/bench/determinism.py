@@ -1,8 +1,8 @@
 """Run-to-run determinism on the device: same seed, same bits? And what XLA's deterministic mode costs.
 
     python experiments/determinism.py --out benchmarks/determinism_h100.json    # GPU: 4 short SAC runs
-    python experiments/determinism.py --preset cheap --out /tmp/det.json        # CPU smoke run (PointMass)
-    python -m jaxrl_cc.bench determinism --preset cheap --out /tmp/det.json     # the same, by name
+    python experiments/determinism.py --preset cheap --env point_mass --out /tmp/det.json   # CPU smoke run
+    python -m jaxrl_cc.bench determinism --preset cheap --out /tmp/det.json                # Walker2d, by name
 
 Trains the same configuration up to four times, each in a fresh process: runs A and B with the
 default XLA flags, runs C and D with `--xla_gpu_deterministic_ops=true` added to `XLA_FLAGS`
@@ -31,6 +31,7 @@ import tyro
 from jaxrl_cc import provenance
 from jaxrl_cc.bench import common
 from jaxrl_cc.bench.common import bench_command, default_total_env_steps, write_json
+from jaxrl_cc.envs.base import env_names
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
@@ -41,6 +42,8 @@ PAIRS = (("A", "B", "A_vs_B_same_flags"), ("C", "D", "C_vs_D_deterministic_ops_s
 @dataclass
 class Args:
     algo: str = "sac"
+    env: str = "walker2d"
+    """the task (`jaxrl_cc.envs.make_env`'s names)"""
     preset: str = "default"
     total_env_steps: int | None = None
     """env steps per seed (default: the warm-up + 2 evaluation periods)"""
@@ -66,7 +69,7 @@ def total_steps(args: Args) -> int:
 def train_child(args: Args) -> None:
     from jaxrl_cc import runner
 
-    runner.run(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, seed=args.seed,
+    runner.run(algo=args.algo, env=args.env, preset=args.preset, num_seeds=args.num_seeds, seed=args.seed,
                total_env_steps=total_steps(args), eval_every=args.eval_every, set=args.set,
                run_dir=args.child, checkpoint=True, quiet=True)
 
@@ -111,6 +114,8 @@ def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -
     # checked before JAX starts a backend or a work folder is made
     if not args.runs or len(set(args.runs)) != len(args.runs) or not set(args.runs) <= set("ABCD"):
         raise ValueError(f"runs must be distinct names out of A, B, C, D, got {args.runs!r}")
+    if args.env not in env_names():
+        raise ValueError(f"env {args.env!r} is not allowed; allowed: {', '.join(env_names())}")
     work = args.work_dir or tempfile.mkdtemp(prefix="determinism_")
     base_env = os.environ if child_env is None else child_env
     base_flags = base_env.get("XLA_FLAGS", "")

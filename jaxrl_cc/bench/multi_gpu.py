@@ -34,6 +34,8 @@ from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 @dataclass
 class Args:
     algo: str = "sac"
+    env: str = "walker2d"
+    """the task (`jaxrl_cc.envs.make_env`'s names)"""
     preset: str = "default"
     num_seeds: int = 8
     """seeds trained at every device count (a multiple of each)"""
@@ -111,7 +113,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict:
               "physics_precision": DEFAULT_PHYSICS_PRECISION, "xla_flags": os.environ.get("XLA_FLAGS"),
               "args": vars(args), "total_env_steps_per_seed": total, "entries": []}
     for d in counts:
-        s = runner.run(algo=args.algo, preset=args.preset, num_seeds=args.num_seeds, total_env_steps=total,
+        s = runner.run(algo=args.algo, env=args.env, preset=args.preset, num_seeds=args.num_seeds, total_env_steps=total,
                        eval_every=args.eval_every, num_envs=args.num_envs, updates_per_step=args.updates_per_step,
                        batch_size=args.batch_size, buffer_size=args.buffer_size, devices=d,
                        run_dir=os.path.join(root, f"d{d}"), checkpoint=False, quiet=True)
