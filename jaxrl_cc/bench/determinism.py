@@ -1,8 +1,8 @@
 """Run-to-run determinism on the device: same seed, same bits? And what XLA's deterministic mode costs.
 
     python experiments/determinism.py --out benchmarks/determinism_h100.json    # GPU: 4 short SAC runs
-    python experiments/determinism.py --preset cheap --env point_mass --out /tmp/det.json   # CPU smoke run
-    python -m jaxrl_cc.bench determinism --preset cheap --out /tmp/det.json                # Walker2d, by name
+    python experiments/determinism.py --preset cheap --out /tmp/det.json        # CPU smoke run (PointMass)
+    python -m jaxrl_cc.bench determinism --preset cheap --out /tmp/det.json     # the same, by name
 
 Trains the same configuration up to four times, each in a fresh process: runs A and B with the
 default XLA flags, runs C and D with `--xla_gpu_deterministic_ops=true` added to `XLA_FLAGS`
@@ -42,8 +42,8 @@ PAIRS = (("A", "B", "A_vs_B_same_flags"), ("C", "D", "C_vs_D_deterministic_ops_s
 @dataclass
 class Args:
     algo: str = "sac"
-    env: str = "walker2d"
-    """the task (`jaxrl_cc.envs.make_env`'s names)"""
+    env: str | None = None
+    """the task (`jaxrl_cc.envs.make_env`'s names; default the preset's: PointMass for cheap, else Walker2d)"""
     preset: str = "default"
     total_env_steps: int | None = None
     """env steps per seed (default: the warm-up + 2 evaluation periods)"""
@@ -114,7 +114,7 @@ def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -
     # checked before JAX starts a backend or a work folder is made
     if not args.runs or len(set(args.runs)) != len(args.runs) or not set(args.runs) <= set("ABCD"):
         raise ValueError(f"runs must be distinct names out of A, B, C, D, got {args.runs!r}")
-    if args.env not in env_names():
+    if args.env is not None and args.env not in env_names():
         raise ValueError(f"env {args.env!r} is not allowed; allowed: {', '.join(env_names())}")
     work = args.work_dir or tempfile.mkdtemp(prefix="determinism_")
     base_env = os.environ if child_env is None else child_env

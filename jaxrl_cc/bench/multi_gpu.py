@@ -34,8 +34,8 @@ from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 @dataclass
 class Args:
     algo: str = "sac"
-    env: str = "walker2d"
-    """the task (`jaxrl_cc.envs.make_env`'s names)"""
+    env: str | None = None
+    """the task (`jaxrl_cc.envs.make_env`'s names; default the preset's: PointMass for cheap, else Walker2d)"""
     preset: str = "default"
     num_seeds: int = 8
     """seeds trained at every device count (a multiple of each)"""
