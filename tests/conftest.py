@@ -81,12 +81,16 @@ def single_step(walker):
 SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extras.py", "test_render.py"}
 
 
-# The units of work that take longest on a 2-core CPU, longest first (rough seconds). They are
-# handed out first, so that the workers end together instead of one waiting for the other.
-LONGEST_FIRST = {"walker_programs": 100, "test_resume.py": 57, "test_notebooks_a.py": 44, "test_sharding.py": 43,
-                 "test_distributed.py": 40, "test_locomotion.py": 36, "test_notebooks_b.py": 36, "test_train.py": 33,
-                 "test_cli.py": 25, "test_inloop_eval.py": 23, "test_determinism.py": 20, "test_ppo.py": 19,
-                 "test_readme.py": 16, "test_ablation.py": 6}
+# The units of work that take longest on a 2-core CPU, longest first (seconds, measured with the whole suite
+# running). They are handed out first, so that the workers end together instead of one waiting for the other;
+# pyproject.toml's --no-loadscope-reorder keeps this order (xdist would reorder the units by their test counts).
+LONGEST_FIRST = {"walker_programs": 111, "test_resume.py": 61, "test_notebooks_a.py": 44, "test_locomotion.py": 43,
+                 "test_distributed.py": 41, "test_sharding.py": 40, "test_train.py": 40, "test_notebooks_b.py": 34,
+                 "test_ppo.py": 29, "test_determinism.py": 27, "test_cli.py": 21, "test_inloop_eval.py": 21,
+                 "test_distributional.py": 16, "test_readme.py": 16, "test_offpolicy_switches.py": 16,
+                 "test_randomize.py": 13, "test_rk4.py": 13, "test_sac.py": 11, "test_faults.py": 11,
+                 "test_physics_precision.py": 10, "test_uncertainty.py": 10, "test_td3.py": 7, "test_nstep.py": 7,
+                 "test_ablation.py": 6, "test_registries.py": 6, "test_xla_cpu.py": 6, "test_bench_compile_time.py": 6}
 
 
 def pytest_collection_modifyitems(config, items):
