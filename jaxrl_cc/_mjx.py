@@ -125,3 +125,50 @@ def _default_unroll() -> int:
 
 
 set_rk4_unroll(_default_unroll())
+
+
+def is_vmap_leaf(x) -> bool:
+    """Whether `jax.vmap` batches `x` as one unit although it is a pytree: MuJoCo Warp's `mjx.Data._impl`,
+    registered with JAX's `batching.register_vmappable`, whose shared fields (`shared_fields`) stay
+    unbatched. A tree of vmap axes holds one axis for it."""
+    from jax._src.interpreters import batching
+
+    return type(x) in batching.vmappables
+
+
+def shared_fields(x) -> frozenset[str]:
+    """The fields of the vmappable `x` that its worlds share (MuJoCo Warp's contact buffers and sizes)."""
+    module = sys.modules[type(x).__module__]
+    return frozenset(getattr(module, "DATA_NON_VMAP", ()))
+
+
+def select(pred, on_true, on_false):
+    """`jnp.where(pred, on_true, on_false)` leaf by leaf (`pred` broadcasts against each leaf); the fields
+    of MuJoCo Warp's `Data` that its worlds share come from `on_false` unselected (a per-env select would
+    make them per-env values, which Warp's `Data` cannot carry under `vmap`)."""
+    import jax
+    import jax.numpy as jnp
+
+    def pick(a, b):
+        if not is_vmap_leaf(a):
+            return jnp.where(pred, a, b)
+        shared = shared_fields(b)
+        return b.replace(**{f.name: jax.tree.map(lambda u, v: jnp.where(pred, u, v), getattr(a, f.name),
+                                                 getattr(b, f.name))
+                            for f in type(b).fields() if f.name not in shared and _is_array_tree(getattr(b, f.name))})
+
+    return jax.tree.map(pick, on_true, on_false, is_leaf=is_vmap_leaf)
+
+
+def _is_array_tree(x) -> bool:
+    import jax
+
+    leaves = jax.tree.leaves(x)
+    return bool(leaves) and all(hasattr(leaf, "shape") and hasattr(leaf, "dtype") for leaf in leaves)
+
+
+def holds_vmap_leaf(tree) -> bool:
+    """Whether `tree` holds an `is_vmap_leaf` node (a MuJoCo Warp `Data`)."""
+    import jax
+
+    return any(is_vmap_leaf(x) for x in jax.tree.leaves(tree, is_leaf=is_vmap_leaf))

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxrl_cc import inloop_eval
+from jaxrl_cc import _mjx, inloop_eval
 from jaxrl_cc.evaluate import EvalResult, evaluate
 
 # metrics that are not averaged over a chunk: episode returns (NaN where no episode ended) and a count
@@ -135,7 +135,12 @@ def make_evaluate(algo: Any, env: Any) -> Callable[..., EvalResult]:
         def policy(params, obs):
             return algo.act(params, obs, jax.random.PRNGKey(0), config, True)  # the key is unused: deterministic
 
-        return evaluate(env, policy, ts.agent.actor_params, key, tc.num_eval_episodes, tc.eval_steps, early_exit=True)
+        # early exit: a while loop, whose batched stop test under the programs' vmap selects the whole state,
+        # MuJoCo Warp's shared contact buffers included, which Warp's Data cannot carry; a fixed-length scan
+        # gives the same results
+        early_exit = not _mjx.holds_vmap_leaf(ts.env_state)
+        return evaluate(env, policy, ts.agent.actor_params, key, tc.num_eval_episodes, tc.eval_steps,
+                        early_exit=early_exit)
 
     return evaluate_policy
 

@@ -168,16 +168,23 @@ def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[st
             raise NonFiniteError(f"non-finite {name} at env step {env_steps} in {', '.join(which)}")
 
 
-def env_options(env_name: str, physics_precision: str) -> dict[str, Any]:
+def env_options(env_name: str, physics_precision: str, impl: str = "jax", naconmax: int | None = None,
+                njmax: int | None = None) -> dict[str, Any]:
     """The env's constructor options a run records in config.json (`env_options`); checked here.
 
-    `physics_precision` goes to the envs that take it (the MJX ones); PointMass has no physics.
+    `physics_precision` goes to the envs that take it (the MJX ones); PointMass has no physics. MuJoCo
+    Warp's options (`impl="warp"` and its sizes) are recorded only for a Warp run; the env checks them.
     """
     from jaxrl_cc.envs import base
     from jaxrl_cc.envs.walker2d import check_physics_precision
 
     check_physics_precision(physics_precision, owner="--physics-precision: Walker2d")
-    return {"physics_precision": physics_precision} if base.env_accepts(env_name, "physics_precision") else {}
+    out = {"physics_precision": physics_precision} if base.env_accepts(env_name, "physics_precision") else {}
+    if impl != "jax" or naconmax is not None or njmax is not None:
+        if not base.env_accepts(env_name, "impl"):
+            raise ValueError(f"--impl {impl}: env {env_name!r} has no MJX physics; allowed: --impl jax")
+        out.update(impl=impl, naconmax=naconmax, njmax=njmax)
+    return out
 
 
 def schedule(tc: Any, steps_per_iter: int) -> dict[str, Any]:
@@ -258,7 +265,8 @@ def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
 
 # the fields of a RunSpec that define the run (recorded in config.json's "args"); the others (stop
 # rules, outputs, placement) belong to the process that trains it
-DEFINING = ("algo", "preset", "env", "physics_precision", "num_seeds", "seed", "total_env_steps", "num_envs",
+DEFINING = ("algo", "preset", "env", "physics_precision", "impl", "naconmax", "njmax", "num_seeds", "seed",
+            "total_env_steps", "num_envs",
             "updates_per_step", "batch_size", "buffer_size", "eval_every", "eval_in_loop", "set", "sweep",
             "rollout_length", "randomize", "randomize_range", "randomize_fields")
 
@@ -333,7 +341,7 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     spec.validate()
     module, on_policy, config, tc = _configs(spec, algo_config)
     env_name = spec.env or presets.preset_env(spec.preset)
-    env_opts = env_options(env_name, spec.physics_precision)
+    env_opts = env_options(env_name, spec.physics_precision, spec.impl, spec.naconmax, spec.njmax)
     env = make_env(env_name, **env_opts)
     randomization = randomization_of(spec, saved)
     labels, sweep_field, sweep_values, configs, cfg_axis, keys = _programs(spec, config)
@@ -344,6 +352,8 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     else:
         placement = sharding.Placement.programs(
             device_list, n, f"num_seeds={spec.num_seeds} x {len(sweep_values)} sweep value(s)")
+    if spec.impl == "warp" and placement.num_devices > 1:  # Warp's shared contact buffers have no program axis
+        raise ValueError(f"--impl warp runs on one device, got --devices {spec.devices!r}; allowed: --devices 1")
     if not on_policy:  # copies per device: the program axis is split, unless the "devices" share host RAM
         per_device = n // jax.process_count() if jax.default_backend() == "cpu" else n // placement.num_devices
         rb.check_capacity(tc.buffer_size, example_transition(env.observation_size, env.action_size), copies=per_device)

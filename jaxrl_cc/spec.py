@@ -39,6 +39,13 @@ class RunSpec:
     physics_precision: Literal["highest", "default"] = "highest"
     """MJX envs' physics: highest (true float32 matrix products, Gymnasium's error on every backend) or
     default (the backend's own precision, TF32 on tensor-core GPUs: faster, ~0.1 max obs error per step)"""
+    impl: Literal["jax", "warp"] = "jax"
+    """MJX envs' physics implementation: jax (differentiable, any backend) or warp (MuJoCo Warp's kernels;
+    needs warp-lang; Walker2d, Hopper, HalfCheetah)"""
+    naconmax: int | None = None
+    """--impl warp: contacts allocated for all the worlds a program steps (default: the env's)"""
+    njmax: int | None = None
+    """--impl warp: constraint rows per world (default: the env's)"""
     num_seeds: int = 1
     """independent seeds trained together with jax.vmap"""
     seed: int = 0

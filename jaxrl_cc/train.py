@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxrl_cc import _mjx
 from jaxrl_cc import buffer as rb
 from jaxrl_cc import inloop_eval
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
@@ -91,7 +92,7 @@ def state_axes(ts: Any) -> Any:
     scalar. Keeping it unbatched keeps TD3's delayed actor update a real `lax.cond` under vmap
     (a batched predicate would turn it into a select that computes both branches).
     """
-    axes = jax.tree.map(lambda _: 0, ts)
+    axes = jax.tree.map(lambda _: 0, ts, is_leaf=_mjx.is_vmap_leaf)  # one axis for MuJoCo Warp's Data
     return axes.replace(agent=axes.agent.replace(step=None))
 
 

@@ -71,6 +71,8 @@ CASES = [  # (script, argv with {root} for the folders, pattern the one line mus
     ("policy_health", ["{root}/corrupt"], r"config\.json is not valid JSON"),
     ("compare", ["--runs", "{root}/nope"], r"'.*/nope' is not a finished run \(needs summary\.json"),
     ("bench", ["compile_time", "--algos", "nope"], r"unknown algo 'nope'"),
+    ("run", ["--algo", "sac", "--preset", "cheap", "--impl", "warp"], r"--impl warp: env 'point_mass' has no MJX physics; allowed: --impl jax"),
+    ("run", ["--algo", "sac", "--naconmax", "8"], r"Walker2d\(naconmax=8\) sizes MuJoCo Warp's buffers; it needs impl='warp'"),
     ("bench", ["determinism", "--env", "mars", "--work-dir", "{root}/det"], r"env 'mars' is not allowed; allowed: walker2d, "),
 ]
 

@@ -71,3 +71,40 @@ def test_per_env_perturbations_step_as_with_jax():
     np.testing.assert_allclose(out["warp"][0], out["jax"][0], atol=2e-3)
     np.testing.assert_allclose(out["warp"][1], out["jax"][1], atol=2e-4)
     assert np.abs(np.diff(out["jax"][1][-1])).max() > 1e-3  # the perturbations differ per env, and matter
+
+
+def test_select_keeps_the_stepped_states_shared_buffers_and_is_where_elsewhere():
+    """`_mjx.select` (AutoReset's choice between the reset and the stepped state): `jnp.where` on every leaf of an
+    ordinary state, bit for bit; no shared field without Warp."""
+    from jaxrl_cc import _mjx
+
+    env = make_env("point_mass")
+    a, b = (jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(k), 4)) for k in (0, 1))
+    pred = jnp.array([True, False, True, False])
+    got = jax.vmap(_mjx.select)(pred, a, b)
+    want = jax.vmap(lambda p, x, y: jax.tree.map(lambda u, v: jnp.where(p, u, v), x, y))(pred, a, b)
+    for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert not _mjx.holds_vmap_leaf(a)
+
+
+@needs_warp
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo):
+    """`--impl warp` through run.py: the run trains its vmapped programs on Warp (AutoReset, in-loop and
+    separate evaluation, checkpoints), records the implementation in config.json, and resumes on it."""
+    from jaxrl_cc import runs
+    from tests.test_sharding import _load_script
+
+    run = _load_script("run")
+    # (total, eval_every, resumed total) in whole evaluation periods (SAC: after its 256-step warm-up)
+    total = {"ppo": ("1024", "512", "2048"), "sac": ("1280", "512", "2304")}[algo]
+    out = str(tmp_path / algo)
+    common = ["--algo", algo, "--preset", "tiny", "--num-seeds", "2", "--impl", "warp", "--naconmax", "512"]
+    summary = run.main([*common, "--total-env-steps", total[0], "--eval-every", total[1], "--run-dir", out])
+    cfg = runs.read_config(out)
+    assert cfg["env_options"]["impl"] == "warp" and cfg["env_options"]["naconmax"] == 512
+    assert len(summary["final_eval_return"]) == 2 and np.isfinite(summary["final_eval_return"]).all()
+    resumed = run.main(["--resume", out, "--total-env-steps", total[2]])
+    assert resumed["curve_env_steps"][-1] == int(total[2]) and np.isfinite(resumed["final_eval_return"]).all()
+    assert runs.read_config(out)["env_options"]["impl"] == "warp"

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxrl_cc import perturb, randomize
+from jaxrl_cc import _mjx, perturb, randomize
 from jaxrl_cc.envs.base import Env, EnvState
 from jaxrl_cc.perturb import Perturbation
 
@@ -97,7 +97,7 @@ class AutoReset:
         done = jnp.maximum(stepped.terminated, stepped.truncated)
         pert = stepped.perturbation if self.randomization is None else self._draw(k_reset)
         fresh = self.env.reset(k_reset, pert)
-        live = jax.tree.map(lambda f, s: jnp.where(done > 0, f, s), fresh, stepped)
+        live = _mjx.select(done > 0, fresh, stepped)  # MuJoCo Warp's shared contact buffers: stepped's
         ep_return = state.episode_return + stepped.reward
         ep_length = state.episode_length + 1
         return AutoResetState(
