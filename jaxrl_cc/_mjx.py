@@ -142,22 +142,29 @@ def shared_fields(x) -> frozenset[str]:
     return frozenset(getattr(module, "DATA_NON_VMAP", ()))
 
 
-def select(pred, on_true, on_false):
-    """`jnp.where(pred, on_true, on_false)` leaf by leaf (`pred` broadcasts against each leaf); the fields
-    of MuJoCo Warp's `Data` that its worlds share come from `on_false` unselected (a per-env select would
-    make them per-env values, which Warp's `Data` cannot carry under `vmap`)."""
+def batch_map(f, tree, *rest):
+    """`jax.tree.map(f, tree, *rest)` for functions of a leaf's batch axis (select, concatenate, slice, reshape):
+    the fields of MuJoCo Warp's `Data` that its worlds share have none, and come from `tree` unchanged."""
     import jax
+
+    def one(x, *ys):
+        if not is_vmap_leaf(x):
+            return jax.tree.map(f, x, *ys)
+        shared = shared_fields(x)
+        return x.replace(**{field.name: jax.tree.map(f, getattr(x, field.name), *(getattr(y, field.name) for y in ys))
+                            for field in type(x).fields()
+                            if field.name not in shared and _is_array_tree(getattr(x, field.name))})
+
+    return jax.tree.map(one, tree, *rest, is_leaf=is_vmap_leaf)
+
+
+def select(pred, on_true, on_false):
+    """`jnp.where(pred, on_true, on_false)` leaf by leaf (`pred` broadcasts against each leaf); the fields of
+    MuJoCo Warp's `Data` that its worlds share come from `on_false` (a per-env select would make them per-env
+    values, which Warp's `Data` cannot carry under `vmap`)."""
     import jax.numpy as jnp
 
-    def pick(a, b):
-        if not is_vmap_leaf(a):
-            return jnp.where(pred, a, b)
-        shared = shared_fields(b)
-        return b.replace(**{f.name: jax.tree.map(lambda u, v: jnp.where(pred, u, v), getattr(a, f.name),
-                                                 getattr(b, f.name))
-                            for f in type(b).fields() if f.name not in shared and _is_array_tree(getattr(b, f.name))})
-
-    return jax.tree.map(pick, on_true, on_false, is_leaf=is_vmap_leaf)
+    return batch_map(lambda b, a: jnp.where(pred, a, b), on_false, on_true)
 
 
 def _is_array_tree(x) -> bool:

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxrl_cc.envs.wrappers import AutoReset, AutoResetState
-from jaxrl_cc import perturb
+from jaxrl_cc import _mjx, perturb
 
 
 def num_cohorts(eval_steps: int, steps_per_chunk: int) -> int:
@@ -76,7 +76,7 @@ def init(wrapped: AutoReset, actor_params: Any, like: AutoResetState, num_cohort
     one = _episodes(wrapped, jax.random.split(jax.random.PRNGKey(0), E), like)
     stack = lambda x: jnp.broadcast_to(x, (K,) + jnp.shape(x))  # noqa: E731
     zeros = jnp.zeros((K, E), jnp.float32)
-    return Cohorts(jax.tree.map(stack, one), jax.tree.map(stack, actor_params), zeros, zeros,
+    return Cohorts(_mjx.batch_map(stack, one), jax.tree.map(stack, actor_params), zeros, zeros,
                    jnp.zeros((K, E), jnp.int32), zeros, jnp.zeros(K, jnp.int32), jnp.zeros(K, jnp.int32),
                    jnp.int32(0))
 
@@ -92,7 +92,7 @@ def start(c: Cohorts, wrapped: AutoReset, actor_params: Any, key: jax.Array, env
     def put(full, new):
         return full.at[slot].set(new)
 
-    return c.replace(env_state=jax.tree.map(put, c.env_state, fresh), params=jax.tree.map(put, c.params, actor_params),
+    return c.replace(env_state=_mjx.batch_map(put, c.env_state, fresh), params=jax.tree.map(put, c.params, actor_params),
                      alive=put(c.alive, 1.0), ret=put(c.ret, 0.0), length=put(c.length, 0), term=put(c.term, 0.0),
                      steps=put(c.steps, 0), params_env_steps=put(c.params_env_steps, env_steps), started=c.started + 1)
 
@@ -109,11 +109,12 @@ def merged_step(step: Callable, train_state: AutoResetState, train_action: jax.A
     (training envs' new state [B], evaluation envs' new state [K, E])."""
     K, E = c.alive.shape
     B = train_action.shape[0]
-    flat = jax.tree.map(lambda x: x.reshape((K * E,) + x.shape[2:]), c.env_state)
-    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), train_state, flat)
+    # (MuJoCo Warp's shared contact buffers: the training state's, then the merged step's for both)
+    flat = _mjx.batch_map(lambda x: x.reshape((K * E,) + x.shape[2:]), c.env_state)
+    both = _mjx.batch_map(lambda a, b: jnp.concatenate([a, b]), train_state, flat)
     out = jax.vmap(step)(both, jnp.concatenate([train_action, eval_action]))
-    return (jax.tree.map(lambda x: x[:B], out),
-            jax.tree.map(lambda x: x[B:].reshape((K, E) + x.shape[1:]), out))
+    return (_mjx.batch_map(lambda x: x[:B], out),
+            _mjx.batch_map(lambda x: x[B:].reshape((K, E) + x.shape[1:]), out))
 
 
 def record(c: Cohorts, stepped: AutoResetState, eval_steps: int) -> Cohorts:

@@ -91,8 +91,9 @@ def test_select_keeps_the_stepped_states_shared_buffers_and_is_where_elsewhere()
 @needs_warp
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo):
-    """`--impl warp` through run.py: the run trains its vmapped programs on Warp (AutoReset, in-loop and
-    separate evaluation, checkpoints), records the implementation in config.json, and resumes on it."""
+    """`--impl warp` through run.py: the run trains its vmapped programs on Warp (AutoReset, the separate
+    evaluation for PPO, the in-loop one for SAC, checkpoints), records the implementation in config.json,
+    and resumes on it."""
     from jaxrl_cc import runs
     from tests.test_sharding import _load_script
 
@@ -100,7 +101,8 @@ def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo):
     # (total, eval_every, resumed total) in whole evaluation periods (SAC: after its 256-step warm-up)
     total = {"ppo": ("1024", "512", "2048"), "sac": ("1280", "512", "2304")}[algo]
     out = str(tmp_path / algo)
-    common = ["--algo", algo, "--preset", "tiny", "--num-seeds", "2", "--impl", "warp", "--naconmax", "512"]
+    common = ["--algo", algo, "--preset", "tiny", "--num-seeds", "2", "--impl", "warp", "--naconmax", "512",
+              *(["--eval-in-loop"] if algo == "sac" else [])]  # evaluation rows stepped beside the training envs
     summary = run.main([*common, "--total-env-steps", total[0], "--eval-every", total[1], "--run-dir", out])
     cfg = runs.read_config(out)
     assert cfg["env_options"]["impl"] == "warp" and cfg["env_options"]["naconmax"] == 512
