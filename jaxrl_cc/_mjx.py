@@ -61,6 +61,10 @@ def _import_mjx():
 
 mjx = _import_mjx()
 
+import jax  # noqa: E402  (loaded by MJX already)
+import jax.numpy as jnp  # noqa: E402
+from jax._src.interpreters import batching  # noqa: E402  (JAX's registry of vmappable types: `is_vmap_leaf`)
+
 
 class _Lax:
     """`jax.lax` with `scan`'s `unroll` fixed."""
@@ -131,8 +135,6 @@ def is_vmap_leaf(x) -> bool:
     """Whether `jax.vmap` batches `x` as one unit although it is a pytree: MuJoCo Warp's `mjx.Data._impl`,
     registered with JAX's `batching.register_vmappable`, whose shared fields (`shared_fields`) stay
     unbatched. A tree of vmap axes holds one axis for it."""
-    from jax._src.interpreters import batching
-
     return type(x) in batching.vmappables
 
 
@@ -145,7 +147,6 @@ def shared_fields(x) -> frozenset[str]:
 def batch_map(f, tree, *rest):
     """`jax.tree.map(f, tree, *rest)` for functions of a leaf's batch axis (select, concatenate, slice, reshape):
     the fields of MuJoCo Warp's `Data` that its worlds share have none, and come from `tree` unchanged."""
-    import jax
 
     def one(x, *ys):
         if not is_vmap_leaf(x):
@@ -162,20 +163,14 @@ def select(pred, on_true, on_false):
     """`jnp.where(pred, on_true, on_false)` leaf by leaf (`pred` broadcasts against each leaf); the fields of
     MuJoCo Warp's `Data` that its worlds share come from `on_false` (a per-env select would make them per-env
     values, which Warp's `Data` cannot carry under `vmap`)."""
-    import jax.numpy as jnp
-
     return batch_map(lambda b, a: jnp.where(pred, a, b), on_false, on_true)
 
 
 def _is_array_tree(x) -> bool:
-    import jax
-
     leaves = jax.tree.leaves(x)
     return bool(leaves) and all(hasattr(leaf, "shape") and hasattr(leaf, "dtype") for leaf in leaves)
 
 
 def holds_vmap_leaf(tree) -> bool:
     """Whether `tree` holds an `is_vmap_leaf` node (a MuJoCo Warp `Data`)."""
-    import jax
-
     return any(is_vmap_leaf(x) for x in jax.tree.leaves(tree, is_leaf=is_vmap_leaf))

@@ -73,7 +73,7 @@ CASES = [  # (script, argv with {root} for the folders, pattern the one line mus
     ("bench", ["compile_time", "--algos", "nope"], r"unknown algo 'nope'"),
     ("run", ["--algo", "sac", "--preset", "cheap", "--impl", "warp"], r"--impl warp: env 'point_mass' has no MJX physics; allowed: --impl jax"),
     ("run", ["--algo", "sac", "--naconmax", "8"], r"Walker2d\(naconmax=8\) sizes MuJoCo Warp's buffers; it needs impl='warp'"),
-    ("bench", ["determinism", "--env", "mars", "--work-dir", "{root}/det"], r"env 'mars' is not allowed; allowed: walker2d, "),
+    ("bench", ["determinism", "--env", "mars", "--work-dir", "{root}/det"], r"unknown env 'mars'; allowed: walker2d, "),
 ]
 
 

@@ -31,7 +31,7 @@ import tyro
 from jaxrl_cc import provenance
 from jaxrl_cc.bench import common
 from jaxrl_cc.bench.common import bench_command, default_total_env_steps, write_json
-from jaxrl_cc.envs.base import env_names
+from jaxrl_cc.envs.base import env_factory
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
 DETERMINISTIC_FLAG = "--xla_gpu_deterministic_ops=true"
@@ -114,8 +114,8 @@ def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -
     # checked before JAX starts a backend or a work folder is made
     if not args.runs or len(set(args.runs)) != len(args.runs) or not set(args.runs) <= set("ABCD"):
         raise ValueError(f"runs must be distinct names out of A, B, C, D, got {args.runs!r}")
-    if args.env is not None and args.env not in env_names():
-        raise ValueError(f"env {args.env!r} is not allowed; allowed: {', '.join(env_names())}")
+    if args.env is not None:
+        env_factory(args.env)  # the registry's error for an unknown name
     work = args.work_dir or tempfile.mkdtemp(prefix="determinism_")
     base_env = os.environ if child_env is None else child_env
     base_flags = base_env.get("XLA_FLAGS", "")
