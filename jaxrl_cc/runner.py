@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import algos, compile_cache, distributed, outputs, presets, randomize, runs, sharding
+from jaxrl_cc import _gc, algos, compile_cache, distributed, outputs, presets, randomize, runs, sharding
 from jaxrl_cc import buffer as rb
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc.envs import make_env
@@ -683,7 +683,8 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
         runs.write_config(plan.run_dir, plan.resolved)
     cache = compile_cache.CacheStats(compile_cache.enable(spec.compile_cache)).listen()
     try:
-        programs, ts, eval_key, prog, compile_s = _start(plan, console)
+        with _gc.fewer_collections():  # tracing allocates millions of short-lived objects (_gc)
+            programs, ts, eval_key, prog, compile_s = _start(plan, console)
     finally:
         cache.stop()
     console.print(f"compiled and warmed up in {compile_s:.1f} s{_cache_note(cache)}")

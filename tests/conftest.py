@@ -23,6 +23,16 @@ import jaxrl_cc  # noqa: E402,F401  (before jax starts: its CPU deadlock workaro
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from jaxrl_cc._gc import fewer_collections  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _fewer_collections():
+    """The whole session traces programs: the heap imported by collection time (jax, MJX, every test
+    module) is frozen and young collections are rarer, as during the runner's compile (jaxrl_cc/_gc.py)."""
+    with fewer_collections():
+        yield
+
 
 @pytest.fixture(scope="session")
 def walker():

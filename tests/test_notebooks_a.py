@@ -14,6 +14,8 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
+from jaxrl_cc._gc import YOUNG
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NOTEBOOK_DIR = os.path.join(REPO, "notebooks")
 NOTEBOOKS_A = ["01_dpg_by_hand.ipynb", "02_inside_sac.ipynb", "04_grad_through_mjx.ipynb"]
@@ -49,7 +51,8 @@ class Kernel:
         """Run every cell of notebooks/NAME with notebooks/ as working directory; the file on disk is not
         touched. Raises nbclient's CellExecutionError, with the cell and its traceback, on any error."""
         nb = nbformat.read(os.path.join(NOTEBOOK_DIR, name), as_version=4)
-        nb.cells.insert(0, nbformat.v4.new_code_cell("%reset -f"))
+        # a fresh namespace; young collections rarer while the notebook traces, as in the runner (jaxrl_cc/_gc.py)
+        nb.cells.insert(0, nbformat.v4.new_code_cell(f"%reset -f\nimport gc\ngc.set_threshold({YOUNG}, 10, 10)\ndel gc"))
         if self.client is None:
             self.client = NotebookClient(nb, timeout=600, kernel_name="python3", record_timing=False,
                                          resources={"metadata": {"path": NOTEBOOK_DIR}})

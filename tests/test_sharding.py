@@ -182,11 +182,14 @@ def _multi_gpu_check(out_dir: str) -> dict:
 def _child(out_dir: str) -> None:
     import jax
 
+    from jaxrl_cc._gc import fewer_collections
+
     result = {"num_devices": len(jax.devices()), "seconds": {}}
     for name, check in (("seeds", _seeds_check), ("envs", _envs_check), ("cli", lambda: _cli_check(out_dir)),
                         ("multi", lambda: _multi_gpu_check(out_dir))):
         t, cpu = time.perf_counter(), time.process_time()
-        result[name] = check()
+        with fewer_collections():  # as the runner traces (jaxrl_cc/_gc.py)
+            result[name] = check()
         result["seconds"][name] = {"wall": round(time.perf_counter() - t, 1), "cpu": round(time.process_time() - cpu, 1)}
     with open(os.path.join(out_dir, "result.json"), "w") as f:
         json.dump(result, f, indent=1, default=str)
