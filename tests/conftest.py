@@ -87,16 +87,17 @@ def single_step(walker):
 # With `--dist loadgroup` (pyproject.toml) every file is one unit of work for the xdist workers, as
 # with loadfile, except that these files form one unit: they step the walker through the session's
 # `batched_step` and `single_step`, compiled once in the worker that runs them all (test_render.py
-# through `render.rollout`, which steps the same instance with the same unbatched program).
-SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extras.py", "test_render.py"}
+# through `render.rollout`, which steps the same instance with the same unbatched program; test_cli.py
+# lowers the runner's Walker2d programs, which reuse the trace of that instance's step).
+SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extras.py", "test_render.py", "test_cli.py"}
 
 
 # The units of work that take longest on a 2-core CPU, longest first (seconds, measured with the whole suite
 # running). They are handed out first, so that the workers end together instead of one waiting for the other;
 # pyproject.toml's --no-loadscope-reorder keeps this order (xdist would reorder the units by their test counts).
-LONGEST_FIRST = {"walker_programs": 111, "test_resume.py": 61, "test_notebooks_a.py": 44, "test_locomotion.py": 43,
+LONGEST_FIRST = {"walker_programs": 125, "test_resume.py": 61, "test_notebooks_a.py": 44, "test_locomotion.py": 43,
                  "test_distributed.py": 41, "test_sharding.py": 40, "test_train.py": 40, "test_notebooks_b.py": 34,
-                 "test_ppo.py": 29, "test_determinism.py": 27, "test_cli.py": 21, "test_inloop_eval.py": 21,
+                 "test_ppo.py": 29, "test_determinism.py": 27, "test_inloop_eval.py": 14,
                  "test_distributional.py": 16, "test_readme.py": 16, "test_offpolicy_switches.py": 16,
                  "test_randomize.py": 13, "test_rk4.py": 13, "test_sac.py": 11, "test_faults.py": 11,
                  "test_physics_precision.py": 10, "test_uncertainty.py": 10, "test_td3.py": 7, "test_nstep.py": 7,

@@ -31,6 +31,16 @@ def train(trainer):
     return jax.jit(trainer.train, static_argnums=2)
 
 
+@pytest.fixture(scope="module")
+def vmapped(trainer):
+    """Two programs' whole training, keys and configs batched, compiled once: seeds and learning-rate sweeps."""
+    return jax.jit(jax.vmap(trainer.train, in_axes=(0, 0, None)), static_argnums=2)
+
+
+def _stacked(*configs):
+    return jax.tree.map(lambda *x: jnp.stack([jnp.float32(v) for v in x]), *configs)
+
+
 def test_scan_chunk_equals_python_loop(trainer):
     ts = jax.jit(trainer.warmup, static_argnums=2)(trainer.init(jax.random.PRNGKey(0), CFG, TC), CFG, TC)
     chunk = jax.jit(trainer.run_chunk, static_argnums=(2, 3))
@@ -42,9 +52,9 @@ def test_scan_chunk_equals_python_loop(trainer):
     assert int(scanned.env_steps) == int(ts.env_steps) + 4 * TC.num_envs
 
 
-def test_vmapped_seeds_equal_separate_runs(trainer, train):
+def test_vmapped_seeds_equal_separate_runs(vmapped, train):
     keys = jax.random.split(jax.random.PRNGKey(1), 2)
-    ts_v, m_v = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)), static_argnums=2)(keys, CFG, TC)
+    ts_v, m_v = vmapped(keys, _stacked(CFG, CFG), TC)
     for i in range(2):
         ts_i, m_i = train(keys[i], CFG, TC)
         _allclose_tree(jax.tree.map(lambda x: x[i], ts_v.agent.actor_params), ts_i.agent.actor_params, rtol=1e-4, atol=1e-5)
@@ -67,18 +77,19 @@ def test_same_seed_gives_identical_parameters_and_different_seeds_differ(train):
     assert all(differ)
 
 
-def test_learning_rate_sweep_is_vmappable(trainer):
-    cfgs = jax.tree.map(lambda *x: jnp.stack([jnp.float32(v) for v in x]), CFG.replace(actor_lr=1e-4), CFG.replace(actor_lr=1e-2))
+def test_learning_rate_sweep_is_vmappable(vmapped):
     keys = jnp.stack([jax.random.PRNGKey(0)] * 2)
-    ts, m = jax.jit(jax.vmap(trainer.train, in_axes=(0, 0, None)), static_argnums=2)(keys, cfgs, TC)
+    ts, m = vmapped(keys, _stacked(CFG.replace(actor_lr=1e-4), CFG.replace(actor_lr=1e-2)), TC)
+    assert vmapped._cache_size() == 1  # the seeds' program (test_vmapped_seeds_equal_separate_runs)
     a0, a1 = (jax.tree.map(lambda x: x[i], ts.agent.actor_params) for i in range(2))
     assert not np.allclose(np.asarray(jax.tree.leaves(a0)[0]), np.asarray(jax.tree.leaves(a1)[0]))
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_learns_point_mass(algo):
-    """Random policy: about -45; threshold -8 (the optimum is about -3)."""
-    cfg, tc = presets.algo_config(algo, "cheap"), presets.train_config(algo, "cheap")
+    """Random policy: about -45; threshold -8 (the optimum is about -3). Half the cheap preset's budget:
+    both pass -8 by its second evaluation (2,000 env steps)."""
+    cfg, tc = presets.algo_config(algo, "cheap"), presets.train_config(algo, "cheap").replace(total_env_steps=3000)
     tr = make_train(presets.algo_module(algo), PointMass())
     ts, m = jax.jit(tr.train, static_argnums=2)(jax.random.PRNGKey(0), cfg, tc)
     returns = np.asarray(m["eval_return"])
