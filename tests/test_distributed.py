@@ -7,10 +7,10 @@ This file runs as a script in fresh interpreters with forced CPU devices:
    PPO's programs compile in half the time of SAC's, and the multi-process path does not depend on
    the algorithm);
 2. `pair` (2 processes of 2 devices, `--coordinator localhost:PORT`), started beside `single`:
-   trains the same run M from scratch, then, once `single` is done, resumes a copy of R cut back
-   to its first checkpoint (saved by 1 process, restored into 2);
-3. `resume`: one process of 4 devices resumes a copy of M cut back to its first checkpoint (saved
-   by 2 processes, restored into 1).
+   trains the same run M from scratch, then, once R is done, resumes a copy of R cut back to its
+   first checkpoint (saved by 1 process, restored into 2);
+3. `single` again, once the pair is done: resumes a copy of M cut back to its first checkpoint (saved
+   by 2 processes, restored into 1), in the process that trained R (one interpreter start fewer).
 
 Exactness: in every launch each device trains one program, the same batch-1 computation (as in
 tests/test_sharding.py, where 4 sharded seeds equal 4 separate runs bit for bit), and the keys do
@@ -38,6 +38,15 @@ RUN = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--num-seeds"
        "--rollout-length", "8", "--checkpoint-every", "1"]
 TIMEOUT_S = 240  # for the processes of a launch together; each takes 10 to 30 s on 2 cores
 READY = "R_part.ready"  # written once R_part exists: the pair then resumes it
+R_DONE = "R.done"  # written by `single` once R is trained
+M_READY = "M_part.ready"  # written once M_part exists: `single` then resumes it
+
+
+def _await(path: str) -> None:
+    """Wait (TIMEOUT_S at most) for the file `path` that the test writes."""
+    deadline = time.time() + TIMEOUT_S
+    while not os.path.exists(path) and time.time() < deadline:
+        time.sleep(0.05)
 
 
 def _run_script():
@@ -76,17 +85,16 @@ def _child(mode: str, out: str, port: str = "", process_id: str = "") -> None:
     result: dict = {}
     if mode == "single":
         result["R"] = run.main([*RUN, "--run-dir", os.path.join(out, "R")])
+        open(os.path.join(out, R_DONE), "w").close()
+        _await(os.path.join(out, M_READY))
+        result["M_part"] = run.main(["--resume", os.path.join(out, "M_part"), "--devices", "all"])
     elif mode == "pair":
         cluster = ["--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", process_id]
         result["M"] = run.main([*RUN, *cluster, "--run-dir", os.path.join(out, "M")])
         result["errors"] = _pair_errors(cluster)
-        deadline = time.time() + TIMEOUT_S
-        while not os.path.exists(os.path.join(out, READY)) and time.time() < deadline:
-            time.sleep(0.05)
+        _await(os.path.join(out, READY))
         result["R_part"] = run.main(["--resume", os.path.join(out, "R_part"), "--devices", "all", *cluster])
         result["local_devices"] = [d.id for d in jax.local_devices()]
-    else:
-        result["M_part"] = run.main(["--resume", os.path.join(out, "M_part"), "--devices", "all"])
     result.update(process_index=jax.process_index(), process_count=jax.process_count(), devices=len(jax.devices()))
     with open(os.path.join(out, f"{mode}{process_id}.json"), "w") as f:
         json.dump(result, f, indent=1, default=str)
@@ -137,6 +145,17 @@ def _wait(procs: list[subprocess.Popen], deadline: float, logs: pathlib.Path) ->
     return outputs
 
 
+def _until(marker: pathlib.Path, proc: subprocess.Popen, deadline: float, logs: pathlib.Path) -> None:
+    """Wait for `proc` to write `marker`, before `deadline` (perf_counter); a process that exits first
+    fails with its output."""
+    while not marker.exists() and proc.poll() is None and time.perf_counter() < deadline:
+        time.sleep(0.05)
+    if not marker.exists():
+        if proc.poll() is not None:
+            _wait([proc], deadline, logs)  # fails on a non-zero exit code, with the output
+        raise AssertionError(f"{proc.args[2:]} wrote no {marker.name}")
+
+
 def _cut_back(full: str, part: str, step: int) -> None:
     """`part`: a copy of the run folder `full` as it stood once checkpoint step `step` was written."""
     from jaxrl_cc import checkpoint, runs
@@ -150,28 +169,28 @@ def _cut_back(full: str, part: str, step: int) -> None:
 
 @pytest.fixture(scope="module")
 def launched(tmp_path_factory):
-    """The three launches (`single` and `pair` side by side), every process killed past `TIMEOUT_S`."""
+    """`single` and `pair` side by side (module docstring), every process killed past `TIMEOUT_S`."""
     out, port = tmp_path_factory.mktemp("distributed"), str(_free_port())
     logs = tmp_path_factory.mktemp("logs")
     t0 = time.perf_counter()
     procs = [_start(["single", str(out)], 4, logs)]
     try:
         procs += [_start(["pair", str(out), port, str(i)], 2, logs) for i in (0, 1)]
-        _wait(procs[:1], t0 + TIMEOUT_S, logs)
+        _until(out / R_DONE, procs[0], t0 + TIMEOUT_S, logs)
         _cut_back(str(out / "R"), str(out / "R_part"), step=1)
         (out / READY).touch()
         pair = _wait(procs[1:], t0 + TIMEOUT_S, logs)
         print(f"single and pair: {time.perf_counter() - t0:.1f} s")
         _cut_back(str(out / "M"), str(out / "M_part"), step=1)
-        procs.append(_start(["resume", str(out)], 4, logs))
-        _wait(procs[3:], time.perf_counter() + TIMEOUT_S, logs)
+        (out / M_READY).touch()
+        _wait(procs[:1], time.perf_counter() + TIMEOUT_S, logs)
         print(f"all: {time.perf_counter() - t0:.1f} s")
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    results = {name: json.loads((out / f"{name}.json").read_text()) for name in ("single", "pair0", "pair1", "resume")}
+    results = {name: json.loads((out / f"{name}.json").read_text()) for name in ("single", "pair0", "pair1")}
     return out, results, pair
 
 
@@ -236,10 +255,10 @@ def test_only_process_0_writes_and_prints(launched):
 
 def test_saved_by_two_processes_resumes_in_one(launched):
     out, results, _ = launched
-    assert results["resume"]["process_count"] == 1
+    assert results["single"]["process_count"] == 1
     _same_state(str(out / "M"), str(out / "M_part"))
     _same_rows(str(out / "M"), str(out / "M_part"))
-    assert results["resume"]["M_part"]["final_eval_return"] == results["pair0"]["M"]["final_eval_return"]
+    assert results["single"]["M_part"]["final_eval_return"] == results["pair0"]["M"]["final_eval_return"]
 
 
 def test_saved_by_one_process_resumes_in_two(launched):
