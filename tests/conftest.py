@@ -7,9 +7,12 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # CPU compile time dominates the suite (MJX steps are large programs); cheaper backend passes
 # cut it by a third to a half without changing what the tests check; the legacy (non-emitter)
-# fusion path and a single codegen split compile MJX programs another 2-4x faster on CPU.
+# fusion path and a single codegen split compile MJX programs another 2-4x faster on CPU; without
+# the while loops' invariant code motion (MJX's solver loops are large) Walker2d's batched step
+# compiles in 7.7 s instead of 10.3 s on 2 cores, and runs as fast.
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true "
-                      "--xla_cpu_use_fusion_emitters=false --xla_cpu_parallel_codegen_split_count=1")
+                      "--xla_cpu_use_fusion_emitters=false --xla_cpu_parallel_codegen_split_count=1 "
+                      "--xla_disable_hlo_passes=while-loop-invariant-code-motion")
 # Identical programs compiled in several tests (and in the subprocesses of the resume tests)
 # are compiled once per session: a persistent compilation cache in a fresh temporary folder.
 import tempfile  # noqa: E402
