@@ -1,4 +1,12 @@
 import os
+import sys
+
+# The suite starts about 30 Python processes (pytest's workers, the tests' subprocesses, the notebook
+# kernels), each importing jaxrl_cc from source: where the environment turns bytecode caching off
+# (PYTHONDONTWRITEBYTECODE), the first import writes the bytecode and the later ones read it (about
+# 0.4 s per process).
+if os.environ.pop("PYTHONDONTWRITEBYTECODE", None) is not None:
+    sys.dont_write_bytecode = False
 
 # Keep CPU tests small and single-threaded-friendly; never preallocate.
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")

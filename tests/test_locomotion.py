@@ -36,6 +36,7 @@ def _near_health_limit(env, qpos, qvel):
     return min(gaps) < HEALTH_MARGIN
 
 
+@pytest.mark.slow  # each task's MJX step compiles in ~10 s on a 2-core CPU; Walker2d's conformance runs by default
 @pytest.mark.parametrize("name", list(CASES))
 def test_one_step_and_open_loop_conformance(name):
     check_conformance(make_env(name), *CASES[name], name=name)
