@@ -107,7 +107,7 @@ SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extra
 # running). They are handed out first, so that the workers end together instead of one waiting for the other;
 # pyproject.toml's --no-loadscope-reorder keeps this order (xdist would reorder the units by their test counts).
 LONGEST_FIRST = {"walker_programs": 115, "test_resume.py": 57, "test_notebooks_a.py": 39, "test_sharding.py": 34,
-                 "test_notebooks_b.py": 34, "test_train.py": 31, "test_distributed.py": 29, "test_ppo.py": 20,
+                 "test_train.py": 31, "test_distributed.py": 29, "test_ppo.py": 20,
                  "test_randomize.py": 15, "test_readme.py": 15, "test_distributional.py": 15,
                  "test_offpolicy_switches.py": 14, "test_sac.py": 13, "test_inloop_eval.py": 11, "test_faults.py": 10,
                  "test_physics_precision.py": 10, "test_determinism.py": 10, "test_uncertainty.py": 10,

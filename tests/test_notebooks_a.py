@@ -1,9 +1,8 @@
 """Execute the notebooks under notebooks/ top to bottom (CPU, small sizes); a failing cell fails the test.
 
-The notebooks are split over two test files so that `pytest -n 2 --dist loadgroup` runs them on both
-workers (this file: about 60 s on one core; `test_notebooks_b.py`: about 45 s), each file in one
-kernel. `NOTEBOOKS_A` and `NOTEBOOKS_B` together must name every notebook (checked in
-`test_notebooks_b.py`).
+This file runs 01, 02 and 04 in one kernel (about 40 s on one core); `test_notebooks_b.py` runs the two
+notebooks that train, with the slow tests. `NOTEBOOKS_A` and `NOTEBOOKS_B` together must name every
+notebook (checked in `test_notebooks_b.py`).
 """
 
 from __future__ import annotations

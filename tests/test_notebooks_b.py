@@ -1,4 +1,9 @@
-"""Execute the other half of the notebooks (see `test_notebooks_a.py`), and check that the halves cover them all."""
+"""Execute the notebooks that train (03 and 05: vmapped TD3 and DDPG runs, a 16-run sweep and its Python-loop
+twin; about 35 s of CPU on 2 cores) with the slow tests, and check that the two files name every notebook.
+
+The default suite checks what they build on: vmapped seeds and sweeps equal separate runs
+(tests/test_train.py), the clipped double-Q target by hand and DDPG's single critic (tests/test_td3.py).
+"""
 
 from __future__ import annotations
 
@@ -17,6 +22,7 @@ def test_every_notebook_is_executed_by_a_test():
     assert sorted(NOTEBOOKS_A + NOTEBOOKS_B) == present
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NOTEBOOKS_B)
 def test_notebook_runs(kernel, name):  # noqa: F811
     kernel.execute(name)
