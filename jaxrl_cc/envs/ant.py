@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxrl_cc._mjx import mjx
-from jaxrl_cc.envs.gym_mujoco import DEFAULT_PHYSICS_PRECISION, GymMujocoEnv, check_flag, check_interval, check_number
+from jaxrl_cc.envs.gym_mujoco import GymMujocoEnv
 
 INFO_KEYS = ("reward_forward", "reward_ctrl", "reward_contact", "reward_survive", "x_position", "y_position",
              "distance_from_origin", "x_velocity", "y_velocity", "nonfinite")
@@ -43,44 +43,11 @@ class Ant(GymMujocoEnv):
     kinematics_at_reset = True
     computes_contact_forces = True
 
-    def __init__(
-        self,
-        forward_reward_weight: float = 1.0,
-        ctrl_cost_weight: float = 0.5,
-        contact_cost_weight: float = 5e-4,
-        healthy_reward: float = 1.0,
-        terminate_when_unhealthy: bool = True,
-        healthy_z_range: tuple[float, float] = (0.2, 1.0),
-        contact_force_range: tuple[float, float] = (-1.0, 1.0),
-        reset_noise_scale: float = 0.1,
-        exclude_current_positions_from_observation: bool = True,
-        include_cfrc_ext_in_observation: bool = True,
-        frame_skip: int = 5,
-        max_episode_steps: int | None = 1000,
-        solver_iterations: int | None = 8,
-        ls_iterations: int | None = 8,
-        xml_file: str | None = None,
-        physics_precision: str = DEFAULT_PHYSICS_PRECISION,
-        impl: str = "jax",
-        naconmax: int | None = None,
-        njmax: int | None = None,
-    ):
-        owner = "Ant"
-        self.forward_reward_weight = check_number(owner, "forward_reward_weight", forward_reward_weight, -1e6, 1e6)
-        self.ctrl_cost_weight = check_number(owner, "ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e6)
-        self.contact_cost_weight = check_number(owner, "contact_cost_weight", contact_cost_weight, 0.0, 1e6)
-        self.healthy_reward = check_number(owner, "healthy_reward", healthy_reward, -1e6, 1e6)
-        self.terminate_when_unhealthy = check_flag(owner, "terminate_when_unhealthy", terminate_when_unhealthy)
-        self.include_cfrc_ext_in_observation = check_flag(owner, "include_cfrc_ext_in_observation",
-                                                          include_cfrc_ext_in_observation)
-        self.healthy_z_range = check_interval(owner, "healthy_z_range", healthy_z_range)
-        self.contact_force_range = check_interval(owner, "contact_force_range", contact_force_range)
-        self.main_body_id = 1
-        self._setup(frame_skip=frame_skip, max_episode_steps=max_episode_steps, solver_iterations=solver_iterations,
-                    ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
-                    impl=impl, naconmax=naconmax, njmax=njmax,
-                    reset_noise_scale=reset_noise_scale,
-                    exclude_current_positions_from_observation=exclude_current_positions_from_observation)
+    task_options = {"forward_reward_weight": 1.0, "ctrl_cost_weight": 0.5, "contact_cost_weight": 5e-4,
+                    "healthy_reward": 1.0, "terminate_when_unhealthy": True, "healthy_z_range": (0.2, 1.0),
+                    "contact_force_range": (-1.0, 1.0), "include_cfrc_ext_in_observation": True}
+    shared_defaults = {"reset_noise_scale": 0.1, "frame_skip": 5}
+    main_body_id = 1  # the torso, whose xy velocity is the forward reward
 
     def contact_forces(self, data: mjx.Data) -> jax.Array:
         """clip(cfrc_ext, contact_force_range) `[nbody, 6]`."""

@@ -20,8 +20,11 @@ What every task shares, following `gymnasium/envs/mujoco/mujoco_env.py` and the 
 
 A task subclass sets `xml_name`, `gymnasium_id` and `info_keys`, the class attributes in which the
 tasks differ (which root coordinates the observation leaves out, a velocity clip, normal velocity
-reset noise, kinematics at reset, contact forces), and its health test (`_healthy`); its constructor
-validates its own options and calls `_setup`. The observation (`_obs`: positions, then velocities)
+reset noise, kinematics at reset, contact forces), and its health test (`_healthy`). Its options are
+data: `task_options`, its own with Gymnasium's names and defaults, and `shared_defaults`, where its
+defaults of the options every task shares (`SHARED_OPTIONS`) differ; the class's signature lists them
+all (what `jaxrl_cc.envs.make_env` checks options against), `check_option` checks each of its own by
+its default's kind, and `_configure` does what else a task needs before the model loads. The observation (`_obs`: positions, then velocities)
 and the planar tasks' reward (`_terms`: forward, survive, control) are shared; Ant and Humanoid
 append to the observation and write `_terms` from their own xy velocities and contact costs, with
 the shared `_reward_terms` and `_position_info`.
@@ -29,6 +32,7 @@ the shared `_reward_terms` and `_position_info`.
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 from typing import Any
@@ -109,14 +113,18 @@ def check_number(owner: str, name: str, value: Any, lo: float, hi: float, lo_ope
     return value
 
 
-def check_interval(owner: str, name: str, value: Any, infinite_high: bool = False) -> tuple[float, float]:
-    """`(low, high)` with finite low < high (high may be inf with `infinite_high`, as Hopper's z range)."""
+def check_interval(owner: str, name: str, value: Any, infinite_low: bool = False,
+                   infinite_high: bool = False) -> tuple[float, float]:
+    """`(low, high)` with low < high, both finite except where allowed (Hopper's z range: high = inf;
+    Humanoid's contact cost range: low = -inf)."""
     try:
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
         raise TypeError(f"{owner}({name}={value!r}) must be a pair of numbers (low, high)") from None
-    if not (lo < hi) or not math.isfinite(lo) or not (math.isfinite(hi) or (infinite_high and hi == math.inf)):
-        raise ValueError(f"{owner}({name}={value!r}) needs finite low < high")
+    ends_ok = (math.isfinite(lo) or (infinite_low and lo == -math.inf)) and (
+        math.isfinite(hi) or (infinite_high and hi == math.inf))
+    if not (lo < hi) or not ends_ok:
+        raise ValueError(f"{owner}({name}={value!r}) needs {'' if infinite_low or infinite_high else 'finite '}low < high")
     return lo, hi
 
 
@@ -126,8 +134,36 @@ def check_flag(owner: str, name: str, flag: Any) -> bool:
     return bool(flag)
 
 
+def check_option(owner: str, name: str, value: Any, default: Any) -> Any:
+    """A task's own option, checked by the kind of its default: a flag; a weight (a cost's >= 0, any other
+    in [-1e6, 1e6]); an interval (an end may be infinite where the default's is); else as given, for the
+    task's `_configure`. A TypeError or ValueError naming `owner(name=value)` otherwise."""
+    if isinstance(default, bool):
+        return check_flag(owner, name, value)
+    if isinstance(default, float):
+        return check_number(owner, name, value, 0.0 if "cost" in name else -1e6, 1e6)
+    if isinstance(default, tuple):
+        return check_interval(owner, name, value, default[0] == -math.inf, default[1] == math.inf)
+    return value
+
+
+# The options every task takes besides its own, with their defaults (`GymMujocoEnv.shared_defaults`
+# changes a task's); `GymMujocoEnv._setup` checks them.
+SHARED_OPTIONS: dict[str, Any] = {
+    "reset_noise_scale": 5e-3, "exclude_current_positions_from_observation": True, "frame_skip": 4,
+    "max_episode_steps": 1000, "solver_iterations": 8, "ls_iterations": 8, "xml_file": None,
+    "physics_precision": DEFAULT_PHYSICS_PRECISION, "impl": "jax", "naconmax": None, "njmax": None,
+}
+
+
 class GymMujocoEnv:
-    """A Gymnasium MuJoCo v5 task on MJX (see the module docstring); subclasses are the tasks."""
+    """A Gymnasium MuJoCo v5 task on MJX (see the module docstring); subclasses are the tasks.
+
+    `Task(**options)`: every option by keyword, each one named in the class's signature with its default.
+    """
+
+    task_options: dict[str, Any] = {}  # the task's own options and their defaults, Gymnasium's names and values
+    shared_defaults: dict[str, Any] = {}  # the task's defaults of SHARED_OPTIONS, where they are not those
 
     xml_name: str = ""  # Gymnasium's asset
     gymnasium_id: str = ""  # the Gymnasium task it follows, for the cross-simulator check (jaxrl_cc.gym_eval)
@@ -140,6 +176,31 @@ class GymMujocoEnv:
     velocity_reset_noise: str = "uniform"  # a new episode's qvel: "uniform" U(+-s), or "normal" s * N(0, 1)
     kinematics_at_reset: bool = False  # a fresh state's kinematics computed (`mjx.forward`, as `set_state` does)
     computes_contact_forces: bool = False  # `cfrc_ext` computed after the physics steps (Gymnasium's `mj_rnePostConstraint`)
+
+    @classmethod
+    def option_defaults(cls) -> dict[str, Any]:
+        """Every option of the task and its default: its own, then the shared ones."""
+        return {**cls.task_options, **SHARED_OPTIONS, **cls.shared_defaults}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        keyword = inspect.Parameter.KEYWORD_ONLY
+        cls.__signature__ = inspect.Signature(
+            [inspect.Parameter(name, keyword, default=d) for name, d in cls.option_defaults().items()])
+
+    def __init__(self, **options: Any):
+        owner, defaults = type(self).__name__, self.option_defaults()
+        unknown = sorted(set(options) - set(defaults))
+        if unknown:
+            raise TypeError(f"{owner}: unknown option(s) {', '.join(unknown)}; allowed: {', '.join(defaults)}")
+        values = {**defaults, **options}
+        for name, default in self.task_options.items():
+            setattr(self, name, check_option(owner, name, values[name], default))
+        self._configure()
+        self._setup(**{name: values[name] for name in SHARED_OPTIONS})
+
+    def _configure(self) -> None:
+        """What the task checks or derives from its options before its model loads; nothing by default."""
 
     def _setup(self, *, frame_skip: int, max_episode_steps: int | None, solver_iterations: int | None,
                ls_iterations: int | None, xml_file: str | None, physics_precision: str, reset_noise_scale: float,

@@ -15,7 +15,7 @@ planar reward (a task without a health test, so no survive reward and no termina
 
 from __future__ import annotations
 
-from jaxrl_cc.envs.gym_mujoco import DEFAULT_PHYSICS_PRECISION, GymMujocoEnv, check_number
+from jaxrl_cc.envs.gym_mujoco import GymMujocoEnv
 
 INFO_KEYS = ("reward_forward", "reward_ctrl", "x_position", "x_velocity", "nonfinite")
 
@@ -29,27 +29,5 @@ class HalfCheetah(GymMujocoEnv):
     info_keys = INFO_KEYS
     velocity_reset_noise = "normal"
 
-    def __init__(
-        self,
-        forward_reward_weight: float = 1.0,
-        ctrl_cost_weight: float = 0.1,
-        reset_noise_scale: float = 0.1,
-        exclude_current_positions_from_observation: bool = True,
-        frame_skip: int = 5,
-        max_episode_steps: int | None = 1000,
-        solver_iterations: int | None = 8,
-        ls_iterations: int | None = 8,
-        xml_file: str | None = None,
-        physics_precision: str = DEFAULT_PHYSICS_PRECISION,
-        impl: str = "jax",
-        naconmax: int | None = None,
-        njmax: int | None = None,
-    ):
-        owner = "HalfCheetah"
-        self.forward_reward_weight = check_number(owner, "forward_reward_weight", forward_reward_weight, -1e6, 1e6)
-        self.ctrl_cost_weight = check_number(owner, "ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e6)
-        self._setup(frame_skip=frame_skip, max_episode_steps=max_episode_steps, solver_iterations=solver_iterations,
-                    ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
-                    impl=impl, naconmax=naconmax, njmax=njmax,
-                    reset_noise_scale=reset_noise_scale,
-                    exclude_current_positions_from_observation=exclude_current_positions_from_observation)
+    task_options = {"forward_reward_weight": 1.0, "ctrl_cost_weight": 0.1}
+    shared_defaults = {"reset_noise_scale": 0.1, "frame_skip": 5}

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxrl_cc._mjx import mjx
-from jaxrl_cc.envs.gym_mujoco import DEFAULT_PHYSICS_PRECISION, GymMujocoEnv, check_flag, check_interval, check_number
+from jaxrl_cc.envs.gym_mujoco import GymMujocoEnv
 
 INFO_KEYS = ("reward_forward", "reward_ctrl", "reward_survive", "x_position", "x_velocity",
              "z_distance_from_origin", "nonfinite")
@@ -37,40 +37,9 @@ class Hopper(GymMujocoEnv):
     info_keys = INFO_KEYS
     velocity_clip = 10.0
 
-    def __init__(
-        self,
-        forward_reward_weight: float = 1.0,
-        ctrl_cost_weight: float = 1e-3,
-        healthy_reward: float = 1.0,
-        terminate_when_unhealthy: bool = True,
-        healthy_state_range: tuple[float, float] = (-100.0, 100.0),
-        healthy_z_range: tuple[float, float] = (0.7, math.inf),
-        healthy_angle_range: tuple[float, float] = (-0.2, 0.2),
-        reset_noise_scale: float = 5e-3,
-        exclude_current_positions_from_observation: bool = True,
-        frame_skip: int = 4,
-        max_episode_steps: int | None = 1000,
-        solver_iterations: int | None = 8,
-        ls_iterations: int | None = 8,
-        xml_file: str | None = None,
-        physics_precision: str = DEFAULT_PHYSICS_PRECISION,
-        impl: str = "jax",
-        naconmax: int | None = None,
-        njmax: int | None = None,
-    ):
-        owner = "Hopper"
-        self.forward_reward_weight = check_number(owner, "forward_reward_weight", forward_reward_weight, -1e6, 1e6)
-        self.ctrl_cost_weight = check_number(owner, "ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e6)
-        self.healthy_reward = check_number(owner, "healthy_reward", healthy_reward, -1e6, 1e6)
-        self.terminate_when_unhealthy = check_flag(owner, "terminate_when_unhealthy", terminate_when_unhealthy)
-        self.healthy_state_range = check_interval(owner, "healthy_state_range", healthy_state_range)
-        self.healthy_z_range = check_interval(owner, "healthy_z_range", healthy_z_range, infinite_high=True)
-        self.healthy_angle_range = check_interval(owner, "healthy_angle_range", healthy_angle_range)
-        self._setup(frame_skip=frame_skip, max_episode_steps=max_episode_steps, solver_iterations=solver_iterations,
-                    ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
-                    impl=impl, naconmax=naconmax, njmax=njmax,
-                    reset_noise_scale=reset_noise_scale,
-                    exclude_current_positions_from_observation=exclude_current_positions_from_observation)
+    task_options = {"forward_reward_weight": 1.0, "ctrl_cost_weight": 1e-3, "healthy_reward": 1.0,
+                    "terminate_when_unhealthy": True, "healthy_state_range": (-100.0, 100.0),
+                    "healthy_z_range": (0.7, math.inf), "healthy_angle_range": (-0.2, 0.2)}
 
     def is_healthy(self, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
         """Gymnasium's `is_healthy`: the state after its first two entries, z and the angle, strictly in range."""

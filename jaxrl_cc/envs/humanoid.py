@@ -23,6 +23,7 @@ only, so those are left out (read them from `state.data.ten_length` and `ten_vel
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import jax
@@ -30,7 +31,7 @@ import jax.numpy as jnp
 import mujoco
 
 from jaxrl_cc._mjx import mjx
-from jaxrl_cc.envs.gym_mujoco import DEFAULT_PHYSICS_PRECISION, GymMujocoEnv, check_flag, check_interval, check_number
+from jaxrl_cc.envs.gym_mujoco import GymMujocoEnv
 
 INFO_KEYS = ("reward_survive", "reward_forward", "reward_ctrl", "reward_contact", "x_position", "y_position",
              "distance_from_origin", "x_velocity", "y_velocity", "nonfinite")
@@ -50,56 +51,23 @@ class Humanoid(GymMujocoEnv):
     kinematics_at_reset = True
     computes_contact_forces = True
 
-    def __init__(
-        self,
-        forward_reward_weight: float = 1.25,
-        ctrl_cost_weight: float = 0.1,
-        contact_cost_weight: float = 5e-7,
-        contact_cost_range: tuple[float, float] = (-float("inf"), 10.0),
-        healthy_reward: float = 5.0,
-        terminate_when_unhealthy: bool = True,
-        healthy_z_range: tuple[float, float] = (1.0, 2.0),
-        reset_noise_scale: float = 1e-2,
-        exclude_current_positions_from_observation: bool = True,
-        include_cinert_in_observation: bool = True,
-        include_cvel_in_observation: bool = True,
-        include_qfrc_actuator_in_observation: bool = True,
-        include_cfrc_ext_in_observation: bool = True,
-        frame_skip: int = 5,
-        max_episode_steps: int | None = 1000,
-        solver: str = "newton",
-        solver_iterations: int | None = 8,
-        ls_iterations: int | None = 8,
-        xml_file: str | None = None,
-        physics_precision: str = DEFAULT_PHYSICS_PRECISION,
-        impl: str = "jax",
-        naconmax: int | None = None,
-        njmax: int | None = None,
-    ):
-        owner = "Humanoid"
-        self.forward_reward_weight = check_number(owner, "forward_reward_weight", forward_reward_weight, -1e6, 1e6)
-        self.ctrl_cost_weight = check_number(owner, "ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e6)
-        self.contact_cost_weight = check_number(owner, "contact_cost_weight", contact_cost_weight, 0.0, 1e6)
-        lo, hi = contact_cost_range
-        if not (float(lo) < float(hi)):
-            raise ValueError(f"Humanoid(contact_cost_range={contact_cost_range!r}) needs low < high")
-        self.contact_cost_range = (float(lo), float(hi))
-        self.healthy_reward = check_number(owner, "healthy_reward", healthy_reward, -1e6, 1e6)
-        self.terminate_when_unhealthy = check_flag(owner, "terminate_when_unhealthy", terminate_when_unhealthy)
-        self.healthy_z_range = check_interval(owner, "healthy_z_range", healthy_z_range)
-        flags = (include_cinert_in_observation, include_cvel_in_observation, include_qfrc_actuator_in_observation,
-                 include_cfrc_ext_in_observation)
-        self.obs_parts = tuple(part for part, flag in zip(_OBS_PARTS, flags)
-                               if check_flag(owner, f"include_{part}_in_observation", flag))
-        if solver not in SOLVERS:
-            raise ValueError(f"Humanoid(solver={solver!r}) is not allowed; allowed: {', '.join(SOLVERS)} (MJX has no PGS)")
-        self.solver = solver
-        self._setup(frame_skip=frame_skip, max_episode_steps=max_episode_steps, solver_iterations=solver_iterations,
-                    ls_iterations=ls_iterations, xml_file=xml_file, physics_precision=physics_precision,
-                    impl=impl, naconmax=naconmax, njmax=njmax,
-                    reset_noise_scale=reset_noise_scale,
-                    exclude_current_positions_from_observation=exclude_current_positions_from_observation)
+    task_options = {"forward_reward_weight": 1.25, "ctrl_cost_weight": 0.1, "contact_cost_weight": 5e-7,
+                    "contact_cost_range": (-math.inf, 10.0), "healthy_reward": 5.0, "terminate_when_unhealthy": True,
+                    "healthy_z_range": (1.0, 2.0), "include_cinert_in_observation": True,
+                    "include_cvel_in_observation": True, "include_qfrc_actuator_in_observation": True,
+                    "include_cfrc_ext_in_observation": True, "solver": "newton"}
+    shared_defaults = {"reset_noise_scale": 1e-2, "frame_skip": 5}
+
+    def __init__(self, **options: Any):
+        super().__init__(**options)
         self.body_mass = jnp.asarray(self.mj_model.body_mass, jnp.float32)
+
+    def _configure(self) -> None:
+        """The observation's parts (the include_* flags) and the solver, which `_load` sets."""
+        self.obs_parts = tuple(part for part in _OBS_PARTS if getattr(self, f"include_{part}_in_observation"))
+        if self.solver not in SOLVERS:
+            raise ValueError(f"Humanoid(solver={self.solver!r}) is not allowed; allowed: {', '.join(SOLVERS)} "
+                             "(MJX has no PGS)")
 
     def _load(self, mj_model: mujoco.MjModel) -> None:
         mj_model.opt.solver = SOLVERS[self.solver]
