@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import re
 import shutil
 import socket
 import subprocess
@@ -36,6 +37,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN = ["--algo", "ppo", "--env", "point_mass", "--preset", "tiny", "--num-seeds", "2", "--sweep", "lr=3e-4,1e-3",
        "--devices", "all", "--total-env-steps", "256", "--eval-every", "128", "--num-envs", "4",
        "--rollout-length", "8", "--checkpoint-every", "1"]
+GLOO_LOG = re.compile(r"\[Gloo\]|is connected to \d+ peer ranks")  # what gloo prints, whole or in pieces
 TIMEOUT_S = 240  # for the processes of a launch together; each takes 10 to 30 s on 2 cores
 READY = "R_part.ready"  # written once R_part exists: the pair then resumes it
 R_DONE = "R.done"  # written by `single` once R is trained
@@ -240,8 +242,9 @@ def test_only_process_0_writes_and_prints(launched):
     out, _, (stdout0, stdout1) = launched
     text = " ".join(stdout0.split())  # rich wraps lines at its console's width
     assert text.count("final eval return") == 2 and "4 devices of 2 processes (cpu)" in text  # M, R_part
-    printed = [line for line in stdout1.splitlines() if line.strip() and not line.startswith("[Gloo]")]
-    assert printed == [], stdout1  # (gloo's C++ library logs its connections itself)
+    # gloo's C++ library logs its connections itself, from several threads: their lines may interleave
+    printed = [line for line in stdout1.splitlines() if line.strip() and not GLOO_LOG.search(line)]
+    assert printed == [], stdout1
     cfg = runs.read_config(str(out / "M"))
     assert cfg["placement"]["num_processes"] == 2 and len(cfg["placement"]["devices"]) == 4
     assert runs.finished(str(out / "M")) and os.path.isfile(out / "M" / runs.CURVE)
