@@ -106,13 +106,12 @@ SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extra
 # The units of work that take longest on a 2-core CPU, longest first (seconds, measured with the whole suite
 # running). They are handed out first, so that the workers end together instead of one waiting for the other;
 # pyproject.toml's --no-loadscope-reorder keeps this order (xdist would reorder the units by their test counts).
-LONGEST_FIRST = {"walker_programs": 115, "test_resume.py": 57, "test_notebooks_a.py": 39, "test_sharding.py": 34,
-                 "test_train.py": 31, "test_distributed.py": 29, "test_ppo.py": 20,
-                 "test_randomize.py": 15, "test_readme.py": 15, "test_distributional.py": 15,
-                 "test_offpolicy_switches.py": 14, "test_sac.py": 13, "test_inloop_eval.py": 11, "test_faults.py": 10,
-                 "test_physics_precision.py": 10, "test_determinism.py": 10, "test_uncertainty.py": 10,
-                 "test_rk4.py": 10, "test_td3.py": 9, "test_nstep.py": 7, "test_bench_compile_time.py": 7,
-                 "test_ablation.py": 6, "test_registries.py": 6, "test_xla_cpu.py": 6}
+LONGEST_FIRST = {"walker_programs": 89, "test_resume.py": 44, "test_sharding.py": 29, "test_distributed.py": 26,
+                 "test_ppo.py": 24, "test_train.py": 23, "test_notebooks_a.py": 15, "test_randomize.py": 13,
+                 "test_distributional.py": 13, "test_readme.py": 12, "test_offpolicy_switches.py": 12,
+                 "test_faults.py": 12, "test_rk4.py": 11, "test_sac.py": 10, "test_inloop_eval.py": 10,
+                 "test_determinism.py": 9, "test_physics_precision.py": 8, "test_uncertainty.py": 7, "test_nstep.py": 6,
+                 "test_grad_physics.py": 6, "test_bench_compile_time.py": 6, "test_ablation.py": 6}
 
 
 def pytest_collection_modifyitems(config, items):

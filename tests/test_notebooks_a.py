@@ -1,8 +1,8 @@
 """Execute the notebooks under notebooks/ top to bottom (CPU, small sizes); a failing cell fails the test.
 
-This file runs 01, 02 and 04 in one kernel (about 40 s on one core); `test_notebooks_b.py` runs the two
-notebooks that train, with the slow tests. `NOTEBOOKS_A` and `NOTEBOOKS_B` together must name every
-notebook (checked in `test_notebooks_b.py`).
+This file runs 01 and 02 (PointMass and small batches) in one kernel; `test_notebooks_b.py` runs the
+others, which train or differentiate through Walker2d, with the slow tests. `NOTEBOOKS_A` and
+`NOTEBOOKS_B` together must name every notebook (checked in `test_notebooks_b.py`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from jaxrl_cc._gc import YOUNG
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NOTEBOOK_DIR = os.path.join(REPO, "notebooks")
-NOTEBOOKS_A = ["01_dpg_by_hand.ipynb", "02_inside_sac.ipynb", "04_grad_through_mjx.ipynb"]
+NOTEBOOKS_A = ["01_dpg_by_hand.ipynb", "02_inside_sac.ipynb"]
 # Halves XLA's CPU compile time, which dominates these notebooks, for a slightly slower run. conftest.py's
 # default XLA_FLAGS include it; it is added here when XLA_FLAGS came from elsewhere.
 FAST_COMPILE = "--xla_cpu_use_fusion_emitters=false"
