@@ -1,6 +1,7 @@
 """jaxrl_cc.bench.compile_time on the cheap task: the runner's start-up and each program's trace and
 compile, timed apart (the fresh processes it starts on a GPU are the same calls)."""
 
+import jax
 import pytest
 
 from jaxrl_cc.bench import compile_time
@@ -9,7 +10,14 @@ from jaxrl_cc.bench import compile_time
 def test_start_up_and_per_program_times_on_point_mass(tmp_path):
     args = compile_time.Args(algos=["sac"], preset="cheap", num_seeds=2)
     spec = compile_time._spec("sac", args)
-    start = compile_time.runner_start(spec)
+    # jax counts a miss only for a program it writes to the cache, and the suite writes only those that
+    # compile in 0.5 s or more (conftest.py); here every program is written, however fast it compiles
+    before = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    try:
+        start = compile_time.runner_start(spec)
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", before)
     assert start["compile_and_warmup_s"] > 0 and start["hits"] + start["misses"] >= 2  # chunk and evaluation at least
     programs = compile_time.programs(spec)
     assert set(programs) == {"init", "warmup", "chunk", "evaluation", "env_step", "env_step_eval"}
