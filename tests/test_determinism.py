@@ -74,7 +74,8 @@ def test_runs_agree_and_a_changed_state_is_reported(tmp_path, monkeypatch):
     assert cmd_c[-2:] == ["--child", str(tmp_path / "w" / "C")] and cmd_d[-1] == str(tmp_path / "w" / "D")
     for env in (env_c, env_d):  # deterministic ops added to this process's flags, and one cache for both runs
         assert env["XLA_FLAGS"].endswith(determinism.DETERMINISTIC_FLAG)
-    assert env_c["JAX_COMPILATION_CACHE_DIR"] == env_d["JAX_COMPILATION_CACHE_DIR"] != jax.config.jax_compilation_cache_dir
+    suite_cache = jax.config.jax_compilation_cache_dir
+    assert env_c["JAX_COMPILATION_CACHE_DIR"] == env_d["JAX_COMPILATION_CACHE_DIR"] != suite_cache
 
 
 @pytest.mark.slow  # two training processes on PointMass (~20 s on a 2-core CPU): the GPU comparison as it runs

@@ -24,10 +24,10 @@ reset noise, kinematics at reset, contact forces), and its health test (`_health
 data: `task_options`, its own with Gymnasium's names and defaults, and `shared_defaults`, where its
 defaults of the options every task shares (`SHARED_OPTIONS`) differ; the class's signature lists them
 all (what `jaxrl_cc.envs.make_env` checks options against), `check_option` checks each of its own by
-its default's kind, and `_configure` does what else a task needs before the model loads. The observation (`_obs`: positions, then velocities)
-and the planar tasks' reward (`_terms`: forward, survive, control) are shared; Ant and Humanoid
-append to the observation and write `_terms` from their own xy velocities and contact costs, with
-the shared `_reward_terms` and `_position_info`.
+its default's kind, and `_configure` does what else a task needs before the model loads. The
+observation (`_obs`: positions, then velocities) and the planar tasks' reward (`_terms`: forward,
+survive, control) are shared; Ant and Humanoid append to the observation and write `_terms` from
+their own xy velocities and contact costs, with the shared `_reward_terms` and `_position_info`.
 """
 
 from __future__ import annotations
@@ -124,7 +124,8 @@ def check_interval(owner: str, name: str, value: Any, infinite_low: bool = False
     ends_ok = (math.isfinite(lo) or (infinite_low and lo == -math.inf)) and (
         math.isfinite(hi) or (infinite_high and hi == math.inf))
     if not (lo < hi) or not ends_ok:
-        raise ValueError(f"{owner}({name}={value!r}) needs {'' if infinite_low or infinite_high else 'finite '}low < high")
+        ends = "" if infinite_low or infinite_high else "finite "
+        raise ValueError(f"{owner}({name}={value!r}) needs {ends}low < high")
     return lo, hi
 
 
@@ -204,9 +205,10 @@ class GymMujocoEnv:
 
     def _setup(self, *, frame_skip: int, max_episode_steps: int | None, solver_iterations: int | None,
                ls_iterations: int | None, xml_file: str | None, physics_precision: str, reset_noise_scale: float,
-               exclude_current_positions_from_observation: bool, impl: str = "jax", naconmax: int | None = None,
-               njmax: int | None = None) -> None:
-        """Validate the options every task has, load the model and set the sizes."""
+               exclude_current_positions_from_observation: bool, impl: str, naconmax: int | None,
+               njmax: int | None) -> None:
+        """Validate the options every task has (`SHARED_OPTIONS`, all given by `__init__`), load the model and
+        set the sizes."""
         owner = type(self).__name__
         self.physics_precision = check_physics_precision(physics_precision, owner)
         self.reset_noise_scale = check_number(owner, "reset_noise_scale", reset_noise_scale, 0.0, 10.0)
