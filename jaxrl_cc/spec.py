@@ -11,18 +11,12 @@ and train configs, the env and its options, the programs' labels) is `jaxrl_cc.r
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import tyro
 
-
-def check_seconds(name: str, value: Any) -> None:
-    """Raise unless `value` is None or a positive finite number of seconds (bools refused)."""
-    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
-                              or not 0 < value < float("inf")):
-        raise ValueError(f"{name} must be a positive finite number of seconds or None, got {value!r}")
+from jaxrl_cc import checks
 
 
 @dataclass(frozen=True)
@@ -100,7 +94,10 @@ class RunSpec:
     """stop rule: stop after the first evaluation at least this many seconds into the run's training clock,
     which --resume carries on: T seconds of training in all, over several processes"""
     run_dir: str | None = None
-    """output folder (default runs/ALGO-PRESET-TIMESTAMP)"""
+    """output folder (default runs/ALGO-PRESET-TIMESTAMP); it must be new or empty, unless --overwrite"""
+    overwrite: bool = False
+    """replace the run in --run-dir (its config, metrics, summary, checkpoints, policy, videos); refused for a
+    folder that holds anything else than a run's files"""
     resume: str | None = None
     """continue the run in this folder from its last checkpoint (optionally with a larger --total-env-steps)"""
     checkpoint: bool = True
@@ -119,21 +116,23 @@ class RunSpec:
     video: bool = False
     """at the end, render the first program's deterministic policy (RUN_DIR/videos: GIF/MP4 + filmstrip)"""
 
+    # the numeric fields and their kinds of value (jaxrl_cc.checks): each checked before anything compiles
+    KINDS = {"num_seeds": "count", "seed": "index", "total_env_steps": "count", "num_envs": "count",
+             "updates_per_step": "count", "batch_size": "count", "buffer_size": "count", "rollout_length": "count",
+             "eval_every": "count", "naconmax": "count", "njmax": "count", "randomize_fields": "count",
+             "num_processes": "count", "process_id": "index", "time_budget_s": "seconds",
+             "stop_at_return": "finite", "stop_at_wall_s": "seconds", "checkpoint_every": "count",
+             "keep_checkpoints": "count"}
+
     def validate(self) -> RunSpec:
         """Raise a ValueError naming the field, its value and what is allowed; checks that need no configs."""
-        if isinstance(self.num_seeds, bool) or not isinstance(self.num_seeds, int) or self.num_seeds < 1:
-            raise ValueError(f"num_seeds must be a positive int, got {self.num_seeds!r}")
-        if isinstance(self.checkpoint_every, bool) or not isinstance(self.checkpoint_every, int) \
-                or self.checkpoint_every < 1:
-            raise ValueError(f"checkpoint_every must be a positive int, got {self.checkpoint_every!r}")
-        r = self.stop_at_return
-        if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r)):
-            raise ValueError(f"stop_at_return must be a finite number (a mean eval return) or None, got {r!r}")
-        check_seconds("stop_at_wall_s", self.stop_at_wall_s)
-        check_seconds("time_budget_s", self.time_budget_s)
-        if isinstance(self.keep_checkpoints, bool) or not isinstance(self.keep_checkpoints, int) \
-                or self.keep_checkpoints < 1:
-            raise ValueError(f"keep_checkpoints must be a positive int, got {self.keep_checkpoints!r}")
+        checks.check_fields(self, self.KINDS)
+        if self.seed + self.num_seeds - 1 > checks.INT_MAX:
+            raise ValueError(f"seed={self.seed} with num_seeds={self.num_seeds} is invalid; allowed: seeds up to "
+                             f"{checks.INT_MAX} (seed + num_seeds - 1)")
+        if self.resume is not None and self.overwrite:
+            raise ValueError(f"--overwrite with --resume {self.resume!r} is invalid; allowed: one of them (--resume "
+                             "continues the run, --overwrite replaces it with a new one)")
         if self.video and not self.checkpoint:
             raise ValueError("--video renders from the run's checkpoint; drop --no-checkpoint")
         from jaxrl_cc import distributed

@@ -1,0 +1,72 @@
+"""The kinds of bad input, in one table: what each kind of command-line value allows, and its one-line error.
+
+    checks.check("num_seeds", 0, "count")       # ValueError: num_seeds=0 is invalid; allowed: an int in 1..2147483647
+    checks.check_fields(spec, RunSpec.KINDS)    # every field of the table (None skipped where the kind allows it)
+
+Every entry point declares its numeric options in such a table (`jaxrl_cc.spec.RunSpec.KINDS`,
+the study's and the benchmarks' options), so that every value is checked before anything compiles,
+and `tests/test_bad_input.py` draws bad values of each kind for every entry of every table
+(hypothesis). docs/troubleshooting.md lists the same kinds; a test compares the two.
+
+Counts are bounded by int32 (`INT_MAX`): the training state counts env steps, buffer slots and
+updates in int32 on the device.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+INT_MAX = 2**31 - 1  # the device's int32 counters (env steps, buffer slots, keys' seeds)
+MAX_PIXELS = 8192  # a rendered frame's width or height (MuJoCo's offscreen buffer limit is of this order)
+
+
+def is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A kind of value: what it allows, in words for the message, and the test of a value."""
+
+    allowed: str
+    ok: Callable[[Any], bool]
+
+
+KINDS: dict[str, Kind] = {
+    "count": Kind(f"an int in 1..{INT_MAX}", lambda x: is_int(x) and 1 <= x <= INT_MAX),
+    "index": Kind(f"an int in 0..{INT_MAX}", lambda x: is_int(x) and 0 <= x <= INT_MAX),
+    "seconds": Kind("a positive finite number of seconds", lambda x: is_number(x) and 0 < x < math.inf),
+    "finite": Kind("a finite number", lambda x: is_number(x) and math.isfinite(x)),
+    "fraction": Kind("a number in [0, 1]", lambda x: is_number(x) and 0 <= x <= 1),
+    "pixels": Kind(f"an int in 1..{MAX_PIXELS}", lambda x: is_int(x) and 1 <= x <= MAX_PIXELS),
+}
+
+
+def message(name: str, value: Any, kind: str) -> str:
+    """The one line a bad `value` of option `name` gets."""
+    return f"{name}={value!r} is invalid; allowed: {KINDS[kind].allowed}"
+
+
+def check(name: str, value: Any, kind: str, optional: bool = False) -> None:
+    """Raise ValueError (one line naming `name`, `value` and what is allowed) unless `value` is of `kind`
+    (or None, when `optional`)."""
+    if value is None and optional:
+        return
+    if not KINDS[kind].ok(value):
+        raise ValueError(message(name, value, kind) + (" or None" if optional else ""))
+
+
+def check_fields(obj: Any, table: dict[str, str]) -> None:
+    """`check` every field `name: kind` of `table` on `obj`; a field whose default is None may be None."""
+    import dataclasses
+
+    defaults = {f.name: f.default for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else {}
+    for name, kind in table.items():
+        check(name, getattr(obj, name), kind, optional=defaults.get(name, 0) is None)
