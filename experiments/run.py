@@ -25,7 +25,8 @@ from jaxrl_cc.spec import RunSpec
 
 def main(argv: list[str] | None = None) -> dict:
     spec = tyro.cli(RunSpec, args=argv)
-    summary = runner.train(spec.validate())
+    given = RunSpec.given(sys.argv[1:] if argv is None else argv)  # with --resume each must agree with the run
+    summary = runner.train(spec.validate(), explicit=given)
     if spec.video:
         from jaxrl_cc import render
 

@@ -30,6 +30,8 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxrl_cc import fault
+
 FORMAT_VERSION = 2
 _PACKAGES = ("jaxrl_cc", "jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
 
@@ -175,6 +177,7 @@ class Checkpoints:
                 "leaves": {p: [list(s), d] for p, (s, d) in table.items()}, **(meta or {})}
         if step in self.manager.all_steps():
             self.manager.delete(step)
+        fault.point("checkpoint")
         try:
             self.manager.save(int(step), args=ocp.args.Composite(
                 state=ocp.args.StandardSave(_nested(host)), meta=ocp.args.JsonSave(json.loads(json.dumps(info, default=str)))))

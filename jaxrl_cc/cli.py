@@ -6,7 +6,8 @@
 `run(main, argv)` calls `main(argv)` and returns 0, or prints `error: MESSAGE` to stderr and
 returns `BAD_INPUT` (2) for the errors that mean the input was wrong (`USER_ERRORS`: a bad value, a
 missing, unreadable or mismatched run folder or checkpoint, an unwritable path), or `FAILED` (1) with
-one line for a run stopped by a non-finite value (its step and component are in the message);
+one line for a run stopped by a non-finite value (its step and component are in the message), or
+128 + the signal's number for a run a signal stopped after saving (`jaxrl_cc.interrupts`);
 anything else is a bug and keeps its traceback. `script(Args, main)` is the same for an entry point
 that parses an options dataclass with tyro.
 """
@@ -18,6 +19,7 @@ from collections.abc import Callable
 from typing import Any
 
 from jaxrl_cc.checkpoint import CheckpointError
+from jaxrl_cc.interrupts import RunInterrupted
 
 BAD_INPUT, FAILED = 2, 1
 USER_ERRORS = (ValueError, TypeError, OSError, CheckpointError)
@@ -31,9 +33,15 @@ def run(main: Callable[[list[str] | None], Any], argv: list[str] | None = None, 
     except (*USER_ERRORS, *also) as err:
         print(f"error: {err}", file=sys.stderr)
         return BAD_INPUT
+    except MemoryError as err:  # a size that cannot fit (jaxrl_cc.buffer.check_capacity says which, before allocating)
+        print(f"error: {err or 'out of memory'}", file=sys.stderr)
+        return BAD_INPUT
     except FloatingPointError as err:  # jaxrl_cc.runner.NonFiniteError: the run stopped on a NaN/inf
         print(f"error: {err}", file=sys.stderr)
         return FAILED
+    except RunInterrupted as err:  # a signal: the run saved a checkpoint and stopped
+        print(f"interrupted: {err}", file=sys.stderr)
+        return err.exit_code
     return 0
 
 

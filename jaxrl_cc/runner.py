@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import _gc, algos, compile_cache, distributed, outputs, presets, randomize, runs, sharding
+from jaxrl_cc import _gc, algos, compile_cache, distributed, fault, interrupts, outputs, presets, randomize, runs, sharding
 from jaxrl_cc import buffer as rb
 from jaxrl_cc import checkpoint as ckpt
 from jaxrl_cc.envs import make_env
@@ -241,21 +241,33 @@ class Plan:
         return len(self.labels)
 
     @property
+    def restores(self) -> bool:
+        """The run resumed has a checkpoint to continue from (without one it starts from the beginning)."""
+        return self.saved is not None and runs.has_checkpoint(self.run_dir)
+
+    @property
     def steps_per_iter(self) -> int:
         """Transitions per program in one iteration: an on-policy rollout, or one step of the envs."""
         return self.tc.steps_per_iter
 
 
-def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
+def _resumed(spec: RunSpec, explicit: frozenset[str] = frozenset()) -> tuple[RunSpec, dict[str, Any], Any]:
     """`spec` continued from `spec.resume`: the saved run's defining fields (sizes, seeds, sweep, env),
-    this call's stop rules and outputs; a larger `total_env_steps` extends it. Returns the saved config
-    and its algorithm config too."""
+    this call's stop rules and outputs; a larger `total_env_steps` extends it. A flag that would change
+    the run (`explicit`: those its command line sets) is refused, each difference named. Returns the
+    saved config and its algorithm config too."""
     saved = runs.read_resume_config(spec.resume)
+    # a run saved before the option existed ran the backend's default precision
+    was = {**saved["args"], "physics_precision": runs.env_options(saved).get("physics_precision", "highest"),
+           "env": saved["args"].get("env") or saved["env"], "total_env_steps": saved["train_config"]["total_env_steps"]}
+    conflicts = spec.resume_conflicts(was, DEFINING, explicit)
+    if conflicts:
+        raise ValueError(f"--resume {spec.resume}: {'; '.join(conflicts)}: these would change the run; allowed: "
+                         "a larger --total-env-steps, the stop rules and the output options")
     args = {**saved["args"], "set": []}  # `set` is already part of the saved algo_config
     if spec.total_env_steps is not None:
         args["total_env_steps"] = spec.total_env_steps
-    # a run saved before the option existed ran the backend's default precision
-    args["physics_precision"] = runs.env_options(saved).get("physics_precision", "highest")
+    args["physics_precision"] = was["physics_precision"]
     args.setdefault("env", saved["env"])
     defining = RunSpec.from_dict(args)
     keep = {f: getattr(defining, f) for f in DEFINING}
@@ -312,13 +324,22 @@ def _programs(spec: RunSpec, config: Any) -> tuple[list[str], str | None, list, 
             if name not in numeric_fields(config):
                 raise ValueError(f"--sweep {name}: not a numeric hyperparameter; allowed: {', '.join(numeric_fields(config))}")
         sweep_values = [parse_value(v) for v in values.split(",") if v]
+        if not sweep_values:
+            raise ValueError(f"--sweep {spec.sweep!r} has no values; allowed: FIELD=V1,V2,...")
+        for v in sweep_values:  # each swept config checked as --set checks one, before anything compiles
+            try:
+                config.replace(**dict.fromkeys(tied, v)).validate()
+            except ValueError as err:
+                raise ValueError(f"--sweep {sweep_field}={v:g}: {err}") from None
     seeds = range(spec.num_seeds)
     labels = [f"seed={spec.seed + s}" + (f",{sweep_field}={v:g}" if sweep_field else "") for v in sweep_values for s in seeds]
-    keys = jnp.stack([jax.random.PRNGKey(spec.seed + s) for _ in sweep_values for s in seeds])
+    seed_ids = np.tile(np.arange(spec.seed, spec.seed + spec.num_seeds, dtype=np.int64), len(sweep_values))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seed_ids, jnp.uint32))  # one call, however many seeds
     if not sweep_field:
         return labels, None, sweep_values, config, None, keys
-    configs = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]),
-                           *[config.replace(**dict.fromkeys(tied, v)) for v in sweep_values for _ in seeds])
+    per_value = [config.replace(**dict.fromkeys(tied, v)) for v in sweep_values]  # value-major, as the labels
+    configs = jax.tree.map(lambda *xs: jnp.repeat(jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]),
+                                                  spec.num_seeds, axis=0), *per_value)
     return labels, sweep_field, sweep_values, configs, 0, keys
 
 
@@ -329,15 +350,18 @@ def randomization_of(spec: RunSpec, saved: dict[str, Any] | None) -> randomize.R
     return randomize.resolve(spec.randomize, spec.randomize_range, spec.randomize_fields)
 
 
-def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
+def resolve(spec: RunSpec, algo_config: Any = None, explicit: frozenset[str] = frozenset()) -> Plan:
     """Validate `spec` and resolve it into a `Plan`; nothing is compiled, config.json is not written yet.
 
     With `spec.resume` the saved run's defining fields and algorithm config replace the spec's
-    (`_resumed`); `algo_config`, if given, replaces the preset's algorithm config.
+    (`_resumed`; `explicit` names the fields the command line set, each of which must agree with the
+    run); `algo_config`, if given, replaces the preset's algorithm config. A new run's folder must be
+    new or empty, or a run's with `spec.overwrite` (`runs.claim`).
     """
     saved = None
+    spec.validate()
     if spec.resume is not None:
-        spec, saved, algo_config = _resumed(spec)
+        spec, saved, algo_config = _resumed(spec, explicit)
     spec.validate()
     module, on_policy, config, tc = _configs(spec, algo_config)
     env_name = spec.env or presets.preset_env(spec.preset)
@@ -361,9 +385,11 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     if cfg_axis == 0:
         configs = placement.put(configs, placement.batch)
     sched = schedule(tc, tc.steps_per_iter)
-    run_dir = spec.run_dir or os.path.join("runs", f"{spec.algo}-{spec.preset}-{time.strftime('%Y%m%d-%H%M%S')}")
+    run_dir = spec.run_dir or runs.default_run_dir(spec.algo, spec.preset)
+    if saved is None and distributed.is_primary():
+        runs.claim(run_dir, spec.overwrite)
     args = {k: (list(v) if isinstance(v := getattr(spec, k), tuple) else v) for k in DEFINING}
-    resolved = {"args": args, "algo": spec.algo, "preset": spec.preset, "env": env_name, "env_options": env_opts,
+    resolved = {"args": args, "run_id": saved.get("run_id") if saved else runs.new_run_id(), "algo": spec.algo, "preset": spec.preset, "env": env_name, "env_options": env_opts,
                 "labels": labels, "sweep_field": sweep_field, "sweep_values": sweep_values,
                 "randomization": None if randomization is None else randomization.to_dict(),
                 "algo_config": runs.config_dict(config), "train_config": runs.config_dict(tc), "schedule": sched,
@@ -372,9 +398,22 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
                               "num_processes": jax.process_count()}}
     if saved is not None:
         runs.check_same_run(saved, resolved)
+        _check_unfinished(run_dir, tc)
     return Plan(spec, module, on_policy, config, configs, cfg_axis, tc, env_name, env, labels, sweep_values, keys,
                 placement, sched, run_dir, resolved, saved,
                 None if randomization is None else randomization.sampler(env))
+
+
+def _check_unfinished(run_dir: str, tc: Any) -> None:
+    """A resumed run must have something left to do: periods to train, or a damaged summary.json to rebuild."""
+    if not runs.has_checkpoint(run_dir) or not runs.summary_intact(run_dir):
+        return
+    done = ckpt.load_meta(runs.path(run_dir, runs.CHECKPOINT)).get("chunks_done", 0)
+    if done >= tc.num_evals:
+        sched = schedule(tc, tc.steps_per_iter)
+        steps = sched["warmup_env_steps"] + done * sched["eval_period_env_steps"]
+        raise ValueError(f"--resume {run_dir}: the run is finished ({done} evaluation periods, {steps:,} env steps "
+                         f"per program); allowed: a --total-env-steps above {steps:,} to extend it")
 
 
 # ------------------------------------------------------------------ Plan -> Programs
@@ -427,11 +466,14 @@ def compile_programs(plan: Plan) -> tuple[Programs, Any, list]:
     compiled before returning. `finish_compiling` fills them in.
     """
     init, warm, chunk_fn, eval_fn, ts_sh, traces = _jitted(plan)
-    if plan.saved is not None:  # a checkpoint of another state fails here, naming the leaf, before any compile
+    if plan.restores:  # a checkpoint of another state fails here, naming the leaf, before any compile
         target = {"ts": jax.eval_shape(init, plan.keys, plan.configs), "eval_key": jax.ShapeDtypeStruct((2,), jnp.uint32)}
-        ckpt.check(runs.path(plan.run_dir, runs.CHECKPOINT), target)
+        ckpt_dir = runs.path(plan.run_dir, runs.CHECKPOINT)
+        ckpt.check(ckpt_dir, target)
+        runs.check_owner(plan.run_dir, plan.resolved, ckpt.load_meta(ckpt_dir))
     ts = init(plan.keys, plan.configs)
     lowered = (chunk_fn.lower(ts, plan.configs, plan.keys), eval_fn.lower(ts, plan.keys, plan.configs))
+    fault.point("compile")
     on_cpu = jax.default_backend() == "cpu"
     pool = ThreadPoolExecutor(max_workers=1 if on_cpu else 2)
     pending = [pool.submit(low.compile) for low in lowered]
@@ -465,8 +507,9 @@ def _restore(plan: Plan, ts: Any, programs: Programs) -> tuple[Any, jax.Array, P
     ts, eval_key = ckpt.restore_train_state(ckpt_dir, ts, meta.get("step"))  # `ts`: the initial state, the target
     ts, eval_key = plan.placement.put(jax.tree.map(jnp.asarray, ts), programs.state_sharding), jnp.asarray(eval_key)
     n, start = plan.num_programs, meta["chunks_done"]
-    # an earlier process's final evaluation is not final any more: this one writes its own
-    rows = [r for r in runs.read_metrics(plan.run_dir) if r.get("phase", runs.TRAIN) == runs.TRAIN][: start * n]
+    rows = runs.rows_until(plan.run_dir, meta, start * n)
+    if distributed.is_primary():  # metrics.csv as the checkpoint left it (a cut or damaged one is rebuilt)
+        runs.write_metrics(plan.run_dir, rows)
     prog = Progress(start, rows, train_s=meta["train_s"], wall0=meta["wall_s"], passes=start)
     for c in range(start):
         _add_curve_point(prog, rows[c * n:(c + 1) * n])
@@ -502,6 +545,7 @@ def _pass(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, configs:
     eval_key, keys = _eval_keys(plan, eval_key)
     t1 = time.perf_counter()
     ts, metrics = programs.chunk(ts, configs, keys)
+    fault.point("chunk")  # the chunk runs on the device meanwhile
     metrics = distributed.fetch(metrics)
     dt = time.perf_counter() - t1
     prog.train_s += dt
@@ -562,9 +606,14 @@ def stop_rules(spec: RunSpec) -> list[outputs.StopRule]:
     return rules
 
 
+INTERRUPTED = "interrupted"  # summary's stopped_by were it written: a signal (jaxrl_cc.interrupts) ended the loop
+
+
 def loop(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Progress, outs: list,
-         rules: list[outputs.StopRule], console: Any, t_start: float) -> tuple[Any, jax.Array, str, list[int]]:
-    """Evaluation periods until the schedule ends or a stop rule fires: `(ts, eval_key, stopped_by, compiles)`.
+         rules: list[outputs.StopRule], console: Any, t_start: float, watch: interrupts.Watch | None = None
+         ) -> tuple[Any, jax.Array, str, list[int]]:
+    """Evaluation periods until the schedule ends, a stop rule fires or `watch` has seen a signal
+    (`INTERRUPTED`): `(ts, eval_key, stopped_by, compiles)`.
 
     `t_start` is the `perf_counter` time at which the run's training clock reads 0 (earlier
     processes' training counted in). `compiles` counts XLA compilations during each pass (the first
@@ -596,6 +645,9 @@ def loop(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Pro
         if fired >= 0:
             stopped_by = rules[fired].reason
             console.print(messages[fired])
+            break
+        if watch is not None and distributed.from_primary(watch.signum):
+            stopped_by = INTERRUPTED
             break
     return ts, eval_key, stopped_by, compiles
 
@@ -634,11 +686,13 @@ def _start(plan: Plan, console: Any) -> tuple[Programs, Any, jax.Array, Progress
     seconds spent compiling and warming up."""
     t0 = time.perf_counter()
     programs, ts, pending = compile_programs(plan)
-    if plan.saved is not None:
+    if plan.restores:
         ts, eval_key, prog = _restore(plan, ts, programs)
         console.print(f"resumed {plan.run_dir} after {prog.start} evaluation(s), "
                       f"{int(prog.rows[-1]['env_steps']) if prog.rows else 0} env steps")
     else:
+        if plan.saved is not None:
+            console.print(f"{plan.run_dir} has no checkpoint yet: training it from the beginning")
         ts = programs.warmup(ts, plan.configs)
         eval_key, prog = jax.random.PRNGKey(10_000 + plan.spec.seed), Progress()
     finish_compiling(programs, pending)
@@ -653,8 +707,9 @@ def _announce(plan: Plan, console: Any) -> None:
     placed = f" | {plan.placement.describe()}" if plan.placement.mesh is not None else ""
     rz = plan.resolved.get("randomization")
     placed += f" | randomized: {rz['preset'] or ', '.join(rz['ranges'])}" if rz else ""
+    labels = plan.labels if len(plan.labels) <= 8 else [*plan.labels[:3], "...", plan.labels[-1]]
     console.print(f"{plan.spec.algo} | preset={plan.spec.preset} | env={plan.env_name} | {plan.num_programs} program(s): "
-                  f"{', '.join(plan.labels)} | device: {plan.resolved['device']}{placed}")
+                  f"{', '.join(labels)} | device: {plan.resolved['device']}{placed}")
     if plan.schedule["rounded"]:
         console.print(f"schedule: {plan.schedule['text']}")
 
@@ -665,60 +720,81 @@ def _cache_note(cache: compile_cache.CacheStats) -> str:
     return f" ({cache.hits} of {cache.hits + cache.misses} programs from the compilation cache in {cache.dir})"
 
 
-def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None] | None = None) -> dict:
+def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None] | None = None,
+          explicit: frozenset[str] = frozenset()) -> dict:
     """Train the programs of `spec`; returns the summary also written to summary.json.
 
     `algo_config` replaces the preset's algorithm config. `on_compiled()`, if given, is called once
     after compiling and warming up, before the training clock (and `time_budget_s`) starts: e.g. to
     wait for its turn, so that processes sharing one device train one at a time
-    (`experiments/ablation_td3.py`). See `RunSpec` for the fields, `jaxrl_cc.runs` for what is written.
+    (`experiments/ablation_td3.py`). `explicit` names the fields a command line set (`RunSpec.given`):
+    with `--resume` each must agree with the run. SIGINT, SIGTERM and SIGUSR1 end the run after the
+    current chunk, with a checkpoint (`jaxrl_cc.interrupts.RunInterrupted`). See `RunSpec` for the
+    fields, `jaxrl_cc.runs` for what is written.
     """
     from rich.console import Console
 
     distributed.initialize(spec.coordinator, spec.num_processes, spec.process_id)  # several processes: join them
-    plan = resolve(spec, algo_config)
+    plan = resolve(spec, algo_config, explicit)
     spec, console = plan.spec, Console(quiet=plan.spec.quiet or not distributed.is_primary())  # one prints
     _announce(plan, console)
     if distributed.is_primary():
+        if plan.saved is None and spec.overwrite and os.path.isdir(plan.run_dir):
+            runs.clear(plan.run_dir)  # resolve checked that it holds a run's files only
         runs.write_config(plan.run_dir, plan.resolved)
     cache = compile_cache.CacheStats(compile_cache.enable(spec.compile_cache)).listen()
+    watch = interrupts.Watch(lambda msg: console.print(f"[yellow]{msg}[/yellow]"))
     try:
-        with _gc.fewer_collections():  # tracing allocates millions of short-lived objects (_gc)
+        with watch, _gc.fewer_collections():  # tracing allocates millions of short-lived objects (_gc)
             programs, ts, eval_key, prog, compile_s = _start(plan, console)
     finally:
         cache.stop()
+    if watch.signum:  # while compiling: nothing trained, nothing to save
+        raise interrupts.RunInterrupted(watch.signum, plan.run_dir, 0, saved=False)
     console.print(f"compiled and warmed up in {compile_s:.1f} s{_cache_note(cache)}")
     if on_compiled is not None:
         on_compiled()
     checkpoints = (ckpt.Checkpoints(runs.path(plan.run_dir, runs.CHECKPOINT), keep=spec.keep_checkpoints,
                                     async_save=spec.async_checkpoint) if spec.checkpoint else None)
     try:
-        return _train(plan, programs, ts, eval_key, prog, console, checkpoints, compile_s, cache)
+        with watch:
+            return _train(plan, programs, ts, eval_key, prog, console, checkpoints, compile_s, cache, watch)
     finally:
         if checkpoints is not None:
             checkpoints.close()  # an async save still running completes first
 
 
 def _train(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Progress, console: Any,
-           checkpoints: ckpt.Checkpoints | None, compile_s: float, cache: compile_cache.CacheStats) -> dict:
-    """The loop, the final evaluation (in-loop runs), the last checkpoint and summary.json."""
+           checkpoints: ckpt.Checkpoints | None, compile_s: float, cache: compile_cache.CacheStats,
+           watch: interrupts.Watch | None = None) -> dict:
+    """The loop, the final evaluation (in-loop runs), the last checkpoint and summary.json; after a
+    signal (`watch`), the checkpoint alone, then `RunInterrupted`."""
     spec = plan.spec
 
     def save(state: tuple, chunks_done: int) -> None:  # metrics.csv is already current (written after each pass)
         ts, eval_key, train_s, wall_s = state
         checkpoints.save(chunks_done, {"ts": ts, "eval_key": eval_key},
-                         meta={"config": plan.resolved, "chunks_done": chunks_done, "train_s": train_s, "wall_s": wall_s})
+                         meta={"config": plan.resolved, "run_id": plan.resolved["run_id"], "chunks_done": chunks_done,
+                               "train_s": train_s, "wall_s": wall_s,
+                               "rows": [r for r in prog.rows if r["phase"] == runs.TRAIN]})
 
     outs = _outputs(plan, prog, console, save)
     t_start = time.perf_counter() - prog.wall0
     t_start_unix = time.time() - prog.wall0  # the training clock's zero on the wall (process-start timings)
     try:
         ts, eval_key, stopped_by, compiles = loop(plan, programs, ts, eval_key, prog, outs, stop_rules(spec), console,
-                                                  t_start)
+                                                  t_start, watch)
     finally:
         for out in outs:
             out.close()
     wall_s = time.perf_counter() - t_start
+    periodic = next((o for o in outs if isinstance(o, outputs.PeriodicCheckpoint)), None)
+    if stopped_by == INTERRUPTED:
+        saved = periodic is not None and prog.passes > periodic.last_saved
+        if saved:
+            save((ts, eval_key, prog.train_s, wall_s), prog.passes)
+        env_steps = int(np.asarray(distributed.fetch(ts.env_steps))[0])
+        raise interrupts.RunInterrupted(watch.signum, plan.run_dir, env_steps, saved or periodic is not None)
     final_s = final_evaluation(plan, programs, ts, eval_key, prog, round(wall_s, 3)) if plan.tc.eval_in_loop else 0.0
     if distributed.is_primary():
         runs.plot_curve(plan.run_dir, prog.curve, plan.labels, f"{spec.algo} on {plan.env_name}")
@@ -729,7 +805,6 @@ def _train(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: P
     if any(compiles[1:]):
         console.print(f"[yellow]warning: XLA compiled during later training chunks {compiles}: "
                       "something in the loop retraces[/yellow]")
-    periodic = next((o for o in outs if isinstance(o, outputs.PeriodicCheckpoint)), None)
     if periodic is not None and prog.passes > periodic.last_saved:
         save((ts, eval_key, prog.train_s, wall_s), prog.passes)
     if distributed.is_primary():

@@ -15,18 +15,31 @@
                                  name) and its meta; the newest --keep-checkpoints steps (jaxrl_cc.checkpoint)
     RUN_DIR/policy.msgpack       every program's actor parameters alone (`policy_io.export_policy`)
     RUN_DIR/tb/                  TensorBoard events (when tensorboardX is installed)
+    RUN_DIR/videos/, *.npz       renders (experiments/render.py) and the study's evaluation caches
+
+The folder belongs to one run: config.json's `run_id` names it, and the checkpoints' meta repeats it.
+A new run takes only a new or empty folder (`claim`), or, with `overwrite`, a folder that holds
+nothing but a run's files (`clear` removes them first). Every file here is written atomically
+(`jaxrl_cc.atomic`), so a run killed at any moment leaves each file whole, old or new.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import math
 import os
+import re
+import shutil
+import time
+import uuid
 from typing import Any
 
 import numpy as np
+
+from jaxrl_cc import atomic
 
 CONFIG, METRICS, SUMMARY, CURVE = "config.json", "metrics.csv", "summary.json", "learning_curve.png"
 CHECKPOINT, POLICY, TENSORBOARD = "checkpoint", "policy.msgpack", "tb"
@@ -53,13 +66,61 @@ def from_dict(cls: type, values: dict[str, Any]) -> Any:
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
+# what a run (and the tools that read it) writes in its folder; `clear` removes only these
+RUN_FILES = (CONFIG, METRICS, SUMMARY, CURVE, CHECKPOINT, TENSORBOARD, "videos")
+_RUN_FILE = re.compile(r"(policy\..+|[a-z_]+\.npz|\..+\.tmp-\d+)")  # policies, study caches, atomic writes' temps
+
+
+def new_run_id() -> str:
+    return uuid.uuid4().hex
+
+
+def owner(run_dir: str) -> str:
+    """What RUN_DIR holds, in words: "a sac run (preset cheap, run_id ...)" or "files of no run"."""
+    try:
+        with open(path(run_dir, CONFIG)) as f:
+            cfg = json.load(f)
+        return f"a {cfg.get('algo', '?')} run (preset {cfg.get('preset', '?')}, run_id {cfg.get('run_id', '?')})"
+    except (OSError, ValueError):
+        return "files of no run" if not os.path.exists(path(run_dir, CONFIG)) else "a run with a damaged config.json"
+
+
+def foreign_files(run_dir: str) -> list[str]:
+    """The entries of RUN_DIR that no run writes (sorted)."""
+    return sorted(n for n in os.listdir(run_dir) if n not in RUN_FILES and not _RUN_FILE.fullmatch(n))
+
+
+def claim(run_dir: str, overwrite: bool = False) -> None:
+    """Raise ValueError unless a new run may take RUN_DIR: absent or empty, or with `overwrite` a folder
+    of nothing but a run's files. Reads only; `clear` empties it."""
+    if not os.path.exists(run_dir):
+        return
+    if not os.path.isdir(run_dir):
+        raise ValueError(f"--run-dir {run_dir!r} is a file; allowed: a new or empty folder")
+    if not os.listdir(run_dir):
+        return
+    if not overwrite:
+        raise ValueError(f"--run-dir {run_dir!r} is not empty: it holds {owner(run_dir)}; allowed: a new or empty "
+                         f"folder, --resume {run_dir} to continue its run, or --overwrite to replace it")
+    if foreign := foreign_files(run_dir):
+        raise ValueError(f"--overwrite {run_dir!r}: it holds {', '.join(foreign[:3])}{' ...' if len(foreign) > 3 else ''}"
+                         f", which no run writes; allowed: a folder of a run's files only (move the others away)")
+
+
+def clear(run_dir: str) -> None:
+    """Remove a run's files from RUN_DIR (`claim(run_dir, overwrite=True)` first): the folder stays."""
+    for name in os.listdir(run_dir):
+        if name in RUN_FILES or _RUN_FILE.fullmatch(name):
+            p = path(run_dir, name)
+            shutil.rmtree(p) if os.path.isdir(p) else os.remove(p)
+
+
 def write_config(run_dir: str, resolved: dict[str, Any]) -> None:
     try:
         os.makedirs(run_dir, exist_ok=True)
     except OSError as err:
         raise OSError(f"--run-dir {run_dir!r} cannot be written ({err.strerror or err})") from None
-    with open(path(run_dir, CONFIG), "w") as f:
-        json.dump(resolved, f, indent=2, default=str)
+    atomic.write_json(path(run_dir, CONFIG), resolved)
 
 
 def read_config(run_dir: str) -> dict[str, Any]:
@@ -80,13 +141,22 @@ def read_config(run_dir: str) -> dict[str, Any]:
 
 
 def read_resume_config(run_dir: str) -> dict[str, Any]:
-    """config.json of a run to resume; it must hold the spec (`args`) and a checkpoint must exist."""
+    """config.json of a run to resume; it must hold the spec (`args`). A run without a checkpoint yet
+    (stopped while compiling, or before its first save) starts again from the beginning."""
     cfg = read_config(run_dir)
     if "args" not in cfg:
         raise ValueError(f"--resume {run_dir}: config.json was written by an older jaxrl_cc (no 'args')")
-    if not has_checkpoint(run_dir):
-        raise FileNotFoundError(f"--resume {run_dir}: the run has no checkpoint/ (trained with --no-checkpoint?)")
     return cfg
+
+
+def default_run_dir(algo: str, preset: str, root: str = "runs") -> str:
+    """runs/ALGO-PRESET-TIMESTAMP, with -2, -3, ... when a run of the same second already took it."""
+    base = os.path.join(root, f"{algo}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out, i = base, 1
+    while os.path.exists(out):
+        i += 1
+        out = f"{base}-{i}"
+    return out
 
 
 def has_checkpoint(run_dir: str) -> bool:
@@ -124,10 +194,11 @@ def write_metrics(run_dir: str, rows: list[dict[str, Any]]) -> None:
     if not rows:
         return
     columns = list(dict.fromkeys(k for row in rows for k in row))
-    with open(path(run_dir, METRICS), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=columns)
-        w.writeheader()
-        w.writerows(rows)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=columns)
+    w.writeheader()
+    w.writerows(rows)
+    atomic.write_text(path(run_dir, METRICS), buf.getvalue(), point="metrics")
 
 
 def read_metrics(run_dir: str) -> list[dict[str, Any]]:
@@ -144,6 +215,29 @@ def read_metrics(run_dir: str) -> list[dict[str, Any]]:
     return rows
 
 
+def rows_until(run_dir: str, meta: dict[str, Any], count: int) -> list[dict[str, Any]]:
+    """The first `count` training rows of a run resumed from a checkpoint whose meta is `meta`: the copy
+    the checkpoint keeps (`rows`), else metrics.csv's (a checkpoint written before it kept them)."""
+    if "rows" in meta:
+        rows = [dict(r) for r in meta["rows"]]
+    else:
+        rows = [r for r in read_metrics(run_dir) if r.get("phase", TRAIN) == TRAIN]
+    if len(rows) < count:
+        raise ValueError(f"{path(run_dir, METRICS)} has {len(rows)} training rows, but the checkpoint's "
+                         f"{meta.get('chunks_done')} evaluation periods need {count}: it was cut, and the checkpoint "
+                         "keeps no copy; allowed: the file as the run wrote it")
+    return rows[:count]
+
+
+def check_owner(run_dir: str, cfg: dict[str, Any], meta: dict[str, Any]) -> None:
+    """Raise ValueError unless the checkpoint (its `meta`) belongs to the run of config.json (`cfg`): the same
+    `run_id` where both record one."""
+    mine, theirs = cfg.get("run_id"), meta.get("run_id")
+    if mine and theirs and mine != theirs:
+        raise ValueError(f"{path(run_dir, CHECKPOINT)} belongs to run {theirs}, not to the run {mine} of its "
+                         f"config.json; allowed: a run folder of one run (start a new one with --overwrite)")
+
+
 def curve_point(row: dict[str, Any]) -> int | None:
     """The env steps of the parameters a metrics row's evaluation scored (`eval_env_steps`; `env_steps`
     in rows written before it existed), or None while it has no result (an in-loop evaluation still
@@ -154,8 +248,7 @@ def curve_point(row: dict[str, Any]) -> int | None:
 
 
 def write_summary(run_dir: str, summary: dict[str, Any]) -> None:
-    with open(path(run_dir, SUMMARY), "w") as f:
-        json.dump(summary, f, indent=2)
+    atomic.write_json(path(run_dir, SUMMARY), summary, point="summary")
 
 
 def plot_curve(run_dir: str, curve: list[tuple[int, np.ndarray]], labels: list[str], title: str) -> None:
@@ -180,7 +273,7 @@ def plot_curve(run_dir: str, curve: list[tuple[int, np.ndarray]], labels: list[s
     ax.set_title(title)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path(run_dir, CURVE), dpi=120)
+    atomic.save_figure(fig, path(run_dir, CURVE), dpi=120)
     plt.close(fig)
 
 
@@ -219,14 +312,22 @@ def finished(run_dir: str) -> bool:
             and any(os.path.exists(path(run_dir, p)) for p in (CHECKPOINT, POLICY)))
 
 
-def resumable(run_dir: str) -> bool:
-    """An interrupted run: config.json and a complete checkpoint, but no summary.json."""
-    if finished(run_dir) or not os.path.isfile(path(run_dir, CONFIG)):
-        return False
-    from jaxrl_cc import checkpoint  # orbax: loaded only when asked
-
+def summary_intact(run_dir: str) -> bool:
+    """RUN_DIR/summary.json exists and is whole JSON (a finished run's; a cut one is rebuilt by --resume)."""
     try:
-        checkpoint.load_meta(path(run_dir, CHECKPOINT))
-    except (checkpoint.CheckpointError, FileNotFoundError):
+        with open(path(run_dir, SUMMARY)) as f:
+            json.load(f)
+    except (OSError, ValueError):
         return False
     return True
+
+
+def resumable(run_dir: str) -> bool:
+    """An interrupted run: a readable config.json with its spec, but no whole summary.json (its checkpoint,
+    if any, is where `--resume` continues; without one it starts again from the beginning)."""
+    if summary_intact(run_dir):
+        return False
+    try:
+        return "args" in read_config(run_dir)
+    except (OSError, ValueError):
+        return False

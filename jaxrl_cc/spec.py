@@ -11,6 +11,7 @@ and train configs, the env and its options, the programs' labels) is `jaxrl_cc.r
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -142,6 +143,42 @@ class RunSpec:
             raise ValueError("--video renders in one process; drop --coordinator, or render the finished run with "
                              "experiments/render.py RUN_DIR")
         return self
+
+    @staticmethod
+    def given(argv: list[str]) -> frozenset[str]:
+        """The fields a command line sets (`--num-seeds 5`, `--num_seeds=5`, `--no-checkpoint`), whatever their values."""
+        names = {f.name for f in dataclasses.fields(RunSpec)}
+        out = set()
+        for token in argv:
+            if token.startswith("--"):
+                name = token[2:].split("=", 1)[0].replace("-", "_")
+                name = name if name in names else name.removeprefix("no_")
+                if name in names:
+                    out.add(name)
+        return frozenset(out)
+
+    def resume_conflicts(self, saved_args: dict[str, Any], defining: tuple[str, ...],
+                         explicit: frozenset[str] = frozenset()) -> list[str]:
+        """The flags of this spec (set on its command line, `explicit`, or away from their defaults) that would
+        change the run `saved_args` (config.json's `args`) describes: its `defining` fields, except a larger
+        `total_env_steps`, which extends it. One "--flag VALUE (the run has SAVED)" per difference."""
+        defaults = {f.name: (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+                    for f in dataclasses.fields(self)}
+        out = []
+        for name in defining:
+            value = getattr(self, name)
+            if name not in explicit and value == defaults[name]:
+                continue
+            was = saved_args.get(name, defaults[name])
+            was = tuple(was) if isinstance(was, list) else was
+            if name == "total_env_steps" and value is not None and (was is None or value >= was):
+                continue
+            if value != was:
+                show = lambda v: (" ".join(v) or "none") if isinstance(v, tuple) else v  # noqa: E731
+                out.append(f"--{name.replace('_', '-')} {show(value)} (the run has {show(was)})")
+        if self.run_dir is not None and os.path.abspath(self.run_dir) != os.path.abspath(self.resume or ""):
+            out.append(f"--run-dir {self.run_dir} (the run is in {self.resume})")
+        return out
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RunSpec:

@@ -1,0 +1,71 @@
+"""Files written atomically: a reader (or a process started after a kill) sees the old file or the new
+one, never a part of either.
+
+    atomic.write_json("runs/x/summary.json", summary)
+    atomic.write_text("runs/x/metrics.csv", text)
+    atomic.save_figure(fig, "runs/x/learning_curve.png")
+
+Each writes a temporary file beside the target (`.NAME.tmp-PID`), flushes it to disk (fsync),
+renames it over the target (`os.replace`, atomic on POSIX file systems) and syncs the folder, so
+the rename itself survives a power cut. `fault.point` names the moment between the write and the
+rename, where the fault campaign (tests/test_fault_campaign.py) kills the process.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from typing import Any
+
+from jaxrl_cc import fault
+
+
+def _sync_dir(folder: str) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return  # a platform without directory fds: the rename is still atomic
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_bytes(path: str, data: bytes, point: str | None = None) -> None:
+    """`data` at `path`, atomically (folders made). `point` names the fault-injection point between
+    the temporary file's write and its rename (`jaxrl_cc.fault`)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        if point is not None:
+            fault.point(point)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    _sync_dir(folder)
+
+
+def write_text(path: str, text: str, point: str | None = None) -> None:
+    write_bytes(path, text.encode(), point)
+
+
+def write_json(path: str, value: Any, point: str | None = None, indent: int = 2) -> None:
+    """`value` as indented JSON (values JSON has no type for written as their `str`)."""
+    write_text(path, json.dumps(value, indent=indent, default=str), point)
+
+
+def save_figure(fig: Any, path: str, **kwargs: Any) -> None:
+    """A matplotlib figure saved atomically, in the format of `path`'s extension."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format=os.path.splitext(path)[1].lstrip(".") or "png", **kwargs)
+    write_bytes(path, buf.getvalue())
