@@ -28,7 +28,8 @@ def point(name: str) -> None:
     spec = os.environ.get(VARIABLE)
     if not spec:
         return
-    want, nth, delay = (spec.split(":") + ["1", "0"])[:3]
+    parts = spec.split(":")
+    want, nth, delay = parts[0], (parts[1:2] or ["1"])[0], (parts[2:3] or ["0"])[0]
     if want != name:
         return
     _hits[name] = _hits.get(name, 0) + 1

@@ -741,6 +741,7 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
     if distributed.is_primary():
         if plan.saved is None and spec.overwrite and os.path.isdir(plan.run_dir):
             runs.clear(plan.run_dir)  # resolve checked that it holds a run's files only
+        runs.remove_temps(plan.run_dir)  # what a killed process was writing
         runs.write_config(plan.run_dir, plan.resolved)
     cache = compile_cache.CacheStats(compile_cache.enable(spec.compile_cache)).listen()
     watch = interrupts.Watch(lambda msg: console.print(f"[yellow]{msg}[/yellow]"))

@@ -115,6 +115,14 @@ def clear(run_dir: str) -> None:
             shutil.rmtree(p) if os.path.isdir(p) else os.remove(p)
 
 
+def remove_temps(run_dir: str) -> None:
+    """Delete the temporary files of atomic writes that a killed process left (`.NAME.tmp-PID`)."""
+    if os.path.isdir(run_dir):
+        for name in os.listdir(run_dir):
+            if re.fullmatch(r"\..+\.tmp-\d+", name):
+                os.remove(path(run_dir, name))
+
+
 def write_config(run_dir: str, resolved: dict[str, Any]) -> None:
     try:
         os.makedirs(run_dir, exist_ok=True)

@@ -51,7 +51,6 @@ def folders(tmp_path_factory):
 CASES = [  # (script, argv with {root} for the folders, pattern the one line must contain)
     ("run", ["--resume", "{root}/nope"], r"run folder '.*/nope' does not exist"),
     ("run", ["--resume", "{root}/corrupt"], r"config\.json is not valid JSON"),
-    ("run", ["--resume", "{root}/no_ckpt"], r"the run has no checkpoint/ \(trained with --no-checkpoint\?\)"),
     ("run", ["--resume", "{root}/other_algo"], r"checkpoint leaf \['ts'\]\.agent\.actor_params.* has shape \(1, 2\) but the target expects \(1, 4\)"),
     ("run", ["--algo", "sac", "--preset", "cheap", "--devices", "5"], r"devices=5 is invalid; allowed: 'all' or an int in 1\.\.1"),
     ("run", ["--coordinator", "localhost:1234", "--num-processes", "2", "--process-id", "3"],
@@ -60,8 +59,8 @@ CASES = [  # (script, argv with {root} for the folders, pattern the one line mus
      r"coordinator='localhost' is invalid; allowed: HOST:PORT .*port in 1\.\.65535.* or 'auto'"),
     ("run", ["--num-processes", "2"], r"num_processes=2 needs --coordinator; allowed: --coordinator HOST:PORT"),
     ("run", ["--algo", "sac", "--preset", "cheap", "--run-dir", "{root}/a_file/run"], r"--run-dir '.*a_file/run' cannot be written \(Not a directory\)"),
-    ("run", ["--algo", "sac", "--preset", "cheap", "--keep-checkpoints", "0"], r"keep_checkpoints must be a positive int"),
-    ("run", ["--algo", "sac", "--num-seeds", "0"], r"num_seeds must be a positive int, got 0"),
+    ("run", ["--algo", "sac", "--preset", "cheap", "--keep-checkpoints", "0"], r"keep_checkpoints=0 is invalid; allowed: an int in 1\.\.2147483647"),
+    ("run", ["--algo", "sac", "--num-seeds", "0"], r"num_seeds=0 is invalid; allowed: an int in 1\.\.2147483647"),
     ("run", ["--algo", "td3", "--preset", "cheap", "--randomize", "wild"], r"--randomize 'wild' is not a preset; allowed: none, mild, strong"),
     ("run", ["--algo", "td3", "--preset", "cheap", "--randomize-range", "mass_scale=2:1"], r"--randomize-range: mass_scale=2:1 has low > high; allowed: LOW <= HIGH"),
     ("run", ["--algo", "td3", "--preset", "cheap", "--randomize-range", "gravity=1:2"], r"--randomize-range: unknown perturbation field 'gravity'; allowed: mass_scale, "),

@@ -181,12 +181,12 @@ def test_stop_at_return_ends_the_run_at_the_first_evaluation_that_reaches_it(tmp
     assert full["stopped_by"] == "total_env_steps" and len(full["curve_env_steps"]) == 2
     assert full["curve_eval_return"][0] == low["curve_eval_return"][0]  # the stop changes nothing before it
     for bad in (float("nan"), float("inf"), True, "4500"):
-        with pytest.raises(ValueError, match="stop_at_return must be a finite number"):
+        with pytest.raises(ValueError, match=r"stop_at_return=.* is invalid; allowed: a finite number or None"):
             runner.run(algo="sac", preset="cheap", run_dir=str(tmp_path / "bad"), quiet=True, stop_at_return=bad)
     for bad in (0, -1.0, float("nan"), float("inf"), True, "600"):
-        with pytest.raises(ValueError, match="stop_at_wall_s must be a positive finite number"):
+        with pytest.raises(ValueError, match=r"stop_at_wall_s=.* is invalid; allowed: a positive finite number of seconds"):
             runner.run(algo="sac", preset="cheap", run_dir=str(tmp_path / "bad"), quiet=True, stop_at_wall_s=bad)
-        with pytest.raises(ValueError, match="time_budget_s must be a positive finite number"):
+        with pytest.raises(ValueError, match=r"time_budget_s=.* is invalid; allowed: a positive finite number of seconds"):
             runner.run(algo="sac", preset="cheap", run_dir=str(tmp_path / "bad"), quiet=True, time_budget_s=bad)
 
 
