@@ -322,9 +322,10 @@ def test_nonfinite_state_terminates_and_is_flagged(walker, batched_step, states)
 def test_extreme_and_non_finite_actions_do_not_poison_walker2d(walker, batched_step, states):
     """±1e6 is clamped by the actuators' ctrlrange (Gymnasium's control cost still counts the raw
     action, so the reward is hugely negative and finite); NaN and inf end the episode through the
-    non-finite guard, with a finite observation and a zero reward, and the other envs step on untouched."""
+    non-finite guard, with a finite observation and a zero reward, and so does 1e30, finite but
+    squared past float32 in the control cost; the other envs step on untouched."""
     actions = np.array(states["action"][:B])
-    actions[0], actions[1], actions[2], actions[3] = 1e6, -1e6, np.nan, np.inf
+    actions[0], actions[1], actions[2], actions[3], actions[4] = 1e6, -1e6, np.nan, np.inf, 1e30
     out = batched_step(_reset_batch(walker, states["qpos"][:B], states["qvel"][:B]), jnp.asarray(actions))
     obs, reward = np.asarray(out.obs), np.asarray(out.reward)
     assert np.isfinite(obs).all() and np.isfinite(reward).all()
@@ -332,7 +333,8 @@ def test_extreme_and_non_finite_actions_do_not_poison_walker2d(walker, batched_s
     nonfinite = np.asarray(out.info["nonfinite"])
     assert nonfinite[2] == 1.0 and out.terminated[2] == 1.0
     assert nonfinite[3] == 1.0 and out.terminated[3] == 1.0 and reward[2] == reward[3] == 0.0
-    assert (nonfinite[4:] == 0).all()
+    assert nonfinite[4] == 1.0 and out.terminated[4] == 1.0 and reward[4] == 0.0
+    assert (nonfinite[5:] == 0).all()
 
 
 @pytest.mark.parametrize(

@@ -430,7 +430,10 @@ class GymMujocoEnv:
         obs = self._obs(data)
         if pert is not None:
             obs = self._noisy_obs(obs, pert, k_obs)
-        terminated = (~healthy) if self.terminate_when_unhealthy else ~finite
+        # a finite action can still overflow float32 in the reward (1e30 squared in the control cost)
+        # or an observation: the same guard
+        finite = finite & jnp.isfinite(reward) & jnp.all(jnp.isfinite(obs))
+        terminated = (~healthy | ~finite) if self.terminate_when_unhealthy else ~finite
         step_count = state.step_count + 1
         truncated = (jnp.float32(0.0) if self.max_episode_steps is None
                      else (step_count >= self.max_episode_steps).astype(jnp.float32))
