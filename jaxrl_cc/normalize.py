@@ -21,6 +21,10 @@ import jax
 import jax.numpy as jnp
 
 
+CLIP, EPS = 10.0, 1e-8
+"""`normalize`'s defaults: the clip of the normalized observation and the variance's epsilon."""
+
+
 class RunningStats(NamedTuple):
     mean: jax.Array  # float32 [obs_dim]
     var: jax.Array  # float32 [obs_dim], population variance of everything seen
@@ -49,7 +53,7 @@ def update(state: RunningStats, batch: jax.Array) -> RunningStats:
     return RunningStats(mean, var, n)
 
 
-def normalize(state: RunningStats, obs: jax.Array, clip: float = 10.0, eps: float = 1e-8) -> jax.Array:
+def normalize(state: RunningStats, obs: jax.Array, clip: float = CLIP, eps: float = EPS) -> jax.Array:
     """clip((obs - mean) / sqrt(var + eps), -clip, clip); `obs [..., obs_dim]`, same shape out."""
     z = (obs - state.mean) * jax.lax.rsqrt(state.var + eps)
     return jnp.clip(z, -clip, clip)

@@ -30,6 +30,7 @@ import numpy as np
 
 from jaxrl_cc import algos, presets, randomize, runs, train_onpolicy
 from jaxrl_cc import checkpoint as ckpt
+from jaxrl_cc.deploy._files import write_atomic
 from jaxrl_cc.envs import make_env
 from jaxrl_cc.runs import from_dict as _from_dict
 from jaxrl_cc.runs import has_checkpoint as _has_checkpoint
@@ -96,12 +97,8 @@ def export_policy(run_dir: str) -> str:
     from flax import serialization
 
     *_, ts = load_run(run_dir)
-    path = os.path.join(run_dir, POLICY_FILE)
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        f.write(serialization.to_bytes(jax.tree.map(np.asarray, ts.agent.actor_params)))
-    os.replace(tmp, path)
-    return path
+    return write_atomic(os.path.join(run_dir, POLICY_FILE),
+                        serialization.to_bytes(jax.tree.map(np.asarray, ts.agent.actor_params)))
 
 
 def load_actor_params(run_dir: str) -> tuple[ModuleType, Any, Any, Any]:
