@@ -97,6 +97,11 @@ def npz_bytes(weights: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
+def available_format() -> str:
+    """"onnx" where jax2onnx and onnxruntime are installed (the `dev` extra), else "numpy"."""
+    return "onnx" if _version("jax2onnx") and _version("onnxruntime") else "numpy"
+
+
 def deployable(config: Any, params: Any, obs_dim: int, fmt: str) -> deployed.DeployedPolicy:
     """One program's policy as `jaxrl_cc.deploy` runs the file of format `fmt`, built in memory (no metadata)."""
     if fmt == "onnx":

@@ -12,8 +12,9 @@ in both and reports the two returns side by side.
     # or the study's form, the same as evaluate.run_grid's: policy(params, obs)
     r = evaluate_on_gymnasium(Partial(policy_io.deterministic_act, config), params, 3, 0)
 
-Episodes run in lockstep: one batched policy call per step for all of them (on the CPU, in
-float32 as in training), then one `env.step` per live episode. `initial_states` starts each
+Episodes run in lockstep through `jaxrl_cc.deploy.play` (the loop of the JAX-free runner): one
+batched policy call per step for all of them (on the CPU, in float32 as in training), then one
+`env.step` per live episode. `initial_states` starts each
 episode from a given MuJoCo state instead of Gymnasium's random reset, e.g. the initial
 states of the MJX evaluation, so the two simulators are compared on the same episodes.
 """
@@ -21,30 +22,17 @@ states of the MJX evaluation, so the two simulators are compared on the same epi
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-
-class GymResult(NamedTuple):
-    returns: np.ndarray  # [E] float64 undiscounted return of each episode
-    lengths: np.ndarray  # [E] int32 steps until terminated, truncated (the 1000-step TimeLimit) or max_steps
-    terminated: np.ndarray  # [E] float32: the episode ended by termination (fell)
+from jaxrl_cc.deploy import play
 
 
-def load_state(env: Any, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-    """Put a Gymnasium MuJoCo env in state (qpos, qvel) and return its observation.
-
-    `mj_resetData` first, so the solver warm start is zero, as in MJX's `reset_to`.
-    """
-    import mujoco
-
-    u = env.unwrapped
-    mujoco.mj_resetData(u.model, u.data)
-    u.set_state(np.asarray(qpos, np.float64), np.asarray(qvel, np.float64))
-    return u._get_obs()
+GymResult = play.GymResult  # returns [E] float64, lengths [E] int32, terminated [E] float32
+load_state = play.load_state  # put a Gymnasium MuJoCo env in (qpos, qvel) and return its observation
 
 
 def _batched_policy(
@@ -99,44 +87,21 @@ def evaluate_on_gymnasium(
     algorithm's `act` with `deterministic=False`), each step's key split from `key` and then
     one per episode; `params` must be given.
     """
-    import gymnasium as gym
-
-    for name, v in (("episodes", episodes), ("max_steps", max_steps)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"evaluate_on_gymnasium: {name} must be a positive int, got {v!r}")
+    play.check_counts(episodes, max_steps)
     if key is not None and params is None:
         raise ValueError("evaluate_on_gymnasium: a stochastic policy (key given) needs params, got params=None")
-    envs = [gym.make(env_id) for _ in range(episodes)]
-    try:
-        obs = np.stack([env.reset(seed=int(seed) + e)[0] for e, env in enumerate(envs)])
-        if initial_states is not None:
-            qpos, qvel = (np.asarray(x, np.float64) for x in initial_states)
-            if qpos.shape[0] != episodes or qvel.shape[0] != episodes:
-                raise ValueError(f"evaluate_on_gymnasium: initial_states need {episodes} rows (one per episode), "
-                                 f"got qpos {qpos.shape} and qvel {qvel.shape}")
-            obs = np.stack([load_state(env, qpos[e], qvel[e]) for e, env in enumerate(envs)])
-        act = _batched_policy(policy_fn, params, stochastic=key is not None)
-        returns = np.zeros(episodes, np.float64)
-        lengths = np.zeros(episodes, np.int32)
-        terminated = np.zeros(episodes, np.float32)
-        alive = np.ones(episodes, bool)
-        for _ in range(max_steps):
-            if key is None:
-                actions = act(obs)
-            else:
-                key, step_key = jax.random.split(key)
-                actions = act(obs, jax.random.split(step_key, episodes))
-            for e in np.flatnonzero(alive):
-                o, r, term, trunc, _ = envs[e].step(actions[e])
-                obs[e] = o
-                returns[e] += r
-                lengths[e] += 1
-                if term or trunc:
-                    alive[e] = False
-                    terminated[e] = float(term)
-            if not alive.any():
-                break
-        return GymResult(returns, lengths, terminated)
-    finally:
-        for env in envs:
-            env.close()
+    act = _batched_policy(policy_fn, params, stochastic=key is not None)
+    return play.play(act if key is None else _keyed(act, key, episodes), env_id, episodes, seed, max_steps,
+                     initial_states)
+
+
+def _keyed(act: Callable[..., np.ndarray], key: jax.Array, episodes: int) -> Callable[[np.ndarray], np.ndarray]:
+    """`obs [E, obs_dim] -> action` of a stochastic `act(obs, keys [E])`: each step's key split from the
+    last one's, then one per episode."""
+    carry = {"key": key}
+
+    def step(obs: np.ndarray) -> np.ndarray:
+        carry["key"], step_key = jax.random.split(carry["key"])
+        return act(obs, jax.random.split(step_key, episodes))
+
+    return step

@@ -17,6 +17,8 @@ import pytest
 from jaxrl_cc import checkpoint, gym_eval, policy_io, presets, runner
 from jaxrl_cc import runs as run_folder
 from jaxrl_cc.algos import td3
+from jaxrl_cc.deploy import play
+from jaxrl_cc.deploy import policy as deployed
 from jaxrl_cc.perturb import neutral
 from jaxrl_cc.study import evaluation, report, sweeps, training
 from jaxrl_cc.study.config import StudyConfig
@@ -112,23 +114,26 @@ def _fake_walker_run(run_dir, walker, num_seeds=2, **changes):
 
 
 def test_study_gym_check_on_a_walker_run_reuses_the_mjx_initial_states(tmp_path, walker, monkeypatch):
+    """The check plays each program's exported policy through the deploy runner's loop (`jaxrl_cc.deploy.play`)."""
     run_dir = str(tmp_path / "td3")
     ts = _fake_walker_run(run_dir, walker)
     seen = []
-    real = gym_eval.evaluate_on_gymnasium
+    real = play.play
 
-    def spy(policy, params, episodes, seed, max_steps, initial_states=None, env_id=None):
-        assert env_id == "Walker2d-v5"
-        seen.append((params, initial_states))
-        return real(policy, params, episodes, seed, max_steps, initial_states, env_id)
+    def spy(policy, env_id, episodes, seed, max_steps, initial_states=None, perturb=None):
+        assert env_id == "Walker2d-v5" and isinstance(policy, deployed.DeployedPolicy)
+        seen.append((policy, initial_states))
+        return real(policy, env_id, episodes, seed, max_steps, initial_states, perturb)
 
-    monkeypatch.setattr(gym_eval, "evaluate_on_gymnasium", spy)
+    monkeypatch.setattr(play, "play", spy)
     out = evaluation.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)
     assert out["returns"].shape == out["lengths"].shape == (2, 2) and np.isfinite(out["returns"]).all()
-    assert not out["cached"] and len(seen) == 2
-    # program 1's parameters, and the initial states of the MJX evaluation's first 2 of 4 episodes
-    for got, want in zip(jax.tree.leaves(seen[1][0]), jax.tree.leaves(ts.agent.actor_params)):
-        np.testing.assert_array_equal(got, want[1])
+    assert not out["cached"] and len(seen) == 2 and out["artifact"] in ("onnx", "numpy")
+    # program 1's policy, and the initial states of the MJX evaluation's first 2 of 4 episodes
+    obs = np.random.default_rng(0).normal(size=(64, walker.observation_size)).astype(np.float32)
+    jax_policy, _ = policy_io.policy_from_state(td3, presets.algo_config("td3", "tiny"), ts, program=1)
+    np.testing.assert_allclose(seen[1][0](obs), np.asarray(jax_policy(obs)), atol=1e-5)
+    assert np.abs(seen[1][0](obs) - seen[0][0](obs)).max() > 1e-3  # the two programs differ
     keys = jax.random.split(jax.random.PRNGKey(20_000), 4)[:2]
     np.testing.assert_allclose(seen[0][1][0], np.asarray(jax.vmap(walker.reset)(keys).data.qpos), atol=1e-7)
     again = evaluation.gym_evaluate_run(run_dir, num_episodes=2, num_steps=25, seed=0, eval_episodes=4)

@@ -34,8 +34,8 @@ The steps, as `run_study` runs them:
    configs, versions, device, command), learning_curves.png (return vs env steps and vs
    training wall-clock, mean and 95% CI band), robustness.png (return vs severity per perturbation).
 4. Cross-simulator check (`--gym-episodes G`, Walker2d only): every trained seed's deterministic
-   policy also runs in Gymnasium's CPU `Walker2d-v5` (float64 MuJoCo, `jaxrl_cc.gym_eval`) from
-   the initial states of its first G nominal MJX episodes; the report puts the MJX and the
+   policy also runs in Gymnasium's CPU `Walker2d-v5` (float64 MuJoCo) from the initial states of
+   its first G nominal MJX episodes, exported and played as a user deploys it (`jaxrl_cc.deploy`); the report puts the MJX and the
    Gymnasium return side by side. Cached in RUN_DIR/gymnasium.npz.
 5. Hyperparameter sensitivity (`--sweep lr`, or `--sweep FIELD=V1,V2,...`): for each algorithm,
    seeds x values of one numeric hyperparameter trained in ONE vmapped program

@@ -7,8 +7,9 @@
 * `evaluate_uncertainty`: the worst case over each uncertainty set of the task (`jaxrl_cc.uncertainty`,
   the RRLS sets on Walker2d), every point of every set in one compiled call. Cached in RUN_DIR/uncertainty.npz.
 * `gym_evaluate_run`: every seed's deterministic policy in Gymnasium's CPU `Walker2d-v5`
-  (float64 MuJoCo, `jaxrl_cc.gym_eval`) from the initial states of its first G nominal MJX
-  episodes. Cached in RUN_DIR/gymnasium.npz.
+  (float64 MuJoCo) from the initial states of its first G nominal MJX episodes, played as a user
+  deploys it: exported (ONNX, or the numpy weights without jax2onnx: `jaxrl_cc.export`) and run by
+  the JAX-free runner's loop (`jaxrl_cc.deploy.play`). Cached in RUN_DIR/gymnasium.npz.
 
 A cache is used only if it was written with the same settings and for the same training run
 (`_run_fingerprint`); `reevaluate=True` ignores it.
@@ -25,7 +26,8 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from jaxrl_cc import checkpoint, evaluate, gym_eval, robustness, uncertainty
+from jaxrl_cc import checkpoint, evaluate, robustness, uncertainty
+from jaxrl_cc.deploy import play
 from jaxrl_cc.study import interface
 from jaxrl_cc.runs import finished, read_summary
 
@@ -181,12 +183,13 @@ def evaluate_uncertainty(run_dir: str, set_names: tuple[str, ...], per_dim: int,
 # ------------------------------------------------------------------ cross-simulator check
 def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int, eval_episodes: int,
                      reevaluate: bool = False) -> dict[str, Any]:
-    """Every program's policy in Gymnasium's Walker2d-v5 from the first `num_episodes` MJX initial states.
+    """Every program's exported policy (`interface.deployed_policy`) in Gymnasium's Walker2d-v5, through the
+    deploy runner's loop (`jaxrl_cc.deploy.play`), from the first `num_episodes` MJX initial states.
 
     The MJX evaluation (`evaluate_run`, `eval_episodes` E episodes) resets episode e with
     `split(PRNGKey(20_000 + seed), E)[e]`; the same keys give the same (qpos, qvel) here,
-    loaded into Gymnasium (`num_episodes` <= E). Returns returns/lengths/terminated `[S, G]`;
-    cached in RUN_DIR/gymnasium.npz.
+    loaded into Gymnasium (`num_episodes` <= E). Returns returns/lengths/terminated `[S, G]` and the
+    `artifact` played ("onnx" or "numpy"); cached in RUN_DIR/gymnasium.npz.
     """
     if not 1 <= num_episodes <= eval_episodes:
         raise ValueError(f"gym episodes must be in 1..eval_episodes={eval_episodes}, got {num_episodes}")
@@ -205,13 +208,12 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
     keys = jax.random.split(jax.random.PRNGKey(EVAL_SEED_OFFSET + seed), eval_episodes)[:num_episodes]
     start = jax.jit(jax.vmap(env.reset))(keys)  # the initial states of evaluate.evaluate's first G episodes
     qpos, qvel = np.asarray(start.data.qpos), np.asarray(start.data.qvel)
-    policy = interface.deterministic_policy(config)
     results = []
     for program in range(len(cfg["labels"])):
         params = jax.tree.map(lambda x: np.asarray(x[program]), actor_params)
-        results.append(gym_eval.evaluate_on_gymnasium(policy, params, num_episodes, seed, num_steps,
-                                                      initial_states=(qpos, qvel), env_id=env_id))
+        policy, artifact = interface.deployed_policy(config, params, env.observation_size)
+        results.append(play.play(policy, env_id, num_episodes, seed, num_steps, initial_states=(qpos, qvel)))
     out = {k: np.stack([getattr(r, k) for r in results]) for k in ("returns", "lengths", "terminated")}
     gym_s = time.perf_counter() - t0
-    np.savez(cache, **out, settings=json.dumps(settings), gym_s=gym_s)
-    return {**out, "gym_s": gym_s, "cached": False}
+    np.savez(cache, **out, settings=json.dumps(settings), gym_s=gym_s, artifact=artifact)
+    return {**out, "gym_s": gym_s, "cached": False, "artifact": artifact}

@@ -1,4 +1,5 @@
-"""The study's only contact with `jaxrl_cc.runner`, `jaxrl_cc.policy_io`, `jaxrl_cc.presets` and `jaxrl_cc.randomize`.
+"""The study's only contact with `jaxrl_cc.runner`, `jaxrl_cc.policy_io`, `jaxrl_cc.export`, `jaxrl_cc.presets` and
+`jaxrl_cc.randomize`.
 
 Every other module of `jaxrl_cc.study` reaches training, run folders and presets through the
 functions here, one per call it makes, so a change of those modules' signatures is adapted in
@@ -14,7 +15,7 @@ from typing import Any
 
 import jax
 
-from jaxrl_cc import policy_io, presets, randomize, runner, runs
+from jaxrl_cc import export, policy_io, presets, randomize, runner, runs
 
 NonFiniteError = runner.NonFiniteError
 """What `train_run` raises when a program's training produced a non-finite value."""
@@ -133,6 +134,13 @@ def load_actor_params(run_dir: str) -> tuple[ModuleType, Any, Any, Any]:
 def deterministic_policy(config: Any) -> jax.tree_util.Partial:
     """The deterministic policy `(params, obs) -> action` of an algorithm config, as a jittable `Partial`."""
     return jax.tree_util.Partial(policy_io.deterministic_act, config)
+
+
+def deployed_policy(config: Any, params: Any, obs_dim: int) -> tuple[Callable[..., Any], str]:
+    """One program's policy as the file a user deploys runs it (`jaxrl_cc.export.deployable`), and its format:
+    ONNX where jax2onnx and onnxruntime are installed, else the numpy weights."""
+    fmt = export.available_format()
+    return export.deployable(config, params, obs_dim, fmt), fmt
 
 
 def program_policy(algo: ModuleType, config: Any, actor_params: Any, program: int) -> Callable[..., Any]:
