@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import warnings
 from importlib import metadata as _metadata
 from typing import Any
 
@@ -46,7 +47,9 @@ def onnx_bytes(config: Any, params: Any, obs_dim: int) -> bytes:
     import jax
 
     logging.getLogger("jax2onnx").setLevel(logging.ERROR)  # its plugins for other libraries warn on import
-    import jax2onnx
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # of jax names it imports
+        import jax2onnx
 
     policy = jax.tree_util.Partial(policy_io.deterministic_act, config, params)
     model = jax2onnx.to_onnx(lambda obs: policy(obs), [("batch", obs_dim)], model_name="jaxrl_cc_policy",

@@ -14,6 +14,8 @@
     RUN_DIR/checkpoint/STEP/     the whole training state after STEP evaluation periods (orbax, by leaf
                                  name) and its meta; the newest --keep-checkpoints steps (jaxrl_cc.checkpoint)
     RUN_DIR/policy.msgpack       every program's actor parameters alone (`policy_io.export_policy`)
+    RUN_DIR/policy.onnx, .npz    one program's deterministic policy for use without JAX, each with its
+                                 PATH.json (`jaxrl_cc.export`)
     RUN_DIR/tb/                  TensorBoard events (when tensorboardX is installed)
 """
 

@@ -242,3 +242,30 @@ def test_a_trained_tiny_walker_run_round_trips(tmp_path, algo):
     out = deploy_run.main([os.path.join(run_dir, "policy.onnx"), "--episodes", "3", "--max-steps", "300"])
     np.testing.assert_array_equal(out["lengths"], reference.lengths)
     np.testing.assert_allclose(out["returns"], reference.returns, rtol=1e-5)
+
+
+def test_the_deploy_page_runs(folders, tmp_path, monkeypatch):
+    """docs/deploy.md: its ```python blocks and its export.py and jaxrl_cc.deploy.run command lines, on a copy
+    of the Walker2d run (in place of the page's RUN_DIR) with no exported file yet."""
+    import re
+    import shutil
+
+    from tests.test_readme import python_blocks
+
+    run_dir = str(tmp_path / "run")
+    shutil.copytree(folders / "walker", run_dir, ignore=shutil.ignore_patterns("policy*"))
+    monkeypatch.chdir(tmp_path)
+    with open(os.path.join(ROOT, "docs", "deploy.md"), encoding="utf-8") as f:
+        page = f.read()
+    commands = re.findall(r"^    python (experiments/export\.py|-m jaxrl_cc\.deploy\.run) (.*?)(?:\s+#.*)?$", page, re.M)
+    assert [c[0] for c in commands] == ["experiments/export.py", "-m jaxrl_cc.deploy.run", "-m jaxrl_cc.deploy.run"]
+    for command, args in commands:
+        argv = args.replace("RUN_DIR", run_dir).split()
+        assert (_export(argv) if command.startswith("experiments") else deploy_run.cli(argv)) == 0, args
+    assert json.loads((tmp_path / "heavier.json").read_text())["perturb"] == {"mass": 1.25}
+    blocks = python_blocks(page)
+    assert len(blocks) == 2
+    for i, block in enumerate(blocks):
+        code = re.sub(r'^RUN_DIR = ".*"', f"RUN_DIR = {run_dir!r}", block, flags=re.M)
+        assert code != block
+        exec(compile(code, f"docs/deploy.md python block {i}", "exec"), {"__name__": f"deploy_block_{i}"})
