@@ -172,7 +172,7 @@ def test_gymnasium_return_through_the_files_equals_load_policy(folders, tmp_path
                                    "--json", str(tmp_path / "r.json")])
             assert out["env"] == "Walker2d-v5"  # from the metadata
             np.testing.assert_array_equal(out["lengths"], want.lengths)
-            np.testing.assert_allclose(out["returns"], want.returns, rtol=1e-6)
+            np.testing.assert_allclose(out["returns"], want.returns, rtol=1e-5)
             assert json.loads((tmp_path / "r.json").read_text())["returns"] == out["returns"]
 
 

@@ -35,6 +35,7 @@ BENCHMARKS: dict[str, tuple[str, str | None, str]] = {
     "to_goal": ("to_goal", "Args", "main"),
     "random_scores": ("random_scores", "Args", "main"),
     "warp_throughput": ("warp_throughput", "Args", "main"),
+    "deploy_check": ("deploy_check", "Args", "main"),
 }
 
 

@@ -1,0 +1,76 @@
+"""Finished runs' exported policies against their committed Gymnasium cross-check.
+
+    python -m jaxrl_cc.bench deploy_check benchmarks/td3_walker2d_8min_h100 --out benchmarks/deploy_check_h100.json
+
+For each run folder (left as it is: a copy is used), the study's Gymnasium check is played again with
+the settings of its cached `gymnasium.npz` (`study.evaluation.gym_evaluate_run`, reevaluated), now
+through each program's exported ONNX policy and the deploy runner's loop; the record puts every
+seed's returns beside the cached ones (which the JAX policy gave). Then program 0 is exported to
+`policy.onnx` and played by the runner (`jaxrl_cc.deploy.run`, its own resets, seeds 0..E-1).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+import numpy as np
+import tyro
+
+from jaxrl_cc import export
+from jaxrl_cc.deploy import run as deploy_run
+from jaxrl_cc.deploy._files import write_atomic
+
+
+@dataclass
+class Args:
+    run_dirs: tyro.conf.Positional[Annotated[tuple[str, ...], tyro.conf.arg(metavar="RUN_DIR")]]
+    """finished Walker2d run folders with a cached gymnasium.npz (the study's check)"""
+    episodes: int = 10
+    """episodes of the runner's own play of program 0"""
+    out: str | None = None
+    """JSON to write (default: print only)"""
+
+
+def check_run(run_dir: str, episodes: int) -> dict[str, Any]:
+    """The cached cross-check of `run_dir` beside the same episodes played from its ONNX export."""
+    from jaxrl_cc.study import evaluation
+
+    with np.load(os.path.join(run_dir, "gymnasium.npz"), allow_pickle=False) as z:
+        cached, settings = {k: z[k] for k in ("returns", "lengths")}, json.loads(str(z["settings"]))
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = shutil.copytree(run_dir, os.path.join(tmp, "run"), ignore=shutil.ignore_patterns("gymnasium.npz"))
+        again = evaluation.gym_evaluate_run(copy, settings["num_episodes"], settings["num_steps"], settings["seed"],
+                                            settings["eval_episodes"], reevaluate=True)
+        path = export.export(copy, "onnx")[0]
+        played = deploy_run.main([path, "--episodes", str(episodes)])
+    diff = np.abs(again["returns"] - cached["returns"])
+    return {"run_dir": run_dir, "settings": {k: v for k, v in settings.items() if k != "run"},
+            "artifact": again["artifact"], "cached_returns": cached["returns"].tolist(),
+            "exported_returns": again["returns"].tolist(), "max_abs_return_diff": float(diff.max()),
+            "max_rel_return_diff": float((diff / np.abs(cached["returns"])).max()),
+            "lengths_equal": bool(np.array_equal(again["lengths"], cached["lengths"])),
+            "cached_mean_return": float(cached["returns"].mean()), "exported_mean_return": float(again["returns"].mean()),
+            "runner": {k: played[k] for k in ("env", "episodes", "seed", "returns", "lengths", "mean_return")}}
+
+
+def main(args: Args, argv: list[str] | None = None) -> dict[str, Any]:
+    """`check_run` of every run folder, with the command and the packages; printed, and written to `--out`."""
+    from jaxrl_cc import checkpoint
+
+    out = {"what": __doc__.splitlines()[0], "runs": [check_run(d, args.episodes) for d in args.run_dirs],
+           "command": "python " + " ".join([sys.argv[0], *(sys.argv[1:] if argv is None else argv)]),
+           "host": {"device": "cpu", "packages": {**checkpoint.package_versions(),
+                                                  **{k: export._version(k) for k in ("jax2onnx", "onnxruntime")}}}}
+    for r in out["runs"]:
+        print(f"{r['run_dir']}: cached {r['cached_mean_return']:.1f}, exported ({r['artifact']}) "
+              f"{r['exported_mean_return']:.1f}, max |diff| {r['max_abs_return_diff']:.3g}, lengths equal "
+              f"{r['lengths_equal']}; runner {r['runner']['mean_return']:.1f} over {r['runner']['episodes']} episodes")
+    if args.out:
+        write_atomic(args.out, (json.dumps(out, indent=1) + "\n").encode())
+    return out
