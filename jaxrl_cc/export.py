@@ -47,13 +47,13 @@ def onnx_bytes(config: Any, params: Any, obs_dim: int) -> bytes:
     import jax
 
     logging.getLogger("jax2onnx").setLevel(logging.ERROR)  # its plugins for other libraries warn on import
+    policy = jax.tree_util.Partial(policy_io.deterministic_act, config, params)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # of jax names it imports
+        warnings.simplefilter("ignore", DeprecationWarning)  # of the jax names its plugins look up
         import jax2onnx
 
-    policy = jax.tree_util.Partial(policy_io.deterministic_act, config, params)
-    model = jax2onnx.to_onnx(lambda obs: policy(obs), [("batch", obs_dim)], model_name="jaxrl_cc_policy",
-                             input_names=[deployed.ONNX_INPUT], output_names=[deployed.ONNX_OUTPUT])
+        model = jax2onnx.to_onnx(lambda obs: policy(obs), [("batch", obs_dim)], model_name="jaxrl_cc_policy",
+                                 input_names=[deployed.ONNX_INPUT], output_names=[deployed.ONNX_OUTPUT])
     return model.SerializeToString()
 
 

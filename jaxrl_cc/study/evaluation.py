@@ -181,6 +181,14 @@ def evaluate_uncertainty(run_dir: str, set_names: tuple[str, ...], per_dim: int,
 
 
 # ------------------------------------------------------------------ cross-simulator check
+def gym_initial_states(env: Any, num_episodes: int, seed: int, eval_episodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """`(qpos [G, nq], qvel [G, nv])`: the initial states of the first G = `num_episodes` of the MJX evaluation's
+    `eval_episodes` episodes (`evaluate.evaluate` resets episode e with `split(PRNGKey(20_000 + seed), E)[e]`)."""
+    keys = jax.random.split(jax.random.PRNGKey(EVAL_SEED_OFFSET + seed), eval_episodes)[:num_episodes]
+    start = jax.jit(jax.vmap(env.reset))(keys)
+    return np.asarray(start.data.qpos), np.asarray(start.data.qvel)
+
+
 def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int, eval_episodes: int,
                      reevaluate: bool = False) -> dict[str, Any]:
     """Every program's exported policy (`interface.deployed_policy`) in Gymnasium's Walker2d-v5, through the
@@ -205,9 +213,7 @@ def gym_evaluate_run(run_dir: str, num_episodes: int, num_steps: int, seed: int,
         return hit
     _, config, env, actor_params = interface.load_actor_params(run_dir)
     t0 = time.perf_counter()
-    keys = jax.random.split(jax.random.PRNGKey(EVAL_SEED_OFFSET + seed), eval_episodes)[:num_episodes]
-    start = jax.jit(jax.vmap(env.reset))(keys)  # the initial states of evaluate.evaluate's first G episodes
-    qpos, qvel = np.asarray(start.data.qpos), np.asarray(start.data.qvel)
+    qpos, qvel = gym_initial_states(env, num_episodes, seed, eval_episodes)
     results = []
     for program in range(len(cfg["labels"])):
         params = jax.tree.map(lambda x: np.asarray(x[program]), actor_params)
