@@ -82,12 +82,12 @@ def _jax_replay(run_dir: str, settings: dict[str, Any]) -> np.ndarray:
 
 def main(args: Args, argv: list[str] | None = None) -> dict[str, Any]:
     """`check_run` of every run folder, with the command and the packages; printed, and written to `--out`."""
-    from jaxrl_cc import checkpoint
+    from jaxrl_cc import provenance
 
-    out = {"what": __doc__.splitlines()[0], "runs": [check_run(d, args.episodes) for d in args.run_dirs],
-           "command": "python " + " ".join([sys.argv[0], *(sys.argv[1:] if argv is None else argv)]),
-           "host": {"device": "cpu", "packages": {**checkpoint.package_versions(),
-                                                  **{k: export._version(k) for k in ("jax2onnx", "onnxruntime")}}}}
+    runs = [check_run(d, args.episodes) for d in args.run_dirs]
+    out = {"what": __doc__.splitlines()[0], **provenance.record(None if argv is None else [sys.argv[0], *argv]),
+           "physics": "Gymnasium's MuJoCo (C engine, float64); policies on the CPU, float32", "runs": runs}
+    out["packages"].update({k: export._version(k) for k in ("jax2onnx", "onnxruntime", "gymnasium")})
     for r in out["runs"]:
         print(f"{r['run_dir']}: cached {r['cached_mean_return']:.1f}, JAX here {r['jax_mean_return_here']:.1f}, "
               f"exported ({r['artifact']}) "
