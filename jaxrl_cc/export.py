@@ -83,7 +83,8 @@ def numpy_weights(config: Any, params: Any) -> dict[str, np.ndarray]:
     for i, k in enumerate(dense):
         w[f"kernel_{i}"], w[f"bias_{i}"] = f32(mlp[k]["kernel"]), f32(mlp[k]["bias"])
         if layer_norm and i < len(dense) - 1:
-            w[f"ln_scale_{i}"], w[f"ln_bias_{i}"] = f32(mlp[f"LayerNorm_{i}"]["scale"]), f32(mlp[f"LayerNorm_{i}"]["bias"])
+            norm = mlp[f"LayerNorm_{i}"]
+            w[f"ln_scale_{i}"], w[f"ln_bias_{i}"] = f32(norm["scale"]), f32(norm["bias"])
             w["ln_eps"] = f32(nn.LayerNorm.epsilon)
     if stats is not None:
         w.update(obs_mean=f32(stats.mean), obs_var=f32(stats.var), obs_eps=f32(normalize.EPS),
@@ -102,7 +103,7 @@ def npz_bytes(weights: dict[str, np.ndarray]) -> bytes:
 
 def available_format() -> str:
     """"onnx" where jax2onnx and onnxruntime are installed (the `dev` extra), else "numpy"."""
-    return "onnx" if _version("jax2onnx") and _version("onnxruntime") else "numpy"
+    return "onnx" if package_version("jax2onnx") and package_version("onnxruntime") else "numpy"
 
 
 def deployable(config: Any, params: Any, obs_dim: int, fmt: str) -> deployed.DeployedPolicy:
@@ -148,7 +149,8 @@ def action_bounds(env: Any) -> tuple[list[float], list[float]]:
     return low.tolist(), high.tolist()
 
 
-def _version(name: str) -> str | None:
+def package_version(name: str) -> str | None:
+    """The installed version of distribution `name`, or None where it is not installed."""
     try:
         return _metadata.version(name)
     except _metadata.PackageNotFoundError:
@@ -172,7 +174,7 @@ def metadata(run_dir: str, cfg: dict[str, Any], env: Any, config: Any, program: 
                    "scaling": "none: the env takes the action as it is and clamps it to [low, high]"},
         "io": {"input": deployed.ONNX_INPUT, "output": deployed.ONNX_OUTPUT, "shape": ["batch", "size"]},
         "compute": "float32" + (" (trained with bf16 matrix products: actions differ by up to ~1e-2)" if bf16 else ""),
-        "versions": {k: _version(k) for k in ("jaxrl_cc", "jax", "flax", "jax2onnx", "onnx", "numpy")},
+        "versions": {k: package_version(k) for k in ("jaxrl_cc", "jax", "flax", "jax2onnx", "onnx", "numpy")},
     }
 
 
@@ -197,7 +199,8 @@ def check_export(run_dir: str, fmt: str, program: Any, out: str | None, overwrit
     if isinstance(program, bool) or not isinstance(program, int) or not 0 <= program < len(labels):
         raise ValueError(f"--program {program!r} is out of range: this run has {len(labels)} program(s), "
                          f"0..{len(labels) - 1} ({', '.join(labels)})")
-    path = out or (os.path.join(run_dir, policy_io.POLICY_FILE) if fmt == "msgpack" else default_path(run_dir, fmt, program))
+    msgpack = os.path.join(run_dir, policy_io.POLICY_FILE)
+    path = out or (msgpack if fmt == "msgpack" else default_path(run_dir, fmt, program))
     if not path.endswith(SUFFIX[fmt]):
         raise ValueError(f"--out {path!r} must end with {SUFFIX[fmt]} for --format {fmt}")
     if not os.path.isdir(os.path.dirname(os.path.abspath(path))):
@@ -207,7 +210,7 @@ def check_export(run_dir: str, fmt: str, program: Any, out: str | None, overwrit
             raise ValueError(f"{p!r} exists: pass --overwrite to replace it, or --out another file")
     if fmt == "onnx":
         for module in ("jax2onnx", "onnxruntime"):
-            if _version(module) is None:
+            if package_version(module) is None:
                 raise ValueError(f"--format onnx needs {module}: pip install -e '.[dev]' (or use --format numpy)")
     return path
 
@@ -225,7 +228,10 @@ def export(run_dir: str, fmt: str = "onnx", program: int = 0, out: str | None = 
         return [policy_io.export_policy(run_dir)]
     algo, config, env, actor_params = policy_io.load_actor_params(run_dir)
     _, params = policy_io.policy_from_params(algo, config, actor_params, program)
-    blob = onnx_bytes(config, params, env.observation_size) if fmt == "onnx" else npz_bytes(numpy_weights(config, params))
+    if fmt == "onnx":
+        blob = onnx_bytes(config, params, env.observation_size)
+    else:
+        blob = npz_bytes(numpy_weights(config, params))
     meta = metadata(run_dir, policy_io.read_config(run_dir), env, config, program, fmt)
     write_atomic(path, blob)
     write_atomic(path + deployed.META_SUFFIX, (json.dumps(meta, indent=2) + "\n").encode())

@@ -59,7 +59,8 @@ def check_run(run_dir: str, episodes: int) -> dict[str, Any]:
             "max_rel_return_diff": float((diff / np.abs(cached["returns"])).max()),
             "lengths_equal": bool(np.array_equal(again["lengths"], cached["lengths"])),
             "jax_returns_here": jax_returns.tolist(), "max_abs_return_diff_vs_jax_here": float(vs_jax.max()),
-            "cached_mean_return": float(cached["returns"].mean()), "exported_mean_return": float(again["returns"].mean()),
+            "cached_mean_return": float(cached["returns"].mean()),
+            "exported_mean_return": float(again["returns"].mean()),
             "jax_mean_return_here": float(jax_returns.mean()),
             "runner": {k: played[k] for k in ("env", "episodes", "seed", "returns", "lengths", "mean_return")}}
 
@@ -87,7 +88,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, Any]:
     runs = [check_run(d, args.episodes) for d in args.run_dirs]
     out = {"what": __doc__.splitlines()[0], **provenance.record(None if argv is None else [sys.argv[0], *argv]),
            "physics": "Gymnasium's MuJoCo (C engine, float64); policies on the CPU, float32", "runs": runs}
-    out["packages"].update({k: export._version(k) for k in ("jax2onnx", "onnxruntime", "gymnasium")})
+    out["packages"].update({k: export.package_version(k) for k in ("jax2onnx", "onnxruntime", "gymnasium")})
     for r in out["runs"]:
         print(f"{r['run_dir']}: cached {r['cached_mean_return']:.1f}, JAX here {r['jax_mean_return_here']:.1f}, "
               f"exported ({r['artifact']}) "
