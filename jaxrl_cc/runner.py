@@ -646,8 +646,8 @@ def loop(plan: Plan, programs: Programs, ts: Any, eval_key: jax.Array, prog: Pro
             stopped_by = rules[fired].reason
             console.print(messages[fired])
             break
-        if watch is not None and distributed.from_primary(watch.signum):
-            stopped_by = INTERRUPTED
+        if watch is not None and (signum := distributed.from_primary(watch.signum)):
+            watch.signum, stopped_by = signum, INTERRUPTED  # process 0's signal, in every process
             break
     return ts, eval_key, stopped_by, compiles
 
