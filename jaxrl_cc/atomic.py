@@ -34,9 +34,10 @@ def _sync_dir(folder: str) -> None:
         os.close(fd)
 
 
-def write_bytes(path: str, data: bytes, point: str | None = None) -> None:
-    """`data` at `path`, atomically (folders made). `point` names the fault-injection point between
-    the temporary file's write and its rename (`jaxrl_cc.fault`)."""
+def write_bytes(path: str, data: bytes, point: str | None = None) -> str:
+    """`data` at `path`, atomically (folders made); returns `path`. `point` names the fault-injection
+    point between the temporary file's write and its rename (`jaxrl_cc.fault`). Imports no jax (the
+    deploy runner uses it)."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp-{os.getpid()}")
@@ -53,15 +54,16 @@ def write_bytes(path: str, data: bytes, point: str | None = None) -> None:
             os.remove(tmp)
         raise
     _sync_dir(folder)
+    return path
 
 
-def write_text(path: str, text: str, point: str | None = None) -> None:
-    write_bytes(path, text.encode(), point)
+def write_text(path: str, text: str, point: str | None = None) -> str:
+    return write_bytes(path, text.encode(), point)
 
 
-def write_json(path: str, value: Any, point: str | None = None, indent: int = 2) -> None:
+def write_json(path: str, value: Any, point: str | None = None, indent: int = 2) -> str:
     """`value` as indented JSON (values JSON has no type for written as their `str`)."""
-    write_text(path, json.dumps(value, indent=indent, default=str), point)
+    return write_text(path, json.dumps(value, indent=indent, default=str) + "\n", point)
 
 
 def save_figure(fig: Any, path: str, **kwargs: Any) -> None:

@@ -33,7 +33,7 @@ import numpy as np
 
 from jaxrl_cc import normalize, policy_io
 from jaxrl_cc.deploy import policy as deployed
-from jaxrl_cc.deploy._files import write_atomic
+from jaxrl_cc.atomic import write_bytes as write_atomic
 
 FORMATS = ("onnx", "numpy", "msgpack")
 SUFFIX = {"onnx": ".onnx", "numpy": ".npz", "msgpack": ".msgpack"}
@@ -221,7 +221,7 @@ def export(run_dir: str, fmt: str = "onnx", program: int = 0, out: str | None = 
     (`msgpack`: `policy_io.export_policy`, every program, no metadata).
 
     The file is `out`, or `default_path`; an existing one is replaced only with `overwrite`. Both
-    are written atomically (`jaxrl_cc.deploy._files.write_atomic`), the metadata last.
+    are written atomically (`jaxrl_cc.atomic`), the metadata last.
     """
     path = check_export(run_dir, fmt, program, out, overwrite)
     if fmt == "msgpack":  # every program's actor parameters, the form JAX reads back (load_actor_params)

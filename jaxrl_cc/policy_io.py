@@ -30,7 +30,7 @@ import numpy as np
 
 from jaxrl_cc import algos, presets, randomize, runs, train_onpolicy
 from jaxrl_cc import checkpoint as ckpt
-from jaxrl_cc.deploy._files import write_atomic
+from jaxrl_cc.atomic import write_bytes as write_atomic
 from jaxrl_cc.envs import make_env
 from jaxrl_cc.runs import from_dict as _from_dict
 from jaxrl_cc.runs import has_checkpoint as _has_checkpoint

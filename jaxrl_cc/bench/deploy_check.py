@@ -26,7 +26,7 @@ import tyro
 
 from jaxrl_cc import export
 from jaxrl_cc.deploy import run as deploy_run
-from jaxrl_cc.deploy._files import write_atomic
+from jaxrl_cc.atomic import write_bytes as write_atomic
 
 
 @dataclass

@@ -20,7 +20,7 @@ import numpy as np
 
 from jaxrl_cc.deploy import play as gym_play
 from jaxrl_cc.deploy import policy as deployed
-from jaxrl_cc.deploy._files import write_atomic
+from jaxrl_cc.atomic import write_bytes as write_atomic
 
 
 def parser() -> argparse.ArgumentParser:
