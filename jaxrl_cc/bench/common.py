@@ -1,18 +1,136 @@
-"""What the benchmarks share: compiling several programs at once, timing them, a batched env loop,
-writing their records, the device's memory, and starting a benchmark again in a child process."""
+"""What the benchmarks share: where their records go and how they are written (`Output`, `write_json`),
+compiling several programs at once, timing them, a batched env loop, the device's memory, and starting
+a benchmark again in a child process.
+
+Every benchmark's options dataclass mixes in `Output` (`--out`, `--commit`, `--overwrite`) and declares
+its numeric fields' kinds in `KINDS` (`jaxrl_cc.checks`); `Output.validate` checks both before anything
+compiles (`jaxrl_cc.cli.parse` calls it):
+
+    python -m jaxrl_cc.bench random_scores                    # runs/bench/random_scores-YYYYmmdd-HHMMSS.json
+    python -m jaxrl_cc.bench random_scores --out r.json       # r.json (refused if it exists, unless --overwrite)
+    python -m jaxrl_cc.bench random_scores --commit           # the committed record benchmarks/random_scores_cpu.json
+"""
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import jax
 import numpy as np
+
+from jaxrl_cc import checks
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository
+RUNS_BENCH = os.path.join("runs", "bench")  # default records, under the ignored runs/ tree (relative to the cwd)
+
+
+@dataclass(kw_only=True)
+class Output:
+    """Where a benchmark writes its record: mixed into every benchmark's options dataclass.
+
+    A subclass sets `COMMITTED` (its committed record, relative to the repository, or None when it has
+    none), `SUFFIXES` (the files written: `out` itself, or `out + suffix` for each where `out` is a
+    prefix) and `KINDS` (its numeric fields' kinds, `jaxrl_cc.checks`), and may add its own checks in
+    `check()`.
+    """
+
+    out: str | None = None
+    """where to write the record (default runs/bench/NAME-TIMESTAMP); an existing file is kept: refused
+    unless --overwrite"""
+    commit: bool = False
+    """write the committed record under benchmarks/ instead (replacing it)"""
+    overwrite: bool = False
+    """replace an existing --out"""
+
+    COMMITTED: ClassVar[str | None] = None
+    SUFFIXES: ClassVar[tuple[str, ...]] = ("",)
+    KINDS: ClassVar[dict[str, str]] = {}
+
+    def check(self) -> None:
+        """The benchmark's own checks of its options, beyond `KINDS` (ValueError, one line)."""
+
+    def validate(self) -> Output:
+        """These options checked (ValueError naming the option, its value and what is allowed), with
+        `out` resolved to the path the record goes to (`out_path`); a child process of the benchmark
+        (its `child` field set) writes no record of its own, and keeps `out` as given."""
+        checks.check_fields(self, self.KINDS)
+        self.check()
+        if getattr(self, "child", None) is not None:
+            return self
+        return dataclasses.replace(self, out=out_path(self))
+
+
+def out_path(options: Output) -> str:
+    """The path (or prefix) `options`' record is written to: the committed record with `commit`, `out`
+    (refused where it exists, unless `overwrite`), or a new timestamped name under runs/bench/."""
+    name = type(options).__module__.rsplit(".", 1)[-1]
+    if options.commit:
+        if options.COMMITTED is None:
+            raise ValueError(f"--commit is invalid for {name}; allowed: --out PATH (it has no committed record)")
+        if options.out is not None:
+            raise ValueError(f"--commit with --out {options.out!r} is invalid; allowed: one of them (--commit "
+                             f"writes {options.COMMITTED})")
+        return os.path.join(ROOT, options.COMMITTED)
+    if options.out is not None:
+        taken = [options.out + s for s in options.SUFFIXES if os.path.exists(options.out + s)]
+        if taken and not options.overwrite:
+            raise ValueError(f"--out {options.out!r} is invalid: {taken[0]!r} exists; allowed: a new path, or "
+                             "--overwrite to replace it")
+        check_writable(options.out)
+        return options.out
+    ext = "" if options.SUFFIXES != ("",) else os.path.splitext(options.COMMITTED or ".json")[1] or ".json"
+    base = os.path.join(RUNS_BENCH, f"{name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    path, n = base + ext, 1
+    while any(os.path.exists(path + s) for s in options.SUFFIXES):
+        n += 1
+        path = f"{base}-{n}{ext}"
+    return path
+
+
+def check_writable(path: str) -> None:
+    """Raise ValueError unless `path`'s folder exists and is writable, or can be made."""
+    folder = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(folder):
+        folder = os.path.dirname(folder)
+    if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+        why = "Not a directory" if not os.path.isdir(folder) else "Permission denied"
+        raise ValueError(f"--out {path!r} cannot be written ({why}: {folder})")
+
+
+@contextlib.contextmanager
+def atomic(path: str) -> Iterator[str]:
+    """A temporary path beside `path` (same extension) to write; on success it is flushed to disk and
+    replaces `path` in one step (os.replace), so a cut-off write keeps the previous file, and a failed
+    one leaves nothing behind. Folders are made."""
+    folder, base = os.path.split(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    tmp = os.path.join(folder, f".{base}.{os.getpid()}.tmp{os.path.splitext(base)[1]}")
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def write_text(path: str, text: str) -> None:
+    """`text` at `path`, replaced atomically (`atomic`)."""
+    with atomic(path) as tmp, open(tmp, "w") as f:
+        f.write(text)
 
 
 def compile_all(jobs: dict, workers: int) -> dict:
@@ -68,12 +186,9 @@ def env_program(env: Any, steps: int, act_dim: int) -> Callable:
 
 
 def write_json(path: str, result: dict) -> None:
-    """`result` as indented JSON at `path` (folders made), replaced atomically: a cut-off run keeps
-    the previous file. Values JSON has no type for are written as their `str`."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path + ".tmp", "w") as f:
-        json.dump(result, f, indent=2, default=str)
-    os.replace(path + ".tmp", path)
+    """`result` as indented JSON at `path` (folders made), replaced atomically (`atomic`): a cut-off
+    run keeps the previous file. Values JSON has no type for are written as their `str`."""
+    write_text(path, json.dumps(result, indent=2, default=str))
 
 
 def xla_env() -> dict:
