@@ -2,6 +2,8 @@
 
     checks.check("num_seeds", 0, "count")       # ValueError: num_seeds=0 is invalid; allowed: an int in 1..2147483647
     checks.check_fields(spec, RunSpec.KINDS)    # every field of the table (None skipped where the kind allows it)
+    checks.check("batch_sizes", [1024, 0], "count")  # a list: one or more values, each of the kind
+
 
 Every entry point declares its numeric options in such a table (`jaxrl_cc.spec.RunSpec.KINDS`,
 the study's and the benchmarks' options), so that every value is checked before anything compiles,
@@ -56,8 +58,13 @@ def message(name: str, value: Any, kind: str) -> str:
 
 def check(name: str, value: Any, kind: str, optional: bool = False) -> None:
     """Raise ValueError (one line naming `name`, `value` and what is allowed) unless `value` is of `kind`
-    (or None, when `optional`)."""
+    (or None, when `optional`); a list or tuple must hold one or more values, each of `kind`."""
     if value is None and optional:
+        return
+    if isinstance(value, (list, tuple)):
+        if not value or not all(KINDS[kind].ok(x) for x in value):
+            raise ValueError(f"{name}={list(value)!r} is invalid; allowed: one or more values, each "
+                             f"{KINDS[kind].allowed}" + (" (or None)" if optional else ""))
         return
     if not KINDS[kind].ok(value):
         raise ValueError(message(name, value, kind) + (" or None" if optional else ""))

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from jaxrl_cc import checkpoint
+from jaxrl_cc import checkpoint, cli
 from jaxrl_cc.bench import soak
 
 
@@ -45,11 +45,13 @@ def test_soak_json_is_written_while_the_run_goes_and_a_failure_is_recorded(tmp_p
         raise FloatingPointError("non-finite critic_loss at env step 1234 in seed=1")
 
     monkeypatch.setattr(soak.runner, "run", fake_run)
-    out = soak.main(_args(tmp_path))
+    with pytest.raises(cli.Failed, match=r"the soak failed \(FloatingPointError: non-finite .* env step 1234.*recorded in"):
+        soak.main(_args(tmp_path))  # a failed soak is recorded, and its command exits 1
     assert seen and seen[0]["status"] == "running" and seen[0]["failure"] is None
+    out = json.load(open(tmp_path / "soak.json"))
     assert out["status"] == "failed" and out["failure"]["type"] == "FloatingPointError"
     assert "env step 1234" in out["failure"]["message"]
-    on_disk = json.load(open(tmp_path / "soak.json"))
+    on_disk = out
     assert on_disk["status"] == "failed" and len(on_disk["memory_samples"]) >= len(seen[0]["memory_samples"]) >= 1
     assert not os.path.exists(str(tmp_path / "soak.json") + ".tmp")
 
@@ -86,8 +88,8 @@ def test_a_resumed_soak_continues_the_run_and_its_throughput_series(tmp_path):
     assert checkpoint.load_meta(str(tmp_path / "run" / "checkpoint")) == meta
 
 
-def test_resuming_a_soak_without_a_checkpoint_is_recorded_as_a_failure(tmp_path):
+def test_resuming_a_soak_without_a_checkpoint_is_bad_input_and_writes_nothing(tmp_path):
     (tmp_path / "run").mkdir()
-    out = soak.main(_args(tmp_path, resume=True))
-    assert out["status"] == "failed" and out["failure"]["type"] == "FileNotFoundError"
-    assert "not a run folder" in out["failure"]["message"]
+    with pytest.raises(FileNotFoundError, match="not a run folder"):  # exit 2 (jaxrl_cc.cli), before the run starts
+        soak.main(_args(tmp_path, resume=True))
+    assert not os.path.exists(tmp_path / "soak.json")

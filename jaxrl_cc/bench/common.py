@@ -127,6 +127,33 @@ def atomic(path: str) -> Iterator[str]:
             os.remove(tmp)
 
 
+def is_oom(err: BaseException) -> bool:
+    """`err` says the device or the host ran out of memory (XLA's RESOURCE_EXHAUSTED, a MemoryError)."""
+    text = f"{type(err).__name__}: {err}"
+    return isinstance(err, MemoryError) or any(s in text for s in ("RESOURCE_EXHAUSTED", "Out of memory",
+                                                                   "out of memory", "OOM"))
+
+
+def failure(err: BaseException) -> str:
+    """A measured case's failure as its record says it (`Type: first line`, 500 characters at most).
+    Bad input (a ValueError or TypeError that is no out-of-memory error) is raised again instead: it is
+    no measurement, and its command exits 2 (`jaxrl_cc.cli`)."""
+    if isinstance(err, (ValueError, TypeError)) and not is_oom(err):
+        raise err
+    lines = str(err).splitlines()
+    return f"{type(err).__name__}: {lines[0] if lines else ''}"[:500]
+
+
+def raise_failures(out: str, failures: list[str]) -> None:
+    """Raise `jaxrl_cc.cli.Failed` (exit status 1) naming the first of `failures` and the record `out`
+    that holds them all, if there are any: a benchmark whose measured case failed does not pass for one
+    that succeeded."""
+    from jaxrl_cc import cli
+
+    if failures:
+        raise cli.Failed(f"{len(failures)} measured case(s) failed, the first: {failures[0]}; recorded in {out}")
+
+
 def write_text(path: str, text: str) -> None:
     """`text` at `path`, replaced atomically (`atomic`)."""
     with atomic(path) as tmp, open(tmp, "w") as f:

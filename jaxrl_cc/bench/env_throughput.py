@@ -1,7 +1,7 @@
 """Throughput of the batched MJX Walker2d-v5 against a bare `mjx.step` loop, and solver trade-offs.
 
-    python experiments/bench_env.py --out benchmarks/env_throughput.json
-    python -m jaxrl_cc.bench env_throughput --out benchmarks/env_throughput.json
+    python experiments/bench_env.py                            # runs/bench/env_throughput-TIMESTAMP.json
+    python -m jaxrl_cc.bench env_throughput --commit           # benchmarks/env_throughput.json
 
 For each batch size, both programs run `steps` environment steps inside one `lax.scan`
 (random actions drawn inside the scan for both): the bare loop calls `mjx.step`
@@ -24,13 +24,13 @@ import numpy as np
 from jaxrl_cc._mjx import mjx
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import compile_all, env_program, median_time, steps_per_call, write_json
+from jaxrl_cc.bench.common import Output, compile_all, env_program, median_time, steps_per_call, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION, Walker2d
 from jaxrl_cc.envs.wrappers import AutoReset
 
 
 @dataclass
-class Args:
+class Args(Output):
     batch_sizes: list[int] = field(default_factory=lambda: [1024, 4096, 16384, 65536])
     steps: int = 100
     """env steps per timed call (at most; see transitions_per_call)"""
@@ -47,7 +47,19 @@ class Args:
     compile_workers: int = 8
     """programs compiled concurrently in threads before timing (1: one after the other)"""
     reference: str = "benchmarks/data/gym_reference.npz"
-    out: str = "benchmarks/env_throughput.json"
+    """the Gymnasium reference transitions (experiments/make_gym_reference.py)"""
+
+    COMMITTED = "benchmarks/env_throughput.json"
+    KINDS = {"batch_sizes": "count", "steps": "count", "transitions_per_call": "count", "min_steps": "count",
+             "autoreset_batches": "count", "repeats": "count", "solver_batch": "count", "compile_workers": "count"}
+
+    def check(self) -> None:
+        """Every solver setting is ITERATIONS,LS_ITERATIONS, two positive ints."""
+        for setting in self.solver_settings:
+            parts = setting.split(",")
+            if len(parts) != 2 or not all(p.strip().isdigit() and int(p) >= 1 for p in parts):
+                raise ValueError(f"solver_settings: {setting!r} is invalid; allowed: ITERATIONS,LS_ITERATIONS "
+                                 "(two ints >= 1)")
 
 
 def _time(compiled, *args, repeats: int):

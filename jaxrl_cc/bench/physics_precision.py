@@ -12,6 +12,9 @@ backend's own, TF32 on tensor-core GPUs) it measures, on the same device:
 
 All programs are compiled before anything is timed; the record is rewritten after each part, so a
 run cut off keeps what it measured.
+
+    python experiments/bench_physics_precision.py                   # runs/bench/physics_precision-TIMESTAMP.json
+    python -m jaxrl_cc.bench physics_precision --commit             # benchmarks/physics_precision.json
 """
 
 from __future__ import annotations
@@ -25,12 +28,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxrl_cc import conformance, provenance
-from jaxrl_cc.bench.common import compile_all, env_program, median_time, steps_per_call, write_json
+from jaxrl_cc.bench.common import Output, compile_all, env_program, median_time, steps_per_call, write_json
 from jaxrl_cc.envs.walker2d import PHYSICS_PRECISIONS, Walker2d
 
 
 @dataclass
-class Args:
+class Args(Output):
     batch_sizes: list[int] = field(default_factory=lambda: [4096, 16384])
     transitions_per_call: int = 409_600
     """batch x steps per timed call: a batch B runs max(min_steps, this // B) steps"""
@@ -42,7 +45,10 @@ class Args:
     """open-loop steps per episode"""
     reference: str = "benchmarks/data/gym_reference.npz"
     compile_workers: int = 8
-    out: str = "benchmarks/physics_precision.json"
+
+    COMMITTED = "benchmarks/physics_precision.json"
+    KINDS = {"batch_sizes": "count", "transitions_per_call": "count", "min_steps": "count", "repeats": "count",
+             "num_episodes": "count", "horizon": "count", "compile_workers": "count"}
 
 
 def steps_for(args: Args, batch: int) -> int:

@@ -11,13 +11,12 @@ tanh-Gaussian sample; TD3/DDPG: the actor plus its Gaussian exploration noise; P
 Gaussian sample), episodes reset with seeds `seed .. seed + episodes - 1` in both. Next to them
 it puts the run's last MJX evaluation (`summary.json`). A seed whose deterministic return has
 collapsed while its stochastic one has not points at the mean action alone; both collapsed is
-the policy itself. Host CPU only; writes a JSON when `--out` is given.
+the policy itself. Host CPU only; writes its JSON to `--out` (default runs/bench/policy_health-TIMESTAMP.json).
 """
 
 from __future__ import annotations
 
 import functools
-import json
 import os
 import sys
 from dataclasses import dataclass
@@ -27,11 +26,12 @@ import jax
 import numpy as np
 import tyro
 
-from jaxrl_cc import gym_eval, policy_io
+from jaxrl_cc import checks, gym_eval, policy_io, runs
+from jaxrl_cc.bench.common import Output, write_json
 
 
 @dataclass
-class Args:
+class Args(Output):
     run_dir: tyro.conf.Positional[Annotated[str, tyro.conf.arg(metavar="RUN_DIR")]]
     """folder of a finished Walker2d run (config.json and checkpoint/ or policy.msgpack)"""
     episodes: int = 10
@@ -40,8 +40,8 @@ class Args:
     """maximum episode length (Gymnasium's TimeLimit is 1000)"""
     seed: int = 100
     """first reset seed; also seeds the stochastic actions"""
-    out: str | None = None
-    """JSON to write (default: print only)"""
+
+    KINDS = {"episodes": "count", "steps": "count", "seed": "index"}
 
 
 def _stats(r: gym_eval.GymResult) -> dict[str, Any]:
@@ -53,14 +53,13 @@ def _stats(r: gym_eval.GymResult) -> dict[str, Any]:
 def health(run_dir: str, episodes: int = 10, steps: int = 1000, seed: int = 100) -> dict[str, Any]:
     """`{"programs": [{label, mjx_last_eval, deterministic: {...}, stochastic: {...}}], ...}`."""
     for name, v in (("episodes", episodes), ("steps", steps)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name} must be a positive int, got {v!r}")
+        checks.check(name, v, "count")
     cfg = policy_io.read_config(run_dir)
     if cfg["env"] != "walker2d":
         raise ValueError(f"{run_dir!r} is a {cfg['env']!r} run; the Gymnasium check needs a walker2d run")
     algo, config, _, actor_params = policy_io.load_actor_params(run_dir)
-    summary_path = os.path.join(run_dir, "summary.json")
-    last = json.load(open(summary_path))["final_eval_return"] if os.path.exists(summary_path) else None
+    summary_path = os.path.join(run_dir, runs.SUMMARY)
+    last = runs.read_summary(run_dir)["final_eval_return"] if os.path.exists(summary_path) else None
     det = jax.tree_util.Partial(policy_io.deterministic_act, config)
     stochastic = functools.partial(algo.act, config=config, deterministic=False)  # (params, obs, key) -> action
 
@@ -93,7 +92,5 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, Any]:
         mjx = "-" if p["mjx_last_eval"] is None else f"{p['mjx_last_eval']:.0f}"
         print(f"{p['label']:>12} {mjx:>14} {d['return_mean']:>9.0f} ± {d['return_std']:<4.0f}"
               f" {s['return_mean']:>9.0f} ± {s['return_std']:<4.0f} {d['fell']:>9.0%}")
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(out, f, indent=1)
+    write_json(args.out, out)
     return out

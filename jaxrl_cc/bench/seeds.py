@@ -1,6 +1,7 @@
 """Seeds per GPU: how compile time, throughput and memory scale with the number of vmapped seeds.
 
     python experiments/bench_seeds.py                                   # SAC on Walker2d, 1..64 seeds
+    python experiments/bench_seeds.py --commit                          # ... into benchmarks/seeds_per_gpu.json
     python experiments/bench_seeds.py --algos sac ppo --num-seeds 1 2 4 8 16 32 64 128
     python experiments/bench_seeds.py --preset cheap --num-seeds 1 2 --no-isolate --out /tmp/seeds.json  # CPU smoke
     python -m jaxrl_cc.bench seeds --algos ppo                          # the same, through the registry
@@ -11,7 +12,10 @@ of environment steps per seed, and records compile + warm-up time, training wall
 environment steps per second summed over seeds, updates per second per seed, and the
 device's peak memory (`memory_stats()["peak_bytes_in_use"]`, where the backend reports it;
 the CPU does not). An out-of-memory error (XLA's RESOURCE_EXHAUSTED, or the replay buffer's
-capacity check) is recorded and ends that algorithm's sweep: larger sizes would fail too.
+capacity check) is a measured outcome: it is recorded and ends that algorithm's sweep (larger sizes
+would fail too). Any other failure of a size is recorded too and ends its sweep, and the command then
+exits with status 1 naming it; bad input (a ValueError, in this process or a child's exit status 2)
+is no measurement: one line, exit status 2.
 
 With `--isolate` (the default) every size runs in a fresh subprocess, so the peak-memory
 figure is that size's own (the allocator's peak cannot be reset within a process) and an
@@ -31,12 +35,13 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import bench_command, child_env, default_total_env_steps, device_memory, write_json, xla_env
+from jaxrl_cc.bench.common import Output, bench_command, child_env, failure, is_oom, raise_failures, \
+    default_total_env_steps, device_memory, write_json, xla_env
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
 
 @dataclass
-class Args:
+class Args(Output):
     algos: list[Literal["sac", "td3", "ddpg", "ppo", "a2c"]] = field(default_factory=lambda: ["sac"])
     """algorithms to measure, one sweep of --num-seeds each"""
     num_seeds: list[int] = field(default_factory=lambda: [1, 2, 4, 8, 16, 32, 64])
@@ -56,14 +61,10 @@ class Args:
     so 64 SAC seeds need ~58 GB of replay; benchmarks/seeds_per_gpu_h100.json ran with 1M"""
     isolate: bool = True
     """run every size in a fresh subprocess (exact per-size peak memory, OOM-safe)"""
-    out: str = "benchmarks/seeds_per_gpu.json"
-    """JSON written after every size"""
 
-
-def _is_oom(err: BaseException) -> bool:
-    text = f"{type(err).__name__}: {err}"
-    return isinstance(err, MemoryError) or any(
-        s in text for s in ("RESOURCE_EXHAUSTED", "Out of memory", "out of memory", "OOM"))
+    COMMITTED = "benchmarks/seeds_per_gpu.json"
+    KINDS = {"num_seeds": "count", "total_env_steps": "count", "num_envs": "count", "updates_per_step": "count",
+             "eval_every": "count", "buffer_size": "count"}
 
 
 def measure(args: Args, algo: str, num_seeds: int) -> dict:
@@ -79,10 +80,9 @@ def measure(args: Args, algo: str, num_seeds: int) -> dict:
                        num_envs=args.num_envs, updates_per_step=args.updates_per_step, eval_every=args.eval_every,
                        buffer_size=args.buffer_size if algo not in presets.ON_POLICY else None,
                        run_dir=run_dir, checkpoint=False, quiet=True)
-    except Exception as err:  # noqa: BLE001 - an OOM (or any failure) is a result, not a crash
-        entry.update(status="oom" if _is_oom(err) else "error", wall_s=round(time.perf_counter() - t0, 2),
-                     error=f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"[:500],
-                     memory=device_memory())
+    except Exception as err:  # noqa: BLE001 - an OOM (or any failure) is a result; bad input is raised (failure)
+        entry.update(status="oom" if is_oom(err) else "error", wall_s=round(time.perf_counter() - t0, 2),
+                     error=failure(err), memory=device_memory())
         return entry
     rows = runs.read_metrics(run_dir)
     last = None
@@ -116,6 +116,8 @@ def _measure_isolated(args: Args, algo: str, num_seeds: int) -> dict:
             if child["results"]:
                 return {**child["results"][0], "device": child["device"]}
         tail = (proc.stderr or proc.stdout)[-1500:]
+        if proc.returncode == 2 and tail.startswith("error: "):  # the child's bad input (jaxrl_cc.cli)
+            raise ValueError(tail.removeprefix("error: ").strip())
         status = "oom" if any(s in tail for s in ("RESOURCE_EXHAUSTED", "out of memory", "Out of memory")) else "crashed"
         return {"algo": algo, "num_seeds": num_seeds, "status": status, "returncode": proc.returncode, "error": tail}
 
@@ -128,6 +130,7 @@ def main(args: Args) -> dict:
         "args": dataclasses.asdict(args), "results": [],
     }
     write_json(args.out, result)
+    failures = []
     for algo in args.algos:
         for n in sorted(args.num_seeds):
             entry = _measure_isolated(args, algo, n) if args.isolate else measure(args, algo, n)
@@ -144,5 +147,8 @@ def main(args: Args) -> dict:
             else:
                 print(f"{algo} {n:4d} seeds: {entry['status']} ({str(entry.get('error', ''))[:200]}); "
                       f"stopping the {algo} sweep", flush=True)
+                if entry["status"] != "oom":
+                    failures.append(f"{algo} at {n} seeds: {str(entry.get('error', ''))[-300:].strip()}")
                 break
+    raise_failures(args.out, failures)
     return result

@@ -1,11 +1,11 @@
 """Soak run: one long training run at a large batch and buffer, watching memory and throughput.
 
     python experiments/soak.py --budget-s 540 --num-seeds 8 --num-envs 1024 --batch-size 4096 \
-        --buffer-size 20000000 --out benchmarks/soak_h100.json          # one GPU, 540 s of training
-    python experiments/soak.py --resume --budget-s 400 --out benchmarks/soak_h100_part2.json  # then more
+        --buffer-size 20000000 --out /tmp/soak_h100.json               # one GPU, 540 s of training
+    python experiments/soak.py --resume --budget-s 400 --out /tmp/soak_h100_part2.json       # then more
     python experiments/soak.py --resume --budget-s 400 --until-wall-s 600 --no-checkpoint ...  # 10 minutes in all, then stop
     python experiments/soak.py --preset tiny --num-seeds 2 --num-envs None --batch-size None \
-        --buffer-size None --eval-every None --budget-s 5 --out /tmp/soak.json    # CPU smoke run (the preset's sizes)
+        --buffer-size None --eval-every None --budget-s 5                          # CPU smoke run (the preset's sizes)
     python -m jaxrl_cc.bench soak --budget-s 540 ...                             # the same, by name
 
 Trains with `jaxrl_cc.runner.run` (checkpointing at the end unless --no-checkpoint, the numerical guards on) for
@@ -14,9 +14,12 @@ Trains with `jaxrl_cc.runner.run` (checkpointing at the end unless --no-checkpoi
 versions, the resolved config, memory samples over time (bytes in use, peak, limit), the
 throughput of every training chunk (env steps / s over all programs, from `metrics.csv`), and
 a slowdown figure: median throughput of the last third of the chunks over that of the first
-third (1.0 = no slowdown). A failure (non-finite value, out of memory, retrace warning) is
-recorded in the JSON with its message instead of being lost. The JSON is rewritten while the
-run goes (`status: running`), so one killed from outside keeps what it measured.
+third (1.0 = no slowdown). A failure of the run (non-finite value, out of memory, retrace warning)
+is a measured outcome: it is recorded in the JSON with its message instead of being lost
+(`status: failed`), and the command exits with status 1 naming it. Bad input is no measurement: the
+options and the run's spec are checked before the run starts (one line, exit status 2, no JSON).
+The JSON (`--out`, default runs/bench/soak-TIMESTAMP.json; `--commit`: benchmarks/soak.json) is
+rewritten while the run goes (`status: running`), so one killed from outside keeps what it measured.
 """
 
 from __future__ import annotations
@@ -32,13 +35,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import tyro
 
-from jaxrl_cc import provenance, runner
-from jaxrl_cc.bench.common import device_memory, write_json, xla_env
+from jaxrl_cc import cli, provenance, runner
+from jaxrl_cc.bench.common import Output, device_memory, failure, write_json, xla_env
+from jaxrl_cc.spec import RunSpec
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
 
 @dataclass
-class Args:
+class Args(Output):
     algo: str = "sac"
     preset: str = "default"
     num_seeds: int = 8
@@ -77,7 +81,11 @@ class Args:
     """save the whole state at the end of the part (27.5 GB at the default size, ~40 s on an H100).
     A first part needs it for the resume; a last part (--no-checkpoint) can leave it out, so the
     device time goes to training, and the run's checkpoint stays the first part's"""
-    out: str = "benchmarks/soak.json"
+
+    COMMITTED = "benchmarks/soak.json"
+    KINDS = {"num_seeds": "count", "num_envs": "count", "batch_size": "count", "buffer_size": "count",
+             "updates_per_step": "count", "eval_every": "count", "total_env_steps": "count", "budget_s": "seconds",
+             "until_wall_s": "seconds", "sample_s": "seconds", "write_every": "count"}
 
 
 def chunk_throughput(rows: list[dict], n_programs: int) -> list[dict]:
@@ -181,15 +189,19 @@ def main(args: Args) -> dict:
     result = {**provenance.record(), "physics_precision": DEFAULT_PHYSICS_PRECISION,
               "xla_env": xla_env(), "args": vars(args), "status": "running", "memory_samples": [],
               "failure": None}
+    size = _run_options(args, result)
+    fields = dict(**size, total_env_steps=args.total_env_steps, checkpoint=args.checkpoint, checkpoint_every=10**9,
+                  time_budget_s=args.budget_s, stop_at_wall_s=args.until_wall_s)
+    # bad input fails here, before the sampler writes anything
+    runner.resolve(RunSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()}).validate())
     samples, stop = [], threading.Event()
     t0 = time.perf_counter()
     thread = _sampler(args, result, samples, stop, t0)
     summary = None
-    size = _run_options(args, result)
     try:
-        summary = runner.run(**size, total_env_steps=args.total_env_steps, checkpoint=args.checkpoint, checkpoint_every=10**9,
-                             time_budget_s=args.budget_s, stop_at_wall_s=args.until_wall_s)
-    except Exception as e:  # recorded, not lost: the soak's job is to report failures
+        summary = runner.run(**fields)
+    except Exception as e:  # recorded, not lost: the soak's job is to report failures (bad input is raised: failure)
+        failure(e)  # bad input is raised again: it is no measurement
         result["failure"] = {"type": type(e).__name__, "message": str(e)[:4000],
                              "traceback": traceback.format_exc()[-4000:]}
     finally:
@@ -203,4 +215,11 @@ def main(args: Args) -> dict:
     write_json(args.out, result)
     print(json.dumps({k: result.get(k) for k in ("status", "failure", "peak_bytes_in_use", "bytes_limit",
                                                   "throughput_last_over_first_third")}, default=str))
+    if result["failure"]:
+        raise cli.Failed(f"the soak failed ({failure_line(result['failure'])}); recorded in {args.out}")
     return result
+
+
+def failure_line(failure_: dict) -> str:
+    """`Type: first line of the message` of a recorded failure."""
+    return f"{failure_['type']}: {(failure_['message'].splitlines() or [''])[0][:300]}"

@@ -1,11 +1,11 @@
 """One-step error of Walker2d against Gymnasium for several solver caps (CPU).
 
-    python experiments/solver_conformance.py
-    python -m jaxrl_cc.bench solver_conformance
+    python experiments/solver_conformance.py                     # runs/bench/solver_conformance-TIMESTAMP.json
+    python -m jaxrl_cc.bench solver_conformance --commit         # benchmarks/solver_conformance_cpu.json
 
 For every (iterations, ls_iterations) in `SETTINGS`, the reference states of `benchmarks/data/gym_reference.npz`
 are stepped once and compared with Gymnasium's next observation, reward and termination; one JSON row per
-setting is printed, and all of them are written to `/tmp/solver_conformance.json`.
+setting is printed, and all of them are written to `--out` (`jaxrl_cc.bench.common.Output`).
 """
 
 from __future__ import annotations
@@ -17,15 +17,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrl_cc.bench.common import Output, write_json
 from jaxrl_cc.envs.walker2d import Walker2d
 
 SETTINGS = [(100, 50), (8, 8), (4, 8), (4, 4), (2, 4), (1, 4)]
 
 
 @dataclass
-class Args:
+class Args(Output):
     reference: str = "benchmarks/data/gym_reference.npz"
-    out: str = "/tmp/solver_conformance.json"
+    """the Gymnasium reference transitions (experiments/make_gym_reference.py)"""
+
+    COMMITTED = "benchmarks/solver_conformance_cpu.json"
 
 
 def row(ref: dict, it: int, ls: int) -> dict:
@@ -47,6 +50,5 @@ def main(args: Args) -> list[dict]:
     for it, ls in SETTINGS:
         rows.append(row(ref, it, ls))
         print(json.dumps(rows[-1]), flush=True)
-    with open(args.out, "w") as f:
-        json.dump(rows, f, indent=1)
+    write_json(args.out, rows)
     return rows

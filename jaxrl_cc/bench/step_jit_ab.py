@@ -1,7 +1,7 @@
 """A/B of `Walker2d.step`'s per-instance `jax.jit` (commit 51d7866) against the step before it.
 
-    python experiments/ab_step_jit.py --batch 4096 --steps 100 --out benchmarks/step_jit_ab.json
-    python -m jaxrl_cc.bench step_jit_ab --batch 4096 --steps 100 --out benchmarks/step_jit_ab.json
+    python experiments/ab_step_jit.py --batch 4096 --steps 100              # runs/bench/step_jit_ab-TIMESTAMP.json
+    python -m jaxrl_cc.bench step_jit_ab --batch 4096 --steps 100 --commit  # benchmarks/step_jit_ab.json
 
 Before 51d7866, `step` traced its body inline into every program that called it; since then it calls
 one `jax.jit` per instance, which traces MJX's step once per input signature (much less CPU tracing
@@ -15,7 +15,6 @@ median, the ratio of median times jit/inline, and whether the final observations
 from __future__ import annotations
 
 import json
-import os
 import platform
 import sys
 import time
@@ -25,7 +24,7 @@ import jax
 import numpy as np
 
 from jaxrl_cc import checkpoint
-from jaxrl_cc.bench.common import compile_all, env_program
+from jaxrl_cc.bench.common import Output, compile_all, env_program, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION, Walker2d
 
 
@@ -37,20 +36,19 @@ class InlineStepWalker2d(Walker2d):
 
 
 @dataclass
-class Args:
+class Args(Output):
     batch: int = 4096
     """environments stepped in parallel"""
     steps: int = 100
     """env steps per timed call, in one lax.scan"""
     repeats: int = 7
     """timed calls of each form, alternating"""
-    out: str = "benchmarks/step_jit_ab.json"
+
+    COMMITTED = "benchmarks/step_jit_ab.json"
+    KINDS = {"batch": "count", "steps": "count", "repeats": "count"}
 
 
 def main(args: Args) -> dict:
-    for name in ("batch", "steps", "repeats"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {getattr(args, name)}")
     key = jax.random.PRNGKey(0)
     res = {"command": "python " + " ".join(sys.argv), "device": jax.devices()[0].device_kind,
            "platform": platform.platform(), "physics_precision": DEFAULT_PHYSICS_PRECISION, "versions": checkpoint.package_versions(),
@@ -73,8 +71,6 @@ def main(args: Args) -> dict:
         res[f"run_s_{n}"] = ts
         res[f"env_steps_per_s_{n}"] = args.batch * args.steps / float(np.median(ts))
     res["time_ratio_jit_over_inline"] = float(np.median(times["jit"]) / np.median(times["inline"]))
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(res, f, indent=1)
+    write_json(args.out, res)
     print(json.dumps(res, indent=1))
     return res

@@ -1,6 +1,6 @@
 """MJX's two physics implementations on one card: JAX (`impl="jax"`, our default) against MuJoCo Warp.
 
-    python -m jaxrl_cc.bench warp_throughput --batches 1024 4096 16384 65536 --out benchmarks/warp_throughput.json
+    python -m jaxrl_cc.bench warp_throughput --batches 1024 4096 16384 65536 --commit  # benchmarks/warp_throughput.json
 
 For each batch size B and implementation, `B` worlds of the task's own MuJoCo model (Walker2d-v5's
 by default, with its solver settings) step `--steps` physics steps in one `lax.scan` of
@@ -27,11 +27,11 @@ import numpy as np
 
 from jaxrl_cc import provenance
 from jaxrl_cc._mjx import mjx
-from jaxrl_cc.bench.common import median_time, write_json
+from jaxrl_cc.bench.common import Output, failure, median_time, raise_failures, write_json
 
 
 @dataclass
-class Args:
+class Args(Output):
     env: str = "walker2d"
     batches: list[int] = field(default_factory=lambda: [1024, 4096, 16384, 65536])
     steps: int = 200
@@ -43,7 +43,19 @@ class Args:
     njmax: int = 64
     """constraint rows allocated per world (Warp)"""
     repeats: int = 3
-    out: str = "benchmarks/warp_throughput.json"
+
+    COMMITTED = "benchmarks/warp_throughput.json"
+    KINDS = {"batches": "count", "steps": "count", "naconmax_per_world": "count", "njmax": "count", "repeats": "count"}
+
+    def check(self) -> None:
+        """The implementations are some of jax, warp; the precision one of the env's."""
+        from jaxrl_cc.envs.gym_mujoco import PHYSICS_PRECISIONS
+
+        if not self.impls or any(i not in ("jax", "warp") for i in self.impls):
+            raise ValueError(f"impls={self.impls!r} is invalid; allowed: some of jax, warp")
+        if self.physics_precision not in PHYSICS_PRECISIONS:
+            raise ValueError(f"physics_precision={self.physics_precision!r} is invalid; allowed: "
+                             f"{', '.join(PHYSICS_PRECISIONS)}")
 
 
 def _init(mj_model, impl: str, batch: int, args: Args):
@@ -101,13 +113,15 @@ def main(args: Args) -> dict:
               "physics_precision": args.physics_precision, "frame_skip": env.frame_skip,
               "integrator": int(mj_model.opt.integrator), "solver_iterations": int(mj_model.opt.iterations),
               "ls_iterations": int(mj_model.opt.ls_iterations), "steps_per_call": args.steps, "rows": []}
+    failures = []
     for batch in args.batches:
         row, qpos = {"batch": batch}, {}
         for impl in args.impls:
             try:
                 row[impl], qpos[impl] = measure(mj_model, impl, batch, args)
             except Exception as err:  # recorded, and the next measurement goes on (e.g. Warp out of memory)
-                row[impl] = {"error": f"{type(err).__name__}: {str(err)[:500]}"}
+                row[impl] = {"error": failure(err)}
+                failures.append(f"{impl} at batch {batch}: {row[impl]['error']}")
         if all("steps_per_s" in row.get(i, {}) for i in ("jax", "warp")):
             row["warp_over_jax"] = round(row["warp"]["steps_per_s"] / row["jax"]["steps_per_s"], 3)
             diff = np.abs(qpos["warp"] - qpos["jax"]).max(axis=(1, 2))
@@ -115,4 +129,5 @@ def main(args: Args) -> dict:
         record["rows"].append(row)
         print(row, flush=True)
         write_json(args.out, record)
+    raise_failures(args.out, failures)
     return record
