@@ -45,6 +45,7 @@ KINDS: dict[str, Kind] = {
     "count": Kind(f"an int in 1..{INT_MAX}", lambda x: is_int(x) and 1 <= x <= INT_MAX),
     "index": Kind(f"an int in 0..{INT_MAX}", lambda x: is_int(x) and 0 <= x <= INT_MAX),
     "seconds": Kind("a positive finite number of seconds", lambda x: is_number(x) and 0 < x < math.inf),
+    "nonnegative": Kind("a finite number >= 0", lambda x: is_number(x) and 0 <= x < math.inf),
     "finite": Kind("a finite number", lambda x: is_number(x) and math.isfinite(x)),
     "fraction": Kind("a number in [0, 1]", lambda x: is_number(x) and 0 <= x <= 1),
     "pixels": Kind(f"an int in 1..{MAX_PIXELS}", lambda x: is_int(x) and 1 <= x <= MAX_PIXELS),

@@ -50,8 +50,8 @@ def test_repeats_give_the_hull_of_their_bounds_and_say_whether_it_holds_one():
     assert bench_vs_brax.summarize_repeats(reps)["contains_one"] is True
     reps[1] = {}  # a repeat in which one side never reached the common return
     assert bench_vs_brax.summarize_repeats(reps)["interval"] is None
-    with pytest.raises(ValueError, match="--repeats 0: allowed: an int >= 1"):
-        bench_vs_brax.main(bench_vs_brax.Args(repeats=0))
+    with pytest.raises(ValueError, match=r"repeats=0 is invalid; allowed: an int in 1\.\."):
+        bench_vs_brax.Args(repeats=0).validate()
 
 
 def test_bracket_starts_when_training_starts():

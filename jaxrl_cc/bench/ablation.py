@@ -6,7 +6,8 @@
   normalization, one exploration noise, the actor's widths for the critic, no weight decay, slow
   targets, small batches, ...), so the report says which ingredient buys what.
 
-    python experiments/ablation_td3.py --num-seeds 5 --budget-s 90 --out benchmarks/td3_ablation
+    python experiments/ablation_td3.py --num-seeds 5 --budget-s 90            # runs/bench/ablation-TIMESTAMP.{json,md,png}
+    python experiments/ablation_td3.py --num-seeds 5 --budget-s 90 --commit   # benchmarks/td3_ablation.{json,md,png}
     python experiments/ablation_td3.py --study sac_fast --num-seeds 5 --budget-s 120 --eval-in-loop
     python experiments/ablation_td3.py --num-seeds 5 --total-env-steps 500000 --parallel   # one GPU, 5 processes
     python -m jaxrl_cc.bench ablation --num-seeds 5 --budget-s 90                          # the same, by name
@@ -46,7 +47,8 @@ from typing import Any
 import numpy as np
 
 from jaxrl_cc import checkpoint, presets, provenance, runner, stats
-from jaxrl_cc.bench.common import bench_command, child_env
+from jaxrl_cc import cli
+from jaxrl_cc.bench.common import Output, atomic, bench_command, child_env, write_json, write_text
 from jaxrl_cc.bench.processes import Turns, wait_all  # noqa: F401  (part of this module's API)
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
@@ -100,7 +102,7 @@ STUDIES = {
 
 
 @dataclass
-class Args:
+class Args(Output):
     study: str = "td3"
     """which ablation: td3 (its three fixes), td3_fast or sac_fast (the fast preset's ingredients)"""
     num_seeds: int = 5
@@ -116,7 +118,6 @@ class Args:
     """evaluate inside the training chunks (--eval-in-loop of the runner)"""
     env: str | None = None
     """environment (default: the preset's)"""
-    out: str = "benchmarks/td3_ablation"
     run_root: str = "/tmp/td3_ablation"
     variants: list[str] | None = None
     """which variants (default: all of the study's): td3 no_twin no_delay no_smoothing ddpg for td3;
@@ -146,17 +147,32 @@ class Args:
     """merge these OUT.json files of earlier runs (e.g. the variants split over two device commands,
     each of which gets 10 minutes) into OUT.json/.md/.png; nothing is trained"""
 
+    COMMITTED = "benchmarks/td3_ablation"  # a prefix: OUT.json, OUT.md and OUT.png
+    SUFFIXES = (".json", ".md", ".png")
+    KINDS = {"num_seeds": "count", "budget_s": "seconds", "eval_every": "count", "total_env_steps": "count",
+             "memory_fraction": "fraction", "turn": "index", "deadline_s": "seconds"}
+
+    def check(self) -> None:
+        """A known study and variants of it (or files to merge), before anything trains."""
+        if self.merge is not None:
+            return
+        if self.study not in STUDIES:
+            raise ValueError(f"--study {self.study!r}: allowed: {', '.join(STUDIES)}")
+        short = STUDIES[self.study].short
+        variants = list(short) if self.variants is None else self.variants
+        bad = [v for v in variants if v not in short]
+        if bad or not variants:
+            raise ValueError(f"--variants {bad or variants}: allowed: {', '.join(short)}")
+        if self.memory_fraction == 0:
+            raise ValueError("memory_fraction=0 is invalid; allowed: a number in (0, 1]")
+
 
 def main(args: Args) -> dict:
     if args.merge:
         return merge(args.merge, args.out)
-    if args.study not in STUDIES:
-        raise ValueError(f"--study {args.study!r}: allowed: {', '.join(STUDIES)}")
+    args.check()
     study = STUDIES[args.study]
     variants = list(study.short) if args.variants is None else args.variants
-    bad = [v for v in variants if v not in study.short]
-    if bad or not variants:
-        raise ValueError(f"--variants {bad or variants}: allowed: {', '.join(study.short)}")
     if args.parallel:
         return _parallel(args, variants)
     preset = args.preset or study.preset
@@ -274,7 +290,7 @@ def _parallel(args: Args, variants: list[str]) -> dict:
     for k, (job, v) in enumerate(zip(groups, job_names)):
         cmd = [*bench_command("ablation"), "--study", args.study, "--variants", *job, "--no-parallel", "--num-seeds",
                str(args.num_seeds), "--budget-s", str(args.budget_s), "--total-env-steps", str(args.total_env_steps),
-               "--preset", args.preset or study.preset, "--out", f"{args.out}.part-{v}", "--run-root", args.run_root]
+               "--preset", args.preset or study.preset, "--out", f"{args.out}.part-{v}", "--overwrite", "--run-root", args.run_root]
         if args.eval_in_loop:
             cmd += ["--eval-in-loop"]
         if args.env is not None:
@@ -302,8 +318,7 @@ def _parallel(args: Args, variants: list[str]) -> dict:
     for v in job_names:
         part = f"{args.out}.part-{v}.json"
         if os.path.exists(part):
-            with open(part) as f:
-                got = json.load(f)
+            got = _read_json(part)
             result["device"] = result["device"] or got["device"]
             result["variants"].update(got["variants"])
     result["device"] = result["device"] or "unknown: no variant finished"
@@ -313,7 +328,7 @@ def _parallel(args: Args, variants: list[str]) -> dict:
         result["stopped_at_deadline"] = stopped
     _write(args.out, result)
     if failed or stopped:
-        raise RuntimeError(f"variants {failed} failed and {stopped} were stopped at the {args.deadline_s} s deadline; "
+        raise cli.Failed(f"variants {failed} failed and {stopped} were stopped at the {args.deadline_s} s deadline; "
                            f"see {args.out}.part-VARIANT.log (the others are merged in {args.out}.json)")
     return result
 
@@ -331,8 +346,7 @@ def merge(paths: list[str], out: str) -> dict:
     for p in paths:
         if not os.path.exists(p):
             raise FileNotFoundError(f"--merge: {p!r} does not exist")
-        with open(p) as f:
-            got = json.load(f)
+        got = _read_json(p)
         parts.append({"file": p, "study": got.get("study", "td3"), "command": got.get("command"), "device": got.get("device"),
                       "packages": got.get("packages"), "variants": list(got.get("variants", {})), "stopped_at_deadline": got.get("stopped_at_deadline", []),
                       "failed": got.get("failed", [])})
@@ -375,8 +389,16 @@ def return_at(v: dict, step: int) -> np.ndarray:
     return np.array([np.interp(step, steps, r[:, j]) for j in range(r.shape[1])])
 
 
+def _read_json(path: str) -> dict:
+    """An ablation JSON; a ValueError naming the file when it is not valid JSON (cut off while written)."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON ({err}): it was cut off while being written") from None
+
+
 def _write(out: str, result: dict) -> None:
-    os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
     common = at_common_steps(result)
     result["common_env_steps"] = common
     for v in result["variants"].values() if common is not None else ():
@@ -397,8 +419,7 @@ def _write(out: str, result: dict) -> None:
         p, plo, phi = stats.probability_of_improvement_ci(v["at_common_steps"]["per_seed"], base_at)
         v["at_common_steps"]["vs_baseline"] = {"difference": d, "ci95": [dlo, dhi], "p_better": p,
                                                "p_ci95": [plo, phi]}
-    with open(out + ".json", "w") as f:
-        json.dump(result, f, indent=2)
+    write_json(out + ".json", result)
     if common is None:
         return
     lines = [f"Device: {result['device']}. Command: `{result['command']}`", "",
@@ -426,8 +447,7 @@ def _write(out: str, result: dict) -> None:
     if groups:
         lines += ["", "Trained as one vmapped program each (a sweep over one numeric field with the same seeds; their "
                   "train wall s is that program's): " + "; ".join(" and ".join(g) for g in groups) + "."]
-    with open(out + ".md", "w") as f:
-        f.write("\n".join(lines) + "\n")
+    write_text(out + ".md", "\n".join(lines) + "\n")
     _plot(result, common, out)
 
 
@@ -473,5 +493,6 @@ def _plot(result: dict, common: int, out: str) -> None:
     bx.invert_yaxis()
     bx.set_xlabel(f"return at {common} env steps per seed (dots: seeds)")
     fig.tight_layout()
-    fig.savefig(out + ".png", dpi=120)
+    with atomic(out + ".png") as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)

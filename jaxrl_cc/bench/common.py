@@ -244,11 +244,41 @@ def default_total_env_steps(algo: str, preset: str, eval_every: int | None = Non
     return tc.warmup_iters * tc.num_envs + 2 * tc.iters_per_eval * tc.num_envs
 
 
+def check_algos(names: list[str]) -> None:
+    """Raise ValueError naming the first of `names` that is no algorithm of the registry (`jaxrl_cc.algos`)."""
+    from jaxrl_cc import algos
+
+    if not names:
+        raise ValueError("algos=[] is invalid; allowed: one or more of the jaxrl_cc.algos registry")
+    for name in names:
+        algos.get(name)
+
+
 def check_parts(parts: list[str], allowed: tuple[str, ...]) -> None:
     """Raise ValueError unless `parts` (a benchmark's `--parts`) are some of `allowed`, "warm" only after "cold"
     (a warm-cache measurement reads the cache its cold one filled)."""
     if not parts or any(p not in allowed for p in parts) or ("warm" in parts and "cold" not in parts):
         raise ValueError(f"--parts {' '.join(parts)}: allowed: some of {', '.join(allowed)}, warm only after cold")
+
+
+def raise_bad_input(proc: Any) -> None:
+    """Raise the bad input of a finished child process `proc` (a `subprocess.CompletedProcess` with its
+    stderr captured as text): exit status 2 and an `error:` line (`jaxrl_cc.cli`), as that ValueError."""
+    last = ((proc.stderr or "").strip().splitlines() or [""])[-1]
+    if proc.returncode == 2 and last.startswith("error: "):
+        raise ValueError(last.removeprefix("error: "))
+
+
+def check_child(proc: Any, what: str) -> None:
+    """Raise for a finished child process `proc` that failed: its bad input as a ValueError
+    (`raise_bad_input`), any other failure as `jaxrl_cc.cli.Failed` naming `what`, the exit status and
+    its last line."""
+    from jaxrl_cc import cli
+
+    raise_bad_input(proc)
+    if proc.returncode != 0:
+        last = ((proc.stderr or "").strip().splitlines() or [""])[-1]
+        raise cli.Failed(f"{what} failed (exit status {proc.returncode}): {last[-500:]}")
 
 
 def bench_command(name: str) -> list[str]:

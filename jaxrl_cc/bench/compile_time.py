@@ -1,6 +1,6 @@
 """Where a run's start-up goes: each program's trace and XLA compile, cold and with a warm cache.
 
-    python -m jaxrl_cc.bench compile_time --algos sac td3 ppo --num-seeds 5 --out benchmarks/compile_time.json
+    python -m jaxrl_cc.bench compile_time --algos sac td3 ppo --num-seeds 5 --commit  # benchmarks/compile_time.json
 
 For each algorithm, in fresh processes (`python -m jaxrl_cc.bench compile_time --child ...`):
 
@@ -30,21 +30,28 @@ from dataclasses import dataclass, field
 import jax
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import bench_command, check_parts, child_env, write_json
+from jaxrl_cc.bench.common import Output, bench_command, check_algos, check_child, check_parts, child_env, write_json
 
 PARTS = ("cold", "warm", "programs")
 
 
 @dataclass
-class Args:
+class Args(Output):
     algos: list[str] = field(default_factory=lambda: ["sac", "td3", "ppo"])
     preset: str = "default"
     num_seeds: int = 5
     parts: list[str] = field(default_factory=lambda: list(PARTS))
     """which measurements to make, in this order: cold, warm (needs cold), programs"""
-    out: str = "benchmarks/compile_time.json"
     child: str | None = None
     """internal: `ALGO:PART:CACHE_DIR:OUT_JSON`, one measurement in this process"""
+
+    COMMITTED = "benchmarks/compile_time.json"
+    KINDS = {"num_seeds": "count"}
+
+    def check(self) -> None:
+        """Known algorithms and parts, before any process starts."""
+        check_algos(self.algos)
+        check_parts(self.parts, PARTS)
 
 
 def _spec(algo: str, args: Args):
@@ -105,8 +112,7 @@ def child(args: Args) -> None:
 
     result = runner_start(spec) if part in ("cold", "warm") else programs(spec)
     result["device"] = checkpoint.device_label()
-    with open(out, "w") as f:
-        json.dump(result, f)
+    write_json(out, result)
 
 
 def measure(algo: str, args: Args, argv: list[str], work: str) -> dict:
@@ -120,8 +126,7 @@ def measure(algo: str, args: Args, argv: list[str], work: str) -> dict:
         cmd = [*bench_command("compile_time"), *argv, "--child", f"{algo}:{part}:{caches[part]}:{out}"]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, env=child_env(), capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise RuntimeError(f"compile_time {algo} {part} failed:\n{proc.stderr[-3000:]}")
+        check_child(proc, f"compile_time {algo} {part}")
         with open(out) as f:
             result[part] = {**json.load(f), "process_s": round(time.perf_counter() - t0, 2)}
     return result
@@ -131,11 +136,6 @@ def main(args: Args, argv: list[str]) -> dict:
     if args.child is not None:
         child(args)
         return {}
-    from jaxrl_cc import algos
-
-    for algo in args.algos:
-        algos.get(algo)  # an unknown name fails here, before any process starts
-    check_parts(args.parts, PARTS)
     # the parent starts no backend (its children need the whole device); the device is the children's
     record = {**provenance.record(device=False), "preset": args.preset, "num_seeds": args.num_seeds, "algos": {}}
     with tempfile.TemporaryDirectory(prefix="jaxrl_cc_compile_time_") as work:

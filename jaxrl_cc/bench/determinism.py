@@ -1,6 +1,6 @@
 """Run-to-run determinism on the device: same seed, same bits? And what XLA's deterministic mode costs.
 
-    python experiments/determinism.py --out benchmarks/determinism_h100.json    # GPU: 4 short SAC runs
+    python experiments/determinism.py --commit                                  # GPU: 4 short SAC runs -> benchmarks/determinism.json
     python experiments/determinism.py --preset cheap --out /tmp/det.json        # CPU smoke run (PointMass)
     python -m jaxrl_cc.bench determinism --preset cheap --out /tmp/det.json     # the same, by name
 
@@ -13,7 +13,8 @@ those kernels change. It also records every run's per-evaluation
 returns and its env steps/s, so the cost of deterministic mode is a ratio measured in the same
 command. A persistent compilation cache is shared by the runs with equal flags, so B does not
 pay A's compilation again. On the CPU all four are expected to agree bit for bit
-(`tests/test_train.py` checks that in-process).
+(`tests/test_train.py` checks that in-process). A run that fails is recorded (`status: error`, its
+output's tail) and the command then exits with status 1 naming it; a run's bad input exits 2.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import tyro
 
 from jaxrl_cc import provenance
 from jaxrl_cc.bench import common
-from jaxrl_cc.bench.common import bench_command, default_total_env_steps, write_json
+from jaxrl_cc.bench.common import Output, bench_command, default_total_env_steps, raise_bad_input, raise_failures, write_json
 from jaxrl_cc.envs.base import env_factory
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
@@ -40,7 +41,7 @@ PAIRS = (("A", "B", "A_vs_B_same_flags"), ("C", "D", "C_vs_D_deterministic_ops_s
 
 
 @dataclass
-class Args:
+class Args(Output):
     algo: str = "sac"
     env: str | None = None
     """the task (`jaxrl_cc.envs.make_env`'s names; default the preset's: PointMass for cheap, else Walker2d)"""
@@ -55,11 +56,20 @@ class Args:
     set: tyro.conf.UseAppendAction[list[str]] = field(default_factory=list)
     work_dir: str | None = None
     """where the run folders go (default: a fresh temporary folder)"""
-    out: str = "benchmarks/determinism.json"
     runs: tuple[str, ...] = ("A", "B", "C", "D")
     """which runs, in this order: A and B default flags, C and D deterministic ops"""
     child: str | None = None
     """internal: train one run into this folder and exit"""
+
+    COMMITTED = "benchmarks/determinism.json"
+    KINDS = {"total_env_steps": "count", "num_seeds": "count", "seed": "index", "eval_every": "count"}
+
+    def check(self) -> None:
+        """Distinct runs out of A-D and a known env, before JAX starts a backend or a work folder is made."""
+        if not self.runs or len(set(self.runs)) != len(self.runs) or not set(self.runs) <= set("ABCD"):
+            raise ValueError(f"runs={self.runs!r} is invalid; allowed: distinct names out of A, B, C, D")
+        if self.env is not None:
+            env_factory(self.env)  # the registry's error for an unknown name
 
 
 def total_steps(args: Args) -> int:
@@ -111,11 +121,6 @@ def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -
     if args.child:
         train_child(args)
         return {}
-    # checked before JAX starts a backend or a work folder is made
-    if not args.runs or len(set(args.runs)) != len(args.runs) or not set(args.runs) <= set("ABCD"):
-        raise ValueError(f"runs must be distinct names out of A, B, C, D, got {args.runs!r}")
-    if args.env is not None:
-        env_factory(args.env)  # the registry's error for an unknown name
     work = args.work_dir or tempfile.mkdtemp(prefix="determinism_")
     base_env = os.environ if child_env is None else child_env
     base_flags = base_env.get("XLA_FLAGS", "")
@@ -133,6 +138,7 @@ def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -
         cmd = [*bench_command("determinism"), *argv, "--child", run_dir]
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if proc.returncode != 0:
+            raise_bad_input(proc)  # a run's bad input (exit 2) is the command's
             result["runs"][name] = {"status": "error", "stderr_tail": proc.stderr[-3000:]}
         else:
             result["runs"][name] = {"status": "ok", **run_summary(run_dir)}
@@ -148,6 +154,8 @@ def main(args: Args, argv: list[str], child_env: dict[str, str] | None = None) -
         write_json(args.out, result)
     print(json.dumps({k: v for k, v in result.items() if k.startswith(("A_vs", "C_vs", "deterministic_over"))
                       }, indent=1, default=str)[:4000])
+    raise_failures(args.out, [f"run {k}: {r['stderr_tail'].strip().splitlines()[-1:]}" for k, r in result["runs"].items()
+                              if r["status"] == "error"])
     return result
 
 

@@ -1,7 +1,7 @@
 """What evaluation costs: a training chunk with and without the in-loop evaluation rows, and the
 separate evaluation that stops training, in one process on one device.
 
-    python -m jaxrl_cc.bench inloop_eval --algos sac ppo --num-seeds 5 --iters 100 --out benchmarks/inloop_eval.json
+    python -m jaxrl_cc.bench inloop_eval --algos sac ppo --num-seeds 5 --iters 100 --commit  # benchmarks/inloop_eval.json
 
 For each algorithm (the `--preset`'s configs, `--num-seeds` vmapped seeds, as `experiments/run.py`
 trains them): the chunk program of `--iters` iterations compiled twice, `eval_in_loop` off and on
@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 import jax
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import median_time, write_json
+from jaxrl_cc.bench.common import Output, check_algos, median_time, write_json
 
 
 @dataclass
-class Args:
+class Args(Output):
     algos: list[str] = field(default_factory=lambda: ["sac", "ppo"])
     preset: str = "default"
     num_seeds: int = 5
@@ -41,7 +41,16 @@ class Args:
     """time the chunk programs with and without the rows, and the separate evaluation"""
     runner_periods: int = 0
     """train this many evaluation periods through the runner, evaluating after each chunk and in the loop"""
-    out: str = "benchmarks/inloop_eval.json"
+
+    COMMITTED = "benchmarks/inloop_eval.json"
+    KINDS = {"num_seeds": "count", "iters": "count", "repeats": "count", "runner_periods": "index"}
+
+    def check(self) -> None:
+        """Known algorithms (an unknown name fails before anything compiles), and something to measure."""
+        check_algos(self.algos)
+        if not self.micro and self.runner_periods == 0:
+            raise ValueError("--no-micro with runner_periods=0 is invalid: nothing to measure; allowed: "
+                             "--runner-periods N (N >= 1), or --micro")
 
 
 def measure(algo: str, args: Args) -> dict:
@@ -100,10 +109,6 @@ def runner_runs(algo: str, args: Args) -> dict:
 
 
 def main(args: Args) -> dict:
-    from jaxrl_cc import algos
-
-    for algo in args.algos:
-        algos.get(algo)  # an unknown name fails before anything compiles
     record = {**provenance.record(), "preset": args.preset, "num_seeds": args.num_seeds, "algos": {}}
     for algo in args.algos:
         record["algos"][algo] = {}

@@ -1,7 +1,7 @@
 """Scaling of the sharded seed sweep over the GPUs of one host, against the one-GPU baseline.
 
-    python experiments/bench_multi_gpu.py --num-seeds 16 --out benchmarks/multi_gpu.json   # D = 1, 2, 4, 8 (<= host)
-    python experiments/bench_multi_gpu.py --device-counts 1 --out benchmarks/multi_gpu_1.json  # the baseline alone
+    python experiments/bench_multi_gpu.py --num-seeds 16 --commit   # D = 1, 2, 4, 8 (<= host): benchmarks/multi_gpu.json
+    python experiments/bench_multi_gpu.py --device-counts 1 --out /tmp/multi_gpu_1.json  # the baseline alone
     python -m jaxrl_cc.bench multi_gpu --num-seeds 16                                       # the same, by name
     XLA_FLAGS=--xla_force_host_platform_device_count=4 python experiments/bench_multi_gpu.py \
         --preset cheap --num-seeds 4 --eval-every 64 --out /tmp/multi.json                  # CPU smoke run
@@ -27,12 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import default_total_env_steps, device_memory, write_json
+from jaxrl_cc.bench.common import Output, default_total_env_steps, device_memory, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
 
 @dataclass
-class Args:
+class Args(Output):
     algo: str = "sac"
     env: str | None = None
     """the task (`jaxrl_cc.envs.make_env`'s names; default the preset's: PointMass for cheap, else Walker2d)"""
@@ -54,7 +54,10 @@ class Args:
     buffer_size: int | None = None
     """replay capacity per seed (None: the preset's)"""
     run_root: str | None = None
-    out: str = "benchmarks/multi_gpu.json"
+
+    COMMITTED = "benchmarks/multi_gpu.json"
+    KINDS = {"num_seeds": "count", "device_counts": "count", "total_env_steps": "count", "eval_every": "count",
+             "num_envs": "count", "updates_per_step": "count", "batch_size": "count", "buffer_size": "count"}
 
 
 def device_counts(requested: list[int] | None, available: int, num_seeds: int) -> list[int]:

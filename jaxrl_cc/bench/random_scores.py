@@ -1,6 +1,7 @@
 """The uniform-random policy's return on each Gymnasium task, in Gymnasium's own CPU env.
 
-    python -m jaxrl_cc.bench random_scores --out benchmarks/random_scores_cpu.json
+    python -m jaxrl_cc.bench random_scores              # runs/bench/random_scores-TIMESTAMP.json
+    python -m jaxrl_cc.bench random_scores --commit     # benchmarks/random_scores_cpu.json
 
 Episode k is reset with seed k and steps actions drawn uniformly from the action box (numpy
 generator seeded with k) until it terminates or reaches the 1,000-step limit. These means are the
@@ -14,14 +15,26 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import write_json
+from jaxrl_cc.bench.common import Output, write_json
 
 
 @dataclass
-class Args:
+class Args(Output):
     envs: list[str] = field(default_factory=lambda: ["hopper", "walker2d", "halfcheetah", "ant", "humanoid"])
+    """tasks of jaxrl_cc.study.tasks.REFERENCES"""
     episodes: int = 100
-    out: str = "benchmarks/random_scores_cpu.json"
+    """episodes per task (reset seeds 0 .. episodes - 1)"""
+
+    COMMITTED = "benchmarks/random_scores_cpu.json"
+    KINDS = {"episodes": "count"}
+
+    def check(self) -> None:
+        """Every task has a Gymnasium reference."""
+        from jaxrl_cc.study.tasks import REFERENCES
+
+        bad = [e for e in self.envs if e not in REFERENCES]
+        if bad or not self.envs:
+            raise ValueError(f"envs={self.envs!r} is invalid; allowed: one or more of {', '.join(REFERENCES)}")
 
 
 def episode_return(gym_id: str, seed: int) -> tuple[float, int]:

@@ -1,6 +1,6 @@
 """Time to a goal from process start, as a user meets it: `experiments/run.py` in a fresh process.
 
-    python -m jaxrl_cc.bench to_goal --algos sac ppo --parts cold warm --out benchmarks/to_goal.json
+    python -m jaxrl_cc.bench to_goal --algos sac ppo --parts cold warm --commit  # benchmarks/to_goal.json
 
 For each algorithm and part, a child process runs
 `python experiments/run.py --algo ALGO --num-seeds 5 --eval-in-loop --stop-at-return GOAL ...`:
@@ -18,7 +18,6 @@ runs it finished.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -28,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jaxrl_cc import provenance
-from jaxrl_cc.bench.common import check_parts, child_env, write_json
+from jaxrl_cc import provenance, runs
+from jaxrl_cc.bench.common import Output, check_algos, check_child, check_parts, child_env, write_json
 
 PARTS = ("cold", "warm")
 GOALS = {"sac": 4500.0, "td3": 4500.0, "ppo": 4000.0, "a2c": 4000.0}  # Walker2d-v5 goals of the issues
@@ -37,7 +36,7 @@ RUN_PY = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.ab
 
 
 @dataclass
-class Args:
+class Args(Output):
     algos: list[str] = field(default_factory=lambda: ["sac", "td3", "ppo"])
     parts: list[str] = field(default_factory=lambda: list(PARTS))
     """cold, warm (warm needs cold first, for the same algorithm)"""
@@ -50,7 +49,14 @@ class Args:
     """a shorter cap for the warm runs (e.g. 1: the start-up and one evaluation period only)"""
     run_args: str = ""
     """more options for run.py, e.g. "--preset fast --buffer-size 5000000" """
-    out: str = "benchmarks/to_goal.json"
+
+    COMMITTED = "benchmarks/to_goal.json"
+    KINDS = {"num_seeds": "count", "goal": "finite", "stop_at_wall_s": "seconds", "warm_stop_at_wall_s": "seconds"}
+
+    def check(self) -> None:
+        """Known algorithms and parts, before any process starts."""
+        check_algos(self.algos)
+        check_parts(self.parts, PARTS)
 
 
 def first_hit(summary: dict, goal: float) -> int | None:
@@ -94,20 +100,13 @@ def one_run(algo: str, part: str, args: Args, cache: str, work: str) -> dict:
     launched = time.time()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
     ended = time.time()
-    if proc.returncode != 0:
-        raise RuntimeError(f"to_goal {algo} {part} failed (rc {proc.returncode}):\n{proc.stderr[-3000:]}")
-    with open(os.path.join(run_dir, "summary.json")) as f:
-        summary = json.load(f)
+    check_child(proc, f"to_goal {algo} {part}")  # run.py's bad input (from --run-args): exit 2
+    summary = runs.read_summary(run_dir)
     return {"command": " ".join(cmd[1:]), **timings(summary, launched, ended, goal), "summary": summary,
             "log_tail": proc.stdout[-2000:]}
 
 
 def main(args: Args) -> dict:
-    from jaxrl_cc import algos
-
-    for algo in args.algos:
-        algos.get(algo)  # an unknown name fails here, before any process starts
-    check_parts(args.parts, PARTS)
     record = {**provenance.record(device=False), "num_seeds": args.num_seeds, "algos": {}}
     with tempfile.TemporaryDirectory(prefix="jaxrl_cc_to_goal_") as work:
         for algo in args.algos:

@@ -32,13 +32,13 @@ import jax
 import numpy as np
 import tyro
 
-from jaxrl_cc import provenance, runner
-from jaxrl_cc.bench.common import write_json
+from jaxrl_cc import provenance, runner, runs
+from jaxrl_cc.bench.common import Output, atomic, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
 
 @dataclass
-class Args:
+class Args(Output):
     algo: str = "sac"
     """our algorithm (Brax's trainer exists for sac and ppo)"""
     preset: str = "default"
@@ -66,7 +66,19 @@ class Args:
     """the whole comparison this many times (seeds advanced by num_seeds each time), in one command: the
     record adds each repeat's comparison and `peer`, their ratios and the interval they allow"""
     run_dir: str = "/tmp/bench_run"
-    out: str = "benchmarks/sac_walker2d.json"
+
+    COMMITTED = "benchmarks/sac_walker2d.json"
+    KINDS = {"num_seeds": "count", "seed": "index", "budget_s": "seconds", "brax_budget_s": "nonnegative",
+             "brax_seeds": "count", "total_env_steps": "count", "num_envs": "count", "updates_per_step": "count",
+             "batch_size": "count", "eval_every": "count", "repeats": "count"}
+
+    def check(self) -> None:
+        """Brax's trainer exists for sac and ppo only, and its overrides parse."""
+        if self.brax_budget_s > 0 and self.algo not in ("sac", "ppo"):
+            raise ValueError(f"--brax-budget-s: Brax has no {self.algo} trainer; allowed with --algo sac or ppo, "
+                             "or pass --brax-budget-s 0")
+        if self.brax_budget_s > 0:
+            parse_brax_set(self.brax_set, self.algo)
 
 
 class _Stop(Exception):
@@ -220,8 +232,6 @@ def summarize_repeats(comparisons: list[dict]) -> dict:
 
 
 def main(args: Args) -> None:
-    if isinstance(args.repeats, bool) or not isinstance(args.repeats, int) or args.repeats < 1:
-        raise ValueError(f"--repeats {args.repeats!r}: allowed: an int >= 1")
     repeats = []
     for r in range(args.repeats):
         one = args if args.repeats == 1 else dataclasses.replace(args, seed=args.seed + r * args.num_seeds,
@@ -241,9 +251,7 @@ def main(args: Args) -> None:
 
 def one_comparison(args: Args) -> dict:
     """Ours, then Brax's seeds one after the other, and the comparison (`compare`); written to `args.out`."""
-    if args.brax_budget_s > 0 and args.algo not in ("sac", "ppo"):
-        raise ValueError(f"--brax-budget-s: Brax has no {args.algo} trainer; allowed with --algo sac or ppo, "
-                         "or pass --brax-budget-s 0")
+    args.check()
     brax_overrides = parse_brax_set(args.brax_set, args.algo) if args.brax_budget_s > 0 else {}
     result = {**provenance.record(), "physics_precision": DEFAULT_PHYSICS_PRECISION,
               "jax_compilation_cache_dir": os.environ.get("JAX_COMPILATION_CACHE_DIR"),
@@ -255,8 +263,7 @@ def one_comparison(args: Args) -> dict:
                          eval_every=args.eval_every, set=args.set, run_dir=args.run_dir, checkpoint=False,
                          time_budget_s=args.budget_s)
     summary["curve_wall_s_total"] = [summary["compile_and_warmup_s"] + w for w in summary["curve_wall_s"]]
-    with open(os.path.join(args.run_dir, "config.json")) as f:
-        result["config"] = json.load(f)
+    result["config"] = runs.read_config(args.run_dir)
     result["ours"] = summary
     mean_curve = np.mean(np.asarray(summary["curve_eval_return"]), axis=1)
     steps = np.asarray(summary["curve_env_steps"])
@@ -308,7 +315,8 @@ def plot_vs_brax(result: dict, path: str) -> None:
     ax.set_title(f"Walker2d-v5 on MJX, {result['device'].split(':')[-1]}")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
 
 
