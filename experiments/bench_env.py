@@ -1,6 +1,6 @@
 """Throughput of the batched MJX Walker2d-v5 against a bare `mjx.step` loop, and solver trade-offs.
 
-    python experiments/bench_env.py --out benchmarks/env_throughput.json
+    python experiments/bench_env.py             # runs/bench/env_throughput-TIMESTAMP.json (--commit: benchmarks/env_throughput.json)
 
 See `jaxrl_cc.bench.env_throughput` for what is measured.
 """

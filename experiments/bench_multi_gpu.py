@@ -1,6 +1,6 @@
 """Scaling of the sharded seed sweep over the GPUs of one host, against the one-GPU baseline.
 
-    python experiments/bench_multi_gpu.py --num-seeds 16 --out benchmarks/multi_gpu.json   # D = 1, 2, 4, 8 (<= host)
+    python experiments/bench_multi_gpu.py --num-seeds 16 --commit   # D = 1, 2, 4, 8 (<= host): benchmarks/multi_gpu.json
 
 See `jaxrl_cc.bench.multi_gpu` for what is measured.
 """

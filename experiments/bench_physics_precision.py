@@ -1,6 +1,6 @@
 """Walker2d's physics at each `physics_precision`: error against Gymnasium and env steps/s, on one device.
 
-    python experiments/bench_physics_precision.py --out benchmarks/physics_precision_h100.json
+    python experiments/bench_physics_precision.py --out /tmp/physics_precision_h100.json   # --commit: benchmarks/physics_precision.json
 
 See `jaxrl_cc.bench.physics_precision` for what is measured.
 """

@@ -12,4 +12,4 @@ from jaxrl_cc import cli
 from jaxrl_cc.bench import collect_train
 
 if __name__ == "__main__":
-    sys.exit(cli.run(collect_train.main))
+    sys.exit(cli.script(collect_train.Args, collect_train.main))

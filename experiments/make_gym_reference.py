@@ -1,4 +1,4 @@
-"""Write `benchmarks/data/gym_reference.npz`: Gymnasium Walker2d-v5 one-step transitions (CPU, float64).
+"""Gymnasium Walker2d-v5 one-step transitions (CPU, float64): `benchmarks/data/gym_reference.npz` with --commit.
 
     python experiments/make_gym_reference.py [N]
 

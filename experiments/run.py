@@ -17,14 +17,12 @@ from __future__ import annotations
 
 import sys
 
-import tyro
-
 from jaxrl_cc import cli, runner
 from jaxrl_cc.spec import RunSpec
 
 
 def main(argv: list[str] | None = None) -> dict:
-    spec = tyro.cli(RunSpec, args=argv)
+    spec = cli.parse(RunSpec, argv)  # tyro's errors as one line, then spec.validate()
     summary = runner.train(spec.validate())
     if spec.video:
         from jaxrl_cc import render

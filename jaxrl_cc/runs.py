@@ -137,10 +137,15 @@ def read_metrics(run_dir: str) -> list[dict[str, Any]]:
         return []
     with open(path(run_dir, METRICS), newline="") as f:
         rows = list(csv.DictReader(f))
-    for row in rows:
+    for i, row in enumerate(rows):
         for k, v in row.items():
             if k not in TEXT_COLUMNS:
-                row[k] = float(v) if v != "" else math.nan
+                try:
+                    row[k] = float(v) if v != "" else math.nan
+                except (TypeError, ValueError):  # a row cut short (None), a column shifted, or no header
+                    raise ValueError(f"{path(run_dir, METRICS)} line {i + 2}: {k}={v!r} is not a number: the file "
+                                     f"was cut off while being written; rebuild it with: python experiments/run.py "
+                                     f"--resume {run_dir}") from None
     return rows
 
 
@@ -185,9 +190,19 @@ def plot_curve(run_dir: str, curve: list[tuple[int, np.ndarray]], labels: list[s
 
 
 def read_summary(run_dir: str) -> dict[str, Any]:
-    """The summary.json of a finished run (train_s, env_steps_per_program, final_eval_return, ...)."""
-    with open(path(run_dir, SUMMARY)) as f:
-        return json.load(f)
+    """The summary.json of a finished run (train_s, env_steps_per_program, final_eval_return, ...); a
+    ValueError naming the file when it is not valid JSON."""
+    return read_json(path(run_dir, SUMMARY), f"the run was cut off while writing it; rebuild it with: "
+                                              f"python experiments/run.py --resume {run_dir}")
+
+
+def read_json(file: str, why: str = "it was cut off while being written") -> Any:
+    """The JSON in `file`; one line (ValueError) naming the file and `why` when it is not valid JSON."""
+    try:
+        with open(file) as f:
+            return json.load(f)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{file} is not valid JSON ({err}): {why}") from None
 
 
 def read_curves(run_dir: str) -> dict[str, Any]:

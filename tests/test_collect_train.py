@@ -31,8 +31,8 @@ def _fake_files(tmp_path, rets):
 def test_goal_first_crossing_and_1m_point(tmp_path):
     rets = [[100.0] * 5, [4400.0, 4600, 4700, 4500, 4400], [4000.0] * 5]
     files = _fake_files(tmp_path, rets)
-    r = collect_train.collect(files, "td3", "rec", "cmd", "note", tmp_path)
-    on_disk = json.loads((tmp_path / "benchmarks" / "rec.json").read_text())
+    r = collect_train.collect(files, "td3", "rec", "cmd", "note", tmp_path / "rec")
+    on_disk = json.loads((tmp_path / "rec.json").read_text())
     assert on_disk["goal"] == r["goal"]
     first = r["goal"]["first_eval_reaching_it"]
     assert first["env_steps"] == 1_100_000 and first["mean"] == pytest.approx(4520.0)
@@ -49,7 +49,7 @@ def test_goal_first_crossing_and_1m_point(tmp_path):
 
 def test_goal_reached_after_8_minutes_is_not_met(tmp_path):
     rets = [[100.0] * 5, [200.0] * 5, [4600.0] * 5]  # reached at 420 + 80 = 500 s > 480 s
-    r = collect_train.collect(_fake_files(tmp_path, rets), "td3", "rec", "cmd", "", tmp_path)
+    r = collect_train.collect(_fake_files(tmp_path, rets), "td3", "rec", "cmd", "", tmp_path / "rec")
     assert r["goal"]["first_eval_reaching_it"]["wall_s_with_compile"] == pytest.approx(500.0)
     assert not r["goal"]["met"]
     assert np.isnan(collect_train.mean_ci([1.0])[1])
@@ -57,4 +57,4 @@ def test_goal_reached_after_8_minutes_is_not_met(tmp_path):
 
 def test_unknown_algo_names_the_choices(tmp_path):
     with pytest.raises(ValueError, match=r"--algo must be one of .*'sac'.*got 'dqn'"):
-        collect_train.collect(tmp_path, "dqn", "rec", "cmd", "", tmp_path)
+        collect_train.collect(tmp_path, "dqn", "rec", "cmd", "", tmp_path / "rec")

@@ -25,7 +25,7 @@ BENCHMARKS: dict[str, tuple[str, str | None, str]] = {
     "step_jit_ab": ("step_jit_ab", "Args", "main"),              # experiments/ab_step_jit.py
     "vs_brax": ("vs_brax", "Args", "main"),                      # experiments/bench_vs_brax.py
     "ablation": ("ablation", "Args", "main"),                    # experiments/ablation_td3.py
-    "collect_train": ("collect_train", None, "main"),            # experiments/collect_train.py
+    "collect_train": ("collect_train", "Args", "main"),          # experiments/collect_train.py
     "policy_health": ("policy_health", "Args", "main"),          # experiments/policy_health.py
     "solver_conformance": ("solver_conformance", "Args", "main"),  # experiments/solver_conformance.py
     "gym_reference": ("gym_reference", "Args", "main"),          # experiments/make_gym_reference.py
@@ -48,9 +48,9 @@ def run(argv: list[str]) -> object:
     sys.argv = [f"-m jaxrl_cc.bench {name}", *rest]  # the records' command: `python -m jaxrl_cc.bench NAME ...`
     if args_name is None:
         return main(rest, prog=prog)
-    import tyro
+    from jaxrl_cc import cli
 
-    args = tyro.cli(getattr(module, args_name), args=rest, prog=prog)
+    args = cli.parse(getattr(module, args_name), rest, prog=prog)  # checked (Output.validate) before it runs
     return main(args, rest) if "argv" in inspect.signature(main).parameters else main(args)
 
 

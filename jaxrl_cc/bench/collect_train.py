@@ -1,33 +1,69 @@
-"""Turn what a `gpu_stages.sh train_*` command handed back into a committed benchmark record.
+"""Turn what a `gpu_stages.sh train_*` command handed back into a benchmark record.
 
     python experiments/collect_train.py --files DIR --algo sac --dest sac_walker2d_8min_h200 \
         --command "OUT=$OUT bash experiments/gpu_stages.sh train_sac" --device-note "kind nvidia-h200, 2026-12-16"
+    python experiments/collect_train.py ... --commit                            # into benchmarks/DEST.json, benchmarks/DEST/
     python -m jaxrl_cc.bench collect_train --files DIR --algo sac --dest ...   # the same, by name
 
 DIR holds the command's files (`gpu.txt`, `train_ALGO.log`, `train_ALGO_summary.json`, `study.tgz`).
-Writes `benchmarks/DEST.json` (the goal, the first evaluation whose mean reached it, the return at
-1M env steps per seed, and the mean with a 95% bootstrap CI over seeds at every evaluation) and
-`benchmarks/DEST/` (the run's summary, metrics, config, learning curve, the log and `gpu.txt`).
-Host-side only; nothing here runs JAX.
+Writes `OUT.json` (the goal, the first evaluation whose mean reached it, the return at 1M env steps
+per seed, and the mean with a 95% bootstrap CI over seeds at every evaluation) and `OUT/` (the run's
+summary, metrics, config, learning curve, the log and `gpu.txt`). OUT is `--out`, by default
+runs/bench/collect_train-TIMESTAMP; `--commit` makes it `benchmarks/DEST`. Host-side only; nothing
+here runs JAX.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import shutil
 import tarfile
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from jaxrl_cc import runs
+from jaxrl_cc.bench.common import Output, write_json
 from jaxrl_cc.stats import iqm, mean_ci
 
 GOALS = {"sac": 4500.0, "td3": 4500.0, "ppo": 4000.0, "ddpg": 4500.0, "a2c": 4000.0}
 GOAL_WITHIN_S = 480  # the issues' 8 minutes, compilation included
 RUN_FILES = ("summary.json", "metrics.csv", "config.json", "learning_curve.png", "policy.msgpack")
+
+
+@dataclass
+class Args(Output):
+    files: Path
+    """the folder of the command's files (gpu.txt, train_ALGO.log, train_ALGO_summary.json, study.tgz)"""
+    algo: str
+    """the algorithm the command trained"""
+    dest: str
+    """the record's name under benchmarks/ (with --commit: benchmarks/DEST.json and benchmarks/DEST/)"""
+    command: str
+    """the command that ran on the device, for the record"""
+    device_note: str = ""
+    """what the record says of the device beyond the summary's name (kind, date)"""
+    git_commit: str | None = None
+    """the commit the GPU command ran"""
+
+    SUFFIXES = (".json", "")  # OUT.json and the folder OUT/
+
+    @property
+    def COMMITTED(self) -> str:  # noqa: N802 - Output's name for the committed record
+        return f"benchmarks/{self.dest}"
+
+    def check(self) -> None:
+        """A known algorithm and a plain record name."""
+        check_algo(self.algo)
+        if not self.dest or "/" in self.dest or self.dest.startswith("."):
+            raise ValueError(f"dest={self.dest!r} is invalid; allowed: a file name without folders")
+
+
+def check_algo(algo: str) -> None:
+    """Raise ValueError unless `algo` has a goal (`GOALS`)."""
+    if algo not in GOALS:
+        raise ValueError(f"--algo must be one of {sorted(GOALS)}, got {algo!r}")
 
 
 def at_steps(steps: np.ndarray, returns: np.ndarray, target: int) -> dict:
@@ -43,18 +79,18 @@ def at_steps(steps: np.ndarray, returns: np.ndarray, target: int) -> dict:
     return out
 
 
-def collect(files: Path, algo: str, dest: str, command: str, device_note: str, root: Path,
+def collect(files: Path, algo: str, dest: str, command: str, device_note: str, out: Path,
             git_commit: str | None = None) -> dict:
-    if algo not in GOALS:
-        raise ValueError(f"--algo must be one of {sorted(GOALS)}, got {algo!r}")
-    summary = json.loads((files / f"train_{algo}_summary.json").read_text())
+    """The record of the command's `files`, written to `out`.json with the run's files in `out`/."""
+    check_algo(algo)
+    summary = runs.read_json(str(files / f"train_{algo}_summary.json"))
     gpu = (files / "gpu.txt").read_text()
-    out_dir = root / "benchmarks" / dest
+    out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp, tarfile.open(files / "study.tgz") as tar:
         tar.extractall(tmp, filter="data")
         run = Path(tmp) / "runs" / "compare" / algo
-        config = json.loads((run / "config.json").read_text())
+        config = runs.read_json(str(run / "config.json"))
         for name in RUN_FILES:
             if (run / name).exists():
                 shutil.copy(run / name, out_dir / name)
@@ -96,22 +132,13 @@ def collect(files: Path, algo: str, dest: str, command: str, device_note: str, r
         "how_to_read": "Returns are deterministic (mean-action) evaluation returns, 10 episodes per seed, "
                        "on separate eval envs; mean and 95% percentile-bootstrap CI over the 5 seeds.",
     }
-    (root / "benchmarks" / f"{dest}.json").write_text(json.dumps(record, indent=1))
+    write_json(f"{out_dir}.json", record)
     return record
 
 
-def main(argv: list[str] | None = None, prog: str | None = None) -> None:
-    """The command line: `argv` (default this process's arguments) parsed with argparse."""
-    p = argparse.ArgumentParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--files", type=Path, required=True)
-    p.add_argument("--algo", required=True)
-    p.add_argument("--dest", required=True)
-    p.add_argument("--command", required=True)
-    p.add_argument("--device-note", default="")
-    p.add_argument("--git-commit", default=None, help="the commit the GPU command ran")
-    p.add_argument("--root", type=Path, default=Path(__file__).resolve().parents[2])
-    a = p.parse_args(argv)
-    r = collect(a.files, a.algo, a.dest, a.command, a.device_note, a.root, a.git_commit)
+def main(a: Args) -> None:
+    """The record of `a.files`, written to `a.out` (resolved by `Output.validate`), and its summary line."""
+    r = collect(a.files, a.algo, a.dest, a.command, a.device_note, Path(a.out), a.git_commit)
     f = r["final"]
     print(f"final {f['mean']:.0f} [{f['ci95'][0]:.0f}, {f['ci95'][1]:.0f}] at {f['env_steps']} steps; "
           f"goal met: {r['goal']['met']}; at 1M: {r['at_1M_env_steps']['mean']:.0f}"
