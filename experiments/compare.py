@@ -13,7 +13,8 @@ Train (RUN_ROOT/ALGO; reused when finished, resumed when interrupted), evaluate 
 perturbation grid and in Gymnasium, and write the report (OUT/report.md, report.json, figures).
 The study lives in `jaxrl_cc.study` (its package docstring describes every step); this script is
 its command line: `jaxrl_cc.study.config.StudyConfig` parsed by tyro, then
-`jaxrl_cc.study.pipeline.run_study`. A bad option prints one line `error: ...` and exits with 2.
+`jaxrl_cc.study.pipeline.run_study`. A bad option prints one line `error: ...` and exits with 2, before
+anything is trained (run folders in RUN_ROOT holding another algorithm's or preset's run included).
 """
 
 from __future__ import annotations
@@ -26,9 +27,8 @@ from jaxrl_cc.study.config import StudyConfig
 
 def main(argv: list[str] | None = None) -> None:
     """Parse the command line and run the study."""
-    import tyro
-
-    config = tyro.cli(StudyConfig, args=argv, description="")  # the options alone, as --help has always listed them
+    # the options alone, as --help has always listed them; checked (StudyConfig.validate) before anything loads
+    config = cli.parse(StudyConfig, argv, description="")
     from jaxrl_cc.study.pipeline import run_study
 
     run_study(config)

@@ -9,7 +9,8 @@ Perturbations (severity 0 is nominal, larger is harder; jaxrl_cc.robustness.SUIT
 friction, actuator, obs_noise, action_noise, push (N s per shove, one a second), init_noise.
 Headless rendering uses MUJOCO_GL=egl unless MUJOCO_GL is set. Writes
 OUT_DIR/{ALGO}_{LABEL}_{PERTURBATION}_return{R}_length{L}.{mp4|gif,png} (OUT_DIR defaults
-to RUN_DIR/videos) and prints the paths.
+to RUN_DIR/videos) and prints the paths. Every option is checked before the run is loaded
+(`Args.KINDS`): a bad one prints one line `error: ...` and exits with 2.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Annotated
 
 import tyro
 
-from jaxrl_cc import cli, render
+from jaxrl_cc import checks, cli, render
 
 
 @dataclass
@@ -48,9 +49,19 @@ class Args:
     out_dir: str | None = None
     """output folder (default RUN_DIR/videos)"""
 
+    # the numeric fields and their kinds of value (jaxrl_cc.checks): each checked before the rollout
+    KINDS = {"program": "index", "severity": "finite", "steps": "count", "width": "pixels", "height": "pixels",
+             "frame_every": "count", "filmstrip_frames": "count", "seed": "index"}
+
+    def validate(self) -> Args:
+        """Raise a ValueError naming the option, its value and what is allowed (`KINDS`, the perturbation)."""
+        checks.check_fields(self, self.KINDS)
+        render.make_perturbation(None if self.perturbation == "none" else self.perturbation, self.severity)
+        return self
+
 
 def main(argv: list[str] | None = None) -> render.RenderResult:
-    args = tyro.cli(Args, args=argv)
+    args = cli.parse(Args, argv)  # checked (Args.validate) before the run is loaded
     result = render.render_run(args.run_dir, program=args.program, perturbation=args.perturbation,
                                severity=args.severity, num_steps=args.steps, width=args.width, height=args.height,
                                out_dir=args.out_dir, frame_every=args.frame_every,

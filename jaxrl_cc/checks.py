@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 INT_MAX = 2**31 - 1  # the device's int32 counters (env steps, buffer slots, keys' seeds)
-MAX_PIXELS = 8192  # a rendered frame's width or height (MuJoCo's offscreen buffer limit is of this order)
+MAX_PIXELS = 4096  # a rendered frame's width or height (jaxrl_cc.render's offscreen buffer)
 
 
 def is_int(x: Any) -> bool:
@@ -72,9 +72,15 @@ def check(name: str, value: Any, kind: str, optional: bool = False) -> None:
 
 
 def check_fields(obj: Any, table: dict[str, str]) -> None:
-    """`check` every field `name: kind` of `table` on `obj`; a field whose default is None may be None."""
+    """`check` every field `name: kind` of `table` on `obj`; a field whose default is None may be None, and
+    one whose default is an empty list or tuple (meaning "the default values") may be empty."""
     import dataclasses
 
-    defaults = {f.name: f.default for f in dataclasses.fields(obj)} if dataclasses.is_dataclass(obj) else {}
+    defaults = {}
+    for f in dataclasses.fields(obj) if dataclasses.is_dataclass(obj) else ():
+        defaults[f.name] = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
     for name, kind in table.items():
-        check(name, getattr(obj, name), kind, optional=defaults.get(name, 0) is None)
+        value, default = getattr(obj, name), defaults.get(name, 0)
+        if isinstance(value, (list, tuple)) and not value and isinstance(default, (list, tuple)) and not default:
+            continue
+        check(name, value, kind, optional=default is None)

@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrl_cc import checks
 from jaxrl_cc.perturb import Perturbation, neutral
 # Named perturbations by severity (0 is nominal, larger is harder), shared with the evaluator's
 # suite; each entry checks its own severity (jaxrl_cc.robustness).
@@ -176,8 +177,7 @@ class FrameRenderer:
         import mujoco
 
         for name, v in (("width", width), ("height", height)):
-            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 4096:
-                raise ValueError(f"{name} must be an int in [1, 4096], got {v!r}")
+            checks.check(name, v, "pixels")
         self._mujoco = mujoco
         self.model = copy.copy(mj_model)  # the framebuffer size below must not change the caller's model
         # the offscreen framebuffer must hold the image (the XML's default is 640x480)

@@ -27,7 +27,7 @@ def test_start_up_and_per_program_times_on_point_mass(tmp_path):
 
 def test_an_unknown_algorithm_fails_before_any_process_starts(tmp_path):
     with pytest.raises(ValueError, match="nope"):
-        compile_time.main(compile_time.Args(algos=["nope"], out=str(tmp_path / "x.json")), [])
+        compile_time.Args(algos=["nope"], out=str(tmp_path / "x.json")).validate()  # before it runs (cli.parse)
 
 
 def test_to_goal_counts_from_the_launch_to_the_first_evaluation_at_the_goal():
@@ -43,4 +43,4 @@ def test_to_goal_counts_from_the_launch_to_the_first_evaluation_at_the_goal():
     missed = to_goal.timings(summary, 1000.0, 1200.0, goal=5000.0)
     assert not missed["reached"] and missed["from_start_s"] is None
     with pytest.raises(ValueError, match="--parts warm: allowed: some of cold, warm, warm only after cold"):
-        to_goal.main(to_goal.Args(parts=["warm"], out="/nonexistent/x.json"))
+        to_goal.Args(parts=["warm"], out="/nonexistent/x.json").validate()

@@ -88,5 +88,5 @@ def test_fresh_process_runs_agree_and_a_changed_state_is_reported(tmp_path):
 
 def test_runs_are_validated(tmp_path):
     for runs in [("A", "E"), ("A", "A"), ()]:
-        with pytest.raises(ValueError, match="runs must be distinct names out of A, B, C, D"):
-            determinism.main(determinism.Args(runs=runs, out=str(tmp_path / "x.json")), [])
+        with pytest.raises(ValueError, match=r"runs=.* is invalid; allowed: distinct names out of A, B, C, D"):
+            determinism.Args(runs=runs, out=str(tmp_path / "x.json")).validate()  # before it runs (cli.parse)

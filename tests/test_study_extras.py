@@ -382,5 +382,5 @@ def test_policy_health_plays_each_program_both_ways(tmp_path, walker):
     np.testing.assert_array_equal(p1["deterministic"]["returns"], direct.returns)
     assert p1["mjx_last_eval"] == 0.0 and len(p1["stochastic"]["returns"]) == 2
     assert p1["stochastic"]["returns"] != p1["deterministic"]["returns"]  # exploration noise 0.1 moves it
-    with pytest.raises(ValueError, match="episodes must be a positive int, got 0"):
+    with pytest.raises(ValueError, match=r"episodes=0 is invalid; allowed: an int in 1\.\."):
         policy_health.health(run_dir, episodes=0)

@@ -162,7 +162,7 @@ def test_study_trains_randomized_runs_beside_the_nominal_ones_and_reports_the_tr
         training.check_trained_as(str(tmp_path / "runs" / "td3"), None, None, "highest", None, "strong")
     for bad, match in ((dict(randomize="wild"), "--randomize 'wild' is not a preset; allowed: mild, strong"),
                        (dict(uncertainty_sets=("rrls_hopper",)), "unknown uncertainty set 'rrls_hopper'"),
-                       (dict(uncertainty_points=0), "--uncertainty-points must be a positive int")):
+                       (dict(uncertainty_points=0), r"uncertainty_points=0 is invalid; allowed: an int in 1\.\.")):
         with pytest.raises(ValueError, match=match):
             run_study(StudyConfig(**{**args.__dict__, **bad}), argv=[])
 

@@ -1,12 +1,16 @@
 """The options of the comparative study: `StudyConfig`, `experiments/compare.py`'s command line.
 
 Kept apart from the pipeline (this module imports nothing of jax), so that the command line is
-parsed, and `--help` answers, before jax and MuJoCo load.
+parsed, and `--help` answers, before jax and MuJoCo load. `KINDS` declares the numeric options'
+kinds (`jaxrl_cc.checks`); `validate()` checks them before anything is trained, and
+`jaxrl_cc.study.pipeline.plan_study` the rest (names, combinations, the run folders found).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+from jaxrl_cc import checks
 
 
 @dataclass
@@ -97,3 +101,21 @@ class StudyConfig:
     are skipped); trained into RUN_ROOT/sweep-NAME/ALGO"""
     sweep_seeds: int | None = None
     """seeds per value of the sweep (default: num_seeds); seeds x values train in one vmapped program"""
+
+    # the numeric fields and their kinds of value (jaxrl_cc.checks): each checked before anything is trained
+    KINDS = {"num_seeds": "count", "seed": "index", "budget_s": "seconds", "eval_episodes": "count",
+             "eval_steps": "count", "uncertainty_points": "count", "step_budgets": "count",
+             "early_fraction": "fraction", "late_fraction": "fraction", "checkpoint_every": "count",
+             "gym_episodes": "index", "filmstrip_push": "nonnegative", "sweep_seeds": "count"}
+
+    def validate(self) -> StudyConfig:
+        """Raise a ValueError naming the option, its value and what is allowed (`KINDS`); checks that need
+        neither jax nor the run folders."""
+        checks.check_fields(self, self.KINDS)
+        for name in ("early_fraction", "late_fraction"):
+            if getattr(self, name) == 0:
+                raise ValueError(f"{name}=0 is invalid; allowed: a number in (0, 1] (a share of the evaluations)")
+        if self.seed + self.num_seeds - 1 > checks.INT_MAX:
+            raise ValueError(f"seed={self.seed} with num_seeds={self.num_seeds} is invalid; allowed: seeds up to "
+                             f"{checks.INT_MAX} (seed + num_seeds - 1)")
+        return self

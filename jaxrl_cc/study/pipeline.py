@@ -32,8 +32,8 @@ from jaxrl_cc.study.evaluation import (GridInputs, evaluate_run, evaluate_uncert
                                        precompile_evaluations)
 from jaxrl_cc.study.filmstrips import render_filmstrips
 from jaxrl_cc.study.report import write_report
-from jaxrl_cc.runs import finished
-from jaxrl_cc.study.training import collect, slim, train
+from jaxrl_cc.runs import finished, resumable
+from jaxrl_cc.study.training import check_trained_as, collect, slim, train
 from jaxrl_cc.study.sweeps import collect_sweep, resolve_sweep, sweep_name, sweep_spec
 
 COMMAND = "python experiments/compare.py"
@@ -113,13 +113,6 @@ def _plan_per_algo(config: StudyConfig) -> tuple[dict, dict, dict, dict]:
     return steps_cap, eval_cap, stop_at, buffer_cap
 
 
-def _check_count(value: Any, what: str, minimum: int) -> None:
-    """Raise ValueError unless `value` is an int (not a bool) >= `minimum`."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        adjective = "a positive int" if minimum == 1 else f"an int >= {minimum}"
-        raise ValueError(f"--{what} must be {adjective}, got {value!r}")
-
-
 def check_envs(config: StudyConfig) -> None:
     """Raise ValueError unless every `--envs` entry is a registered task with a reference score, named once,
     and the options go with several tasks."""
@@ -145,6 +138,7 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
     `--quick`: preset cheap, at most 2 seeds (also per sweep value), 4 evaluation episodes of at
     most 50 steps. `env` is the task of a one-task study of `--envs` (None: the preset's).
     """
+    config.validate()
     check_envs(config)
     preset, num_seeds, eval_episodes, eval_steps = config.preset, config.num_seeds, config.eval_episodes, config.eval_steps
     if config.quick:
@@ -163,11 +157,8 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
             raise ValueError("--randomize trains the randomized runs: it cannot be combined with --runs")
     for name in config.uncertainty_sets:
         uncertainty.get(name)
-    _check_count(config.uncertainty_points, "uncertainty-points", 1)
-    _check_count(config.gym_episodes, "gym-episodes", 0)
     sweeps, skipped = _plan_sweeps(config, preset)
     sweep_seeds = config.sweep_seeds if config.sweep_seeds is not None else num_seeds
-    _check_count(sweep_seeds, "sweep-seeds", 1)
     if config.quick:
         sweep_seeds = min(sweep_seeds, 2)
     steps_cap, eval_cap, stop_at, buffer_cap = _plan_per_algo(config)
@@ -177,6 +168,22 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
     return StudyPlan(preset, num_seeds, eval_episodes, eval_steps, min(config.gym_episodes, eval_episodes), sweeps,
                      skipped, sweep_seeds, steps_cap, eval_cap, stop_at, buffer_cap,
                      config.out or os.path.join(config.run_root, "report"), env, randomize)
+
+
+def check_found_runs(config: StudyConfig, plan: StudyPlan) -> None:
+    """Raise ValueError for a run folder of the study (RUN_ROOT/ALGO, its randomized and sweep runs) that
+    holds a run of another algorithm or preset, or one trained otherwise (`training.check_trained_as`):
+    before anything is trained, so a refused study has trained nothing. `--retrain` replaces them."""
+    if config.runs or config.retrain:
+        return
+    name = sweep_name(config.sweep) if config.sweep else None
+    folders = [(e, d, rz, None, plan.buffer_cap.get(e)) for e, d, rz in study_runs(config, plan)]
+    folders += [(a, os.path.join(config.run_root, f"sweep-{name}", a), None, sweep_spec(*plan.sweeps[a]), None)
+                for a in plan.sweeps]
+    for entry, run_dir, randomize, sweep, buffer_size in folders:
+        if os.path.isfile(os.path.join(run_dir, "config.json")) and (finished(run_dir) or resumable(run_dir)):
+            algo, preset = entry_algo_preset(config, plan, entry)
+            check_trained_as(run_dir, sweep, buffer_size, config.physics_precision, plan.env, randomize, algo, preset)
 
 
 def command_line(argv: list[str] | None) -> str:
@@ -329,9 +336,12 @@ def run_tasks(config: StudyConfig, argv: list[str] | None = None) -> dict[str, s
 
     check_envs(config)
     out = config.out or os.path.join(config.run_root, "report")
+    subs = {env: replace(config, envs=(), run_root=os.path.join(config.run_root, env), out=os.path.join(out, env))
+            for env in config.envs}
+    for env, sub in subs.items():  # every task's options and found runs checked before any task trains
+        check_found_runs(sub, plan_study(sub, env))
     task_outs = {}
-    for env in config.envs:
-        sub = replace(config, envs=(), run_root=os.path.join(config.run_root, env), out=os.path.join(out, env))
+    for env, sub in subs.items():
         print(f"== task {env}", flush=True)
         run_study(sub, argv, env=env)
         task_outs[env] = sub.out
@@ -355,6 +365,7 @@ def run_study(config: StudyConfig, argv: list[str] | None = None, env: str | Non
     if config.envs:
         return run_tasks(config, argv)
     plan = plan_study(config, env)
+    check_found_runs(config, plan)
     study: dict[str, Any] = {"meta": study_meta(config, plan, argv), "algos": {}}
     entries = study_runs(config, plan)
     run_dirs = [d for _, d, _ in entries]

@@ -42,14 +42,20 @@ def slim(run_dir: str) -> int:
 
 
 def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, physics_precision: str,
-                     env: str | None = None, randomize: str | None = None) -> None:
-    """Raise ValueError unless the run found in RUN_DIR was trained with this sweep, capacity, precision,
-    task (`env=None`: any) and domain randomization preset (`randomize`, None: none).
+                     env: str | None = None, randomize: str | None = None, algo: str | None = None,
+                     preset: str | None = None) -> None:
+    """Raise ValueError unless the run found in RUN_DIR is of `algo` under `preset` (None: any), and was
+    trained with this sweep, capacity, precision, task (`env=None`: any) and domain randomization preset
+    (`randomize`, None: none).
 
     `buffer_size=None` accepts any capacity (the preset's); a run recorded before physics_precision
     existed is taken to match.
     """
     saved_config = interface.read_config(run_dir)
+    for what, asked in (("algo", algo), ("preset", preset)):
+        if asked is not None and saved_config.get(what, asked) != asked:
+            raise ValueError(f"{run_dir!r} holds a run of {what} {saved_config[what]!r}, not {asked!r} as asked: pass "
+                             "--retrain (it replaces that run) or another --run-root")
     saved = saved_config.get("args", {}).get("sweep")
     if (saved or None) != (sweep or None):
         raise ValueError(f"{run_dir!r} was trained with sweep={saved!r}, not {sweep!r}: pass --retrain or "
@@ -79,7 +85,8 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
     """Make RUN_DIR a finished run of `algo`: "reused", "resumed" or "trained" (see the module docstring).
 
     `sweep` ("FIELD=V1,V2,..." as `runner.run` takes it) trains seeds x values in one program;
-    a run found in RUN_DIR must have been trained with the same sweep (else a ValueError), and with
+    a run found in RUN_DIR must be of `algo` under `preset` and have been trained with the same sweep
+    (else a ValueError), and with
     the same `buffer_size` (if given) and `physics_precision` (`check_trained_as`). `retrain`
     deletes RUN_DIR first. A resumed run gets what is left of `budget_s` (at least 1 s); a new run
     evaluates in the loop with `eval_in_loop` (a found one keeps how it was trained). `env` is the task
@@ -89,7 +96,7 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
     if retrain:
         shutil.rmtree(run_dir, ignore_errors=True)
     if os.path.isfile(os.path.join(run_dir, "config.json")) and (finished(run_dir) or resumable(run_dir)):
-        check_trained_as(run_dir, sweep, buffer_size, physics_precision, env, randomize)
+        check_trained_as(run_dir, sweep, buffer_size, physics_precision, env, randomize, algo, preset)
     if finished(run_dir):
         return "reused"
     if resumable(run_dir):
