@@ -32,7 +32,7 @@ from jaxrl_cc.study.evaluation import (GridInputs, evaluate_run, evaluate_uncert
                                        precompile_evaluations)
 from jaxrl_cc.study.filmstrips import render_filmstrips
 from jaxrl_cc.study.report import write_report
-from jaxrl_cc.runs import finished, resumable
+from jaxrl_cc.runs import finished, read_metrics, read_summary
 from jaxrl_cc.study.training import check_trained_as, collect, slim, train
 from jaxrl_cc.study.sweeps import collect_sweep, resolve_sweep, sweep_name, sweep_spec
 
@@ -171,19 +171,38 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
 
 
 def check_found_runs(config: StudyConfig, plan: StudyPlan) -> None:
-    """Raise ValueError for a run folder of the study (RUN_ROOT/ALGO, its randomized and sweep runs) that
-    holds a run of another algorithm or preset, or one trained otherwise (`training.check_trained_as`):
-    before anything is trained, so a refused study has trained nothing. `--retrain` replaces them."""
-    if config.runs or config.retrain:
+    """Before anything is trained or evaluated, so a refused study has done nothing: raise FileNotFoundError
+    for a `--runs` folder that is not a finished run, ValueError for a finished run whose files cannot be
+    read (`check_readable`), and for a run folder of the study (RUN_ROOT/ALGO, its randomized and sweep
+    runs) holding a run of another algorithm or preset, or one trained otherwise
+    (`training.check_trained_as`; `--retrain` replaces those)."""
+    if config.runs:
+        for run_dir in config.runs:
+            if not finished(run_dir):
+                raise FileNotFoundError(f"{run_dir!r} is not a finished run (needs summary.json, metrics.csv, and "
+                                        "checkpoint/ or policy.msgpack)")
+            check_readable(run_dir)
+        return
+    if config.retrain:
         return
     name = sweep_name(config.sweep) if config.sweep else None
     folders = [(e, d, rz, None, plan.buffer_cap.get(e)) for e, d, rz in study_runs(config, plan)]
     folders += [(a, os.path.join(config.run_root, f"sweep-{name}", a), None, sweep_spec(*plan.sweeps[a]), None)
                 for a in plan.sweeps]
     for entry, run_dir, randomize, sweep, buffer_size in folders:
-        if os.path.isfile(os.path.join(run_dir, "config.json")) and (finished(run_dir) or resumable(run_dir)):
+        if os.path.isfile(os.path.join(run_dir, "config.json")):
             algo, preset = entry_algo_preset(config, plan, entry)
             check_trained_as(run_dir, sweep, buffer_size, config.physics_precision, plan.env, randomize, algo, preset)
+            if finished(run_dir):
+                check_readable(run_dir)
+
+
+def check_readable(run_dir: str) -> None:
+    """Raise ValueError (one line naming the file) unless the finished run's config.json, summary.json and
+    metrics.csv can be read."""
+    interface.read_config(run_dir)
+    read_summary(run_dir)
+    read_metrics(run_dir)
 
 
 def command_line(argv: list[str] | None) -> str:
@@ -376,11 +395,7 @@ def run_study(config: StudyConfig, argv: list[str] | None = None, env: str | Non
         precompiled = precompile_evaluations(run_dirs, tuple(config.perturbations), plan.eval_episodes,
                                              plan.eval_steps, config.seed, config.reevaluate)
     for algo, run_dir, randomize in entries:
-        if config.runs:
-            if not finished(run_dir):
-                raise FileNotFoundError(f"{run_dir!r} is not a finished run (needs summary.json, metrics.csv, and "
-                                        "checkpoint/ or policy.msgpack)")
-        else:
+        if not config.runs:  # (--runs folders: checked by check_found_runs)
             _train_one(config, plan, algo, run_dir, randomize)
             if config.train_only:
                 continue
