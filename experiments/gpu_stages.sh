@@ -186,7 +186,7 @@ for stage in "$@"; do
       else variants=${ABL_VARIANTS:?ABL_VARIANTS names the variants of ABL_STUDY}; fi
       timeout "$lim" python3 experiments/ablation_td3.py --parallel --study "${ABL_STUDY:-td3}" --num-seeds 5 \
         --total-env-steps "$steps" --eval-every $(( steps - 20480 )) --budget-s 400 --deadline-s $(( lim - 25 )) \
-        --run-root /tmp/td3_ablation ${ABL_ARGS:-} --variants $variants --out /tmp/td3_ablation_out \
+        --run-root /tmp/td3_ablation ${ABL_ARGS:-} --variants $variants --out /tmp/td3_ablation_out --overwrite \
         > "$OUT/ablation.log" 2>&1
       echo "ablation rc $?"
       cp /tmp/td3_ablation_out.json /tmp/td3_ablation_out.md /tmp/td3_ablation_out.png "$OUT/" 2>/dev/null
