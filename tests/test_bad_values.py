@@ -30,12 +30,9 @@ def _script(name: str):
 
 
 def _bench_tables() -> list[tuple[str, dict[str, str]]]:
-    """(benchmark name, its Args.KINDS) of every benchmark with an options dataclass."""
-    out = []
-    for name, (module, args_name, _) in bench.BENCHMARKS.items():
-        if args_name is not None:
-            out.append((name, getattr(importlib.import_module(f"jaxrl_cc.bench.{module}"), args_name).KINDS))
-    return out
+    """(benchmark name, its Args.KINDS) of every benchmark."""
+    return [(name, getattr(importlib.import_module(f"jaxrl_cc.bench.{module}"), args_name).KINDS)
+            for name, (module, args_name, _) in bench.BENCHMARKS.items()]
 
 
 POSITIONAL = {("gym_reference", "n")}  # options given without a flag

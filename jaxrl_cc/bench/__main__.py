@@ -5,9 +5,9 @@
     python -m jaxrl_cc.bench seeds --algos sac ppo
 
 `BENCHMARKS` maps a name to (module of `jaxrl_cc.bench`, its options dataclass, its main function);
-the module is imported only when its name is run. A main function that takes `argv` gets the
-benchmark's arguments too (those that start child processes pass them on); a benchmark without
-an options dataclass (None) parses its arguments itself.
+the module is imported only when its name is run. The options are parsed and checked by
+`jaxrl_cc.cli.parse` (bad input: one line, exit status 2, before anything compiles). A main function
+that takes `argv` gets the benchmark's arguments too (those that start child processes pass them on).
 """
 
 from __future__ import annotations
@@ -16,26 +16,15 @@ import importlib
 import inspect
 import sys
 
-BENCHMARKS: dict[str, tuple[str, str | None, str]] = {
-    "env_throughput": ("env_throughput", "Args", "main"),        # experiments/bench_env.py
-    "seeds": ("seeds", "Args", "main"),                          # experiments/bench_seeds.py
-    "multi_gpu": ("multi_gpu", "Args", "main"),                  # experiments/bench_multi_gpu.py
-    "determinism": ("determinism", "Args", "cli"),               # experiments/determinism.py
-    "soak": ("soak", "Args", "main"),                            # experiments/soak.py
-    "step_jit_ab": ("step_jit_ab", "Args", "main"),              # experiments/ab_step_jit.py
-    "vs_brax": ("vs_brax", "Args", "main"),                      # experiments/bench_vs_brax.py
-    "ablation": ("ablation", "Args", "main"),                    # experiments/ablation_td3.py
-    "collect_train": ("collect_train", "Args", "main"),          # experiments/collect_train.py
-    "policy_health": ("policy_health", "Args", "main"),          # experiments/policy_health.py
-    "solver_conformance": ("solver_conformance", "Args", "main"),  # experiments/solver_conformance.py
-    "gym_reference": ("gym_reference", "Args", "main"),          # experiments/make_gym_reference.py
-    "physics_precision": ("physics_precision", "Args", "run"),   # experiments/bench_physics_precision.py
-    "compile_time": ("compile_time", "Args", "main"),
-    "inloop_eval": ("inloop_eval", "Args", "main"),
-    "to_goal": ("to_goal", "Args", "main"),
-    "random_scores": ("random_scores", "Args", "main"),
-    "warp_throughput": ("warp_throughput", "Args", "main"),
-}
+# the benchmarks by name; each is the module of that name (its options dataclass `Args`, its function `main`,
+# or the function MAIN names). Their scripts: experiments/bench_env.py (env_throughput), bench_seeds.py,
+# bench_multi_gpu.py, determinism.py, soak.py, ab_step_jit.py, bench_vs_brax.py, ablation_td3.py,
+# collect_train.py, policy_health.py, solver_conformance.py, make_gym_reference.py, bench_physics_precision.py
+NAMES = ("env_throughput", "seeds", "multi_gpu", "determinism", "soak", "step_jit_ab", "vs_brax", "ablation",
+         "collect_train", "policy_health", "solver_conformance", "gym_reference", "physics_precision", "compile_time",
+         "inloop_eval", "to_goal", "random_scores", "warp_throughput")
+MAIN = {"determinism": "cli", "physics_precision": "run"}
+BENCHMARKS: dict[str, tuple[str, str, str]] = {n: (n, "Args", MAIN.get(n, "main")) for n in NAMES}
 
 
 def run(argv: list[str]) -> object:
@@ -46,8 +35,6 @@ def run(argv: list[str]) -> object:
     main = getattr(module, main_name)
     prog = f"python -m jaxrl_cc.bench {name}"
     sys.argv = [f"-m jaxrl_cc.bench {name}", *rest]  # the records' command: `python -m jaxrl_cc.bench NAME ...`
-    if args_name is None:
-        return main(rest, prog=prog)
     from jaxrl_cc import cli
 
     args = cli.parse(getattr(module, args_name), rest, prog=prog)  # checked (Output.validate) before it runs
