@@ -7,8 +7,8 @@
 
 Every entry point declares its numeric options in such a table (`jaxrl_cc.spec.RunSpec.KINDS`,
 the study's and the benchmarks' options), so that every value is checked before anything compiles,
-and `tests/test_bad_input.py` draws bad values of each kind for every entry of every table
-(hypothesis). docs/troubleshooting.md lists the same kinds; a test compares the two.
+and `tests/test_bad_values.py` draws bad values of each kind for every entry of every table
+(hypothesis, `tests/bad_values.py`). docs/troubleshooting.md lists the same kinds; a test compares the two.
 
 Counts are bounded by int32 (`INT_MAX`): the training state counts env steps, buffer slots and
 updates in int32 on the device.

@@ -11,13 +11,28 @@ line as `--flag=TEXT` (so that "-1" is a value, not a flag), or alone for a posi
 
 from __future__ import annotations
 
+import importlib.util
+import os
 import re
+import sys
 from collections.abc import Callable
 
 import jax
 from hypothesis import strategies as st
 
 from jaxrl_cc import checks, cli
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def script(name: str):
+    """experiments/NAME.py as a module (its `main(argv)` is what `jaxrl_cc.cli.run` calls)."""
+    spec = importlib.util.spec_from_file_location(f"script_{name}", os.path.join(ROOT, "experiments", f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
 
 WRONG_TYPE = ["abc", "1.5.2", "0x", "[1]", "true"]  # no number at all (tyro's own parse error)
 NOT_FINITE = ["nan", "inf", "-inf", "1e400", "-1e400"]

@@ -4,11 +4,9 @@ lists the same inputs and messages: every case's line matches a row of its table
 line of a case. Nothing here compiles a training program: a resumed run's checkpoint is checked against
 the state's shapes, and a study's found runs against the options, before anything compiles."""
 
-import importlib.util
 import json
 import os
 import re
-import sys
 
 import jax
 import pytest
@@ -17,16 +15,9 @@ from jaxrl_cc import checkpoint, cli, runner, runs
 from jaxrl_cc.algos import td3
 from jaxrl_cc.spec import RunSpec
 from jaxrl_cc.train import make_train
+from tests.bad_values import script
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(f"script_{name}", os.path.join(ROOT, "experiments", f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +122,7 @@ def _entry(name: str):
         from jaxrl_cc.bench import policy_health
 
         return lambda argv: policy_health.main(cli.parse(policy_health.Args, argv))
-    return _script(name).main
+    return script(name).main
 
 
 def doc_rows() -> list[tuple[str, str, re.Pattern]]:

@@ -5,9 +5,6 @@ one line `error: ...` naming the option, and nothing compiled (tests/bad_values.
 (`run.py`) takes the same helper."""
 
 import importlib
-import importlib.util
-import os
-import sys
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -15,18 +12,9 @@ from hypothesis import strategies as st
 
 from jaxrl_cc.bench import __main__ as bench
 from jaxrl_cc.study.config import StudyConfig
-from tests.bad_values import Compiles, dashed, refuses
+from tests.bad_values import Compiles, dashed, refuses, script
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 Compiles.listen()
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(f"values_{name}", os.path.join(ROOT, "experiments", f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
 
 
 def _bench_tables() -> list[tuple[str, dict[str, str]]]:
@@ -38,7 +26,7 @@ def _bench_tables() -> list[tuple[str, dict[str, str]]]:
 POSITIONAL = {("gym_reference", "n")}  # options given without a flag
 BASE_ARGV = {"policy_health": ["/nonexistent/run"], "collect_train": []}
 CASES = ([("compare", field, kind) for field, kind in StudyConfig.KINDS.items()]
-         + [("render", field, kind) for field, kind in _script("render").Args.KINDS.items()]
+         + [("render", field, kind) for field, kind in script("render").Args.KINDS.items()]
          + [(f"bench {name}", field, kind) for name, table in _bench_tables() for field, kind in table.items()])
 
 
@@ -47,7 +35,7 @@ def _entry(name: str):
     if name.startswith("bench "):
         bench_name = name.split()[1]
         return bench.run, [bench_name, *BASE_ARGV.get(bench_name, [])]
-    return _script(name).main, (["/nonexistent/run"] if name == "render" else [])
+    return script(name).main, (["/nonexistent/run"] if name == "render" else [])
 
 
 def test_every_table_is_tried():
