@@ -4,11 +4,10 @@
     checks.check_fields(spec, RunSpec.KINDS)    # every field of the table (None skipped where the kind allows it)
     checks.check("batch_sizes", [1024, 0], "count")  # a list: one or more values, each of the kind
 
-
 Every entry point declares its numeric options in such a table (`jaxrl_cc.spec.RunSpec.KINDS`,
 the study's and the benchmarks' options), so that every value is checked before anything compiles,
 and `tests/test_bad_values.py` draws bad values of each kind for every entry of every table
-(hypothesis, `tests/bad_values.py`). docs/troubleshooting.md lists the same kinds; a test compares the two.
+(hypothesis, `tests/bad_values.py`). docs/troubleshooting.md has a message of each kind; a test checks it.
 
 Counts are bounded by int32 (`INT_MAX`): the training state counts env steps, buffer slots and
 updates in int32 on the device.

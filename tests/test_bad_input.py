@@ -11,7 +11,7 @@ import re
 import jax
 import pytest
 
-from jaxrl_cc import checkpoint, cli, runner, runs
+from jaxrl_cc import checkpoint, checks, cli, runner, runs
 from jaxrl_cc.algos import td3
 from jaxrl_cc.spec import RunSpec
 from jaxrl_cc.train import make_train
@@ -95,6 +95,7 @@ CASES = [  # (script, argv with {root} for the folders, pattern the one line mus
     ("render", ["{root}/no_ckpt", "--height", "5000"], r"height=5000 is invalid; allowed: an int in 1\.\.4096"),
     ("render", ["{root}/no_ckpt", "--steps", "0"], r"steps=0 is invalid; allowed: an int in 1\.\.2147483647"),
     ("render", ["{root}/no_ckpt", "--severity", "inf"], r"severity=inf is invalid; allowed: a finite number"),
+    ("render", ["{root}/no_ckpt", "--program", "-1"], r"program=-1 is invalid; allowed: an int in 0\.\.2147483647"),
     ("bench", ["random_scores", "--episodes", "0"], r"episodes=0 is invalid; allowed: an int in 1\.\.2147483647"),
     ("bench", ["seeds", "--num-seeds", "0"], r"num_seeds=\[0\] is invalid; allowed: one or more values, each an int in 1\.\."),
     ("bench", ["soak", "--budget-s", "-1"], r"budget_s=-1\.0 is invalid; allowed: a positive finite number of seconds"),
@@ -156,6 +157,13 @@ def test_bad_input_exits_2_with_one_line(folders, capsys, i):
     line = err.removeprefix("error: ").strip()
     assert any(r.fullmatch(line) for _, _, r in doc_rows()), f"no row of docs/troubleshooting.md says: {line}"
     SEEN[i] = line
+
+
+def test_every_kind_of_value_has_a_documented_message():
+    """docs/troubleshooting.md shows what each kind of jaxrl_cc.checks allows, in a message of its table."""
+    messages = [m for _, m, _ in doc_rows()]
+    for kind in checks.KINDS.values():
+        assert any(f"allowed: {kind.allowed}" in m for m in messages), kind.allowed
 
 
 @pytest.mark.xdist_group("bad_input")

@@ -54,8 +54,13 @@ class Args(Output):
         return f"benchmarks/{self.dest}"
 
     def check(self) -> None:
-        """A known algorithm and a plain record name."""
+        """A known algorithm, the command's files, and a plain record name."""
         check_algo(self.algo)
+        missing = [n for n in ("gpu.txt", f"train_{self.algo}.log", f"train_{self.algo}_summary.json", "study.tgz")
+                   if not (Path(self.files) / n).is_file()]
+        if missing:
+            raise ValueError(f"files={str(self.files)!r} is invalid: it lacks {', '.join(missing)}; allowed: the "
+                             "folder of a gpu_stages.sh train_* command's files")
         if not self.dest or "/" in self.dest or self.dest.startswith("."):
             raise ValueError(f"dest={self.dest!r} is invalid; allowed: a file name without folders")
 

@@ -63,10 +63,28 @@ class Output:
         `out` resolved to the path the record goes to (`out_path`); a child process of the benchmark
         (its `child` field set) writes no record of its own, and keeps `out` as given."""
         checks.check_fields(self, self.KINDS)
+        check_names(self)
         self.check()
         if getattr(self, "child", None) is not None:
             return self
         return dataclasses.replace(self, out=out_path(self))
+
+
+def check_names(options: Any) -> None:
+    """Raise ValueError for a benchmark option naming no algorithm (`algo`, `algos`), training preset
+    (`preset`) or env (`env`) of the registries; an option set to None takes the benchmark's default."""
+    from jaxrl_cc import presets
+    from jaxrl_cc.envs.base import env_factory
+
+    if getattr(options, "algo", None) is not None:
+        check_algos([options.algo])
+    if getattr(options, "algos", None) is not None:
+        check_algos(list(options.algos))
+    preset = getattr(options, "preset", None)
+    if preset is not None and preset not in presets.PRESETS:
+        raise ValueError(f"preset={preset!r} is invalid; allowed: {', '.join(presets.PRESETS)}")
+    if getattr(options, "env", None) is not None:
+        env_factory(options.env)  # the registry's error for an unknown name
 
 
 def out_path(options: Output) -> str:
