@@ -12,4 +12,4 @@ from jaxrl_cc import cli
 from jaxrl_cc.bench import determinism
 
 if __name__ == "__main__":
-    sys.exit(cli.run(lambda argv: determinism.cli(cli.parse(determinism.Args, argv), argv), sys.argv[1:]))
+    sys.exit(cli.run(lambda argv: cli.guarded(determinism.cli, cli.parse(determinism.Args, argv), argv), sys.argv[1:]))

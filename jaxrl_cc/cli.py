@@ -100,5 +100,12 @@ def parse_error(text: str) -> str:
 
 
 def script(options_cls: type, main: Callable[..., Any], argv: list[str] | None = None) -> int:
-    """`main(parse(options_cls, argv))` under `run`: the exit code of an options-dataclass entry point."""
-    return run(lambda a: main(parse(options_cls, a)), argv)
+    """`main(parse(options_cls, argv))` under `run`: the exit code of an options-dataclass entry point (one
+    whose options have `refused_leaves_nothing()`, the benchmarks', runs `main` inside it)."""
+    return run(lambda a: guarded(main, parse(options_cls, a)), argv)
+
+
+def guarded(main: Callable[..., Any], options: Any, *args: Any) -> Any:
+    """`main(options, *args)` inside `options.refused_leaves_nothing()` where the options have it."""
+    with getattr(options, "refused_leaves_nothing", contextlib.nullcontext)():
+        return main(options, *args)

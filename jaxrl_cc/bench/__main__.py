@@ -38,7 +38,7 @@ def run(argv: list[str]) -> object:
     from jaxrl_cc import cli
 
     args = cli.parse(getattr(module, args_name), rest, prog=prog)  # checked (Output.validate) before it runs
-    return main(args, rest) if "argv" in inspect.signature(main).parameters else main(args)
+    return cli.guarded(main, args, rest) if "argv" in inspect.signature(main).parameters else cli.guarded(main, args)
 
 
 if __name__ == "__main__":

@@ -69,6 +69,21 @@ class Output:
             return self
         return dataclasses.replace(self, out=out_path(self))
 
+    @contextlib.contextmanager
+    def refused_leaves_nothing(self) -> Iterator[None]:
+        """Run the benchmark inside: bad input found while it runs (a ValueError or TypeError, exit status 2,
+        e.g. a child process's) removes the record files it wrote that were not there before, so a refused
+        command leaves nothing (`jaxrl_cc.cli.script` and `python -m jaxrl_cc.bench` run every benchmark so)."""
+        paths = [self.out + s for s in self.SUFFIXES] if self.out and getattr(self, "child", None) is None else []
+        before = {p for p in paths if os.path.exists(p)}
+        try:
+            yield
+        except (ValueError, TypeError):
+            for p in paths:
+                if p not in before and os.path.isfile(p):
+                    os.remove(p)
+            raise
+
 
 def check_names(options: Any) -> None:
     """Raise ValueError for a benchmark option naming no algorithm (`algo`, `algos`), training preset
