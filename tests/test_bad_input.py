@@ -83,6 +83,8 @@ CASES = [  # (script, argv with {root} for the folders, pattern the one line mus
     ("compare", ["--num-seeds", "0", "--sweep", "lr"], r"num_seeds=0 is invalid; allowed: an int in 1\.\.2147483647"),
     ("compare", ["--quick", "--budget-s", "nan"], r"budget_s=nan is invalid; allowed: a positive finite number of seconds or None"),
     ("compare", ["--late-fraction", "1.5"], r"late_fraction=1\.5 is invalid; allowed: a number in \[0, 1\]"),
+    ("compare", ["--total-env-steps", "sac=0"], r"--total-env-steps sac=0 is invalid; allowed: an int in 1\.\.2147483647"),
+    ("compare", ["--eval-every", "td3=1.5"], r"--eval-every td3=1\.5 is invalid; allowed: an int in 1\.\.2147483647"),
     ("compare", ["--filmstrip-push", "-1"], r"filmstrip_push=-1\.0 is invalid; allowed: a finite number >= 0"),
     ("compare", ["--quick", "--algos", "sac", "--run-root", "{root}/td3_root"],
      r"'.*/td3_root/sac' holds a run of algo 'td3', not 'sac' as asked: pass --retrain \(it replaces that run\) or another --run-root"),

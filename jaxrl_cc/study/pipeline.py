@@ -19,13 +19,12 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import asdict, replace
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from jaxrl_cc import checkpoint, robustness, uncertainty
+from jaxrl_cc import checkpoint, checks, robustness, uncertainty
 from jaxrl_cc.study import interface
 from jaxrl_cc.study.config import StudyConfig
 from jaxrl_cc.study.evaluation import (GridInputs, evaluate_run, evaluate_uncertainty, gym_evaluate_run,
@@ -59,19 +58,22 @@ class StudyPlan(NamedTuple):
     randomize: str | None = None  # --randomize: the preset of each algorithm's randomized run (None: none)
 
 
-def parse_per_algo(items: list[str], what: str, cast: Callable[[str], Any] = lambda v: int(float(v))) -> dict[str, Any]:
-    """`["ALGO=N", ...]` of option `--what` as `{ALGO: cast(N)}`; ValueError for a malformed or non-finite N."""
+def parse_per_algo(items: list[str], what: str, kind: str = "count") -> dict[str, Any]:
+    """`["ALGO=N", ...]` of option `--what` as `{ALGO: N}`, N of `kind` (`jaxrl_cc.checks`: an int for
+    "count", a float for "finite"); ValueError for a malformed N or one that is not of the kind."""
     out = {}
     for item in items:
         if "=" not in item:
             raise ValueError(f"--{what} expects ALGO=N, got {item!r}")
         algo, value = item.split("=", 1)
         try:
-            out[algo] = cast(value)
+            number = float(value)
         except ValueError:
             raise ValueError(f"--{what} {item!r}: N must be a number") from None
-        if not math.isfinite(out[algo]):
+        if not math.isfinite(number):
             raise ValueError(f"--{what} {item!r}: N must be finite")
+        out[algo] = int(number) if kind == "count" and number.is_integer() else number
+        checks.check(f"--{what} {algo}", out[algo], kind)
     return out
 
 
@@ -98,7 +100,7 @@ def _plan_per_algo(config: StudyConfig) -> tuple[dict, dict, dict, dict]:
     """`(steps_cap, eval_cap, stop_at, buffer_cap)`, each checked against --algos (unless --runs)."""
     steps_cap = parse_per_algo(config.total_env_steps, "total-env-steps")
     eval_cap = parse_per_algo(config.eval_every, "eval-every")
-    stop_at = parse_per_algo(config.stop_at_return, "stop-at-return", float)
+    stop_at = parse_per_algo(config.stop_at_return, "stop-at-return", "finite")
     buffer_cap = parse_per_algo(config.buffer_size, "buffer-size")
     on_policy = sorted(a for a in buffer_cap if interface.split_entry(a, "")[0] in interface.on_policy_algos())
     if on_policy:
