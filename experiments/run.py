@@ -17,16 +17,14 @@ from __future__ import annotations
 
 import sys
 
-import tyro
-
 from jaxrl_cc import cli, runner
 from jaxrl_cc.spec import RunSpec
 
 
 def main(argv: list[str] | None = None) -> dict:
-    spec = tyro.cli(RunSpec, args=argv)
+    spec = cli.parse(RunSpec, argv)  # tyro's errors as one line, then spec.validate()
     given = RunSpec.given(sys.argv[1:] if argv is None else argv)  # with --resume each must agree with the run
-    summary = runner.train(spec.validate(), explicit=given)
+    summary = runner.train(spec, explicit=given)
     if spec.video:
         from jaxrl_cc import render
 

@@ -4,8 +4,10 @@ one, never a part of either.
     atomic.write_json("runs/x/summary.json", summary)
     atomic.write_text("runs/x/metrics.csv", text)
     atomic.save_figure(fig, "runs/x/learning_curve.png")
+    with atomic.replacing("out.npz") as tmp:        # any writer that takes a path
+        np.savez(tmp, x=x)
 
-Each writes a temporary file beside the target (`.NAME.tmp-PID`), flushes it to disk (fsync),
+Each writes a temporary file beside the target (`.NAME.tmp-PID.EXT`), flushes it to disk (fsync),
 renames it over the target (`os.replace`, atomic on POSIX file systems) and syncs the folder, so
 the rename itself survives a power cut. `fault.point` names the moment between the write and the
 rename, where the fault campaign (tests/test_fault_campaign.py) kills the process.
@@ -13,9 +15,11 @@ rename, where the fault campaign (tests/test_fault_campaign.py) kills the proces
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
+from collections.abc import Iterator
 from typing import Any
 
 from jaxrl_cc import fault
@@ -34,26 +38,35 @@ def _sync_dir(folder: str) -> None:
         os.close(fd)
 
 
-def write_bytes(path: str, data: bytes, point: str | None = None) -> str:
-    """`data` at `path`, atomically (folders made); returns `path`. `point` names the fault-injection
-    point between the temporary file's write and its rename (`jaxrl_cc.fault`). Imports no jax (the
-    deploy runner uses it)."""
-    folder = os.path.dirname(os.path.abspath(path))
+@contextlib.contextmanager
+def replacing(path: str, point: str | None = None) -> Iterator[str]:
+    """A temporary path beside `path` to write (`.NAME.tmp-PID.EXT`: the same extension, for writers that
+    pick a format by it, e.g. `np.savez`); when the block ends it is flushed to disk and renamed over
+    `path`. A block that raises leaves `path` as it was and no temporary file. `point` names the
+    fault-injection point between the write and the rename (`jaxrl_cc.fault`)."""
+    folder, base = os.path.split(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp-{os.getpid()}")
+    tmp = os.path.join(folder, f".{base}.tmp-{os.getpid()}{os.path.splitext(base)[1]}")
     try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         if point is not None:
             fault.point(point)
         os.replace(tmp, path)
-    except BaseException:
+    finally:
         if os.path.exists(tmp):
             os.remove(tmp)
-        raise
     _sync_dir(folder)
+
+
+def write_bytes(path: str, data: bytes, point: str | None = None) -> str:
+    """`data` at `path`, atomically (folders made); returns `path`. Imports no jax (the deploy runner uses it)."""
+    with replacing(path, point) as tmp, open(tmp, "wb") as f:
+        f.write(data)
     return path
 
 

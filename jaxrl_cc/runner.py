@@ -367,6 +367,9 @@ def resolve(spec: RunSpec, algo_config: Any = None, explicit: frozenset[str] = f
     env_name = spec.env or presets.preset_env(spec.preset)
     env_opts = env_options(env_name, spec.physics_precision, spec.impl, spec.naconmax, spec.njmax)
     env = make_env(env_name, **env_opts)
+    if spec.video and not hasattr(env, "mj_model"):
+        raise ValueError(f"--video renders a MuJoCo task; env {env_name!r} has no MuJoCo model; allowed: --video with "
+                         "walker2d, hopper, halfcheetah, ant or humanoid")
     randomization = randomization_of(spec, saved)
     labels, sweep_field, sweep_values, configs, cfg_axis, keys = _programs(spec, config)
     n = len(labels)

@@ -29,7 +29,7 @@ from jaxrl_cc.deploy import play
 from jaxrl_cc.deploy import policy as deployed
 from jaxrl_cc.deploy import run as deploy_run
 from jaxrl_cc.spec import RunSpec
-from tests.test_bad_input import _script
+from tests.bad_values import script as _script
 from tests.test_study_extras import _fake_walker_run
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -144,14 +144,22 @@ def test_export_writes_the_chosen_program_and_never_clobbers(folders, algo, caps
     (["{run}", "--out", "/nonexistent/p.onnx"], r"the folder '/nonexistent' does not exist"),
     (["{run}", "--format", "msgpack", "--out", "a.msgpack"], r"--out 'a\.msgpack' does not apply to --format msgpack"),
     (["{root}/nope"], r"run folder '.*nope' does not exist"),
+    (["{run}"], r"'.*sac/policy\.onnx' exists: pass --overwrite to replace it, or --out another file"),
 ])
 def test_export_bad_input_is_one_line_and_exit_2(folders, argv, pattern, capsys):
     import re
 
+    if argv == ["{run}"] and not os.path.exists(export.default_path(str(folders / "sac"), "onnx", 0)):
+        assert _export([str(folders / "sac"), "--format", "onnx"]) == 0  # the file the case would clobber
+        capsys.readouterr()
     argv = [a.format(run=str(folders / "sac"), root=str(folders)) for a in argv]
     assert _export(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and re.search(pattern, err), err
+    PRINTED.append(err.removeprefix("error: ").strip())
+
+
+PRINTED: list[str] = []  # the lines the bad-input cases printed, for the docs check below
 
 
 def test_gymnasium_return_through_the_files_equals_load_policy(folders, tmp_path):
@@ -205,7 +213,9 @@ def test_the_runner_imports_no_jax(folders):
      r"--env 'Hopper-v5' has observation and action sizes \(11, 3\); the policy needs \(17, 6\)"),
     (["{root}/walker/policy.onnx", "--perturb", "mass=-1"], r"--perturb 'mass=-1' is not allowed: NAME=SCALE"),
     (["{root}/walker/policy.onnx", "--perturb", "gravity=2"], r"NAME one of mass, friction, actuator"),
-    (["{root}/walker/policy.onnx", "--episodes", "0"], r"episodes must be a positive int, got 0"),
+    (["{root}/walker/policy.onnx", "--episodes", "0"], r"episodes=0 is invalid; allowed: an int in 1\.\.2147483647"),
+    (["{root}/walker/policy.onnx", "--seed", "-1"], r"seed=-1 is invalid; allowed: an int in 0\.\.2147483647"),
+    (["{root}/walker/policy.onnx", "--episodes", "abc"], r"argument --episodes: invalid int value: 'abc' \(see --help\)"),
 ])
 def test_runner_bad_input_is_one_line_and_exit_2(folders, argv, pattern, capsys):
     import re
@@ -217,6 +227,18 @@ def test_runner_bad_input_is_one_line_and_exit_2(folders, argv, pattern, capsys)
     assert deploy_run.cli([a.format(root=str(folders)) for a in argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and re.search(pattern, err), err
+    PRINTED.append(err.removeprefix("error: ").strip())
+
+
+def test_every_documented_export_and_runner_message_is_printed():
+    """docs/troubleshooting.md's rows for export.py and the deploy runner are lines the cases above printed."""
+    from tests.test_bad_input import ELSEWHERE, doc_rows
+
+    if len(PRINTED) < 17:  # the export and runner cases above
+        pytest.skip("the bad-input cases did not all run in this process")
+    for command, message, pattern in doc_rows():
+        if command.startswith(ELSEWHERE):
+            assert any(pattern.fullmatch(line) for line in PRINTED), f"no case prints {command}: {message}"
 
 
 def test_perturb_scales_the_gymnasium_model_as_mjx_does():

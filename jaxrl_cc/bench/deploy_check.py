@@ -1,6 +1,7 @@
 """Finished runs' exported policies against their committed Gymnasium cross-check.
 
-    python -m jaxrl_cc.bench deploy_check benchmarks/td3_walker2d_8min_h100 --out benchmarks/deploy_check_h100.json
+    python -m jaxrl_cc.bench deploy_check benchmarks/td3_walker2d_8min_h100 ...   # runs/bench/deploy_check-TIMESTAMP.json
+    python -m jaxrl_cc.bench deploy_check RUN_DIR ... --commit                  # benchmarks/deploy_check_h100.json
 
 For each run folder (left as it is: a copy is used), the study's Gymnasium check is played again with
 the settings of its cached `gymnasium.npz` (`study.evaluation.gym_evaluate_run`, reevaluated), now
@@ -26,17 +27,25 @@ import tyro
 
 from jaxrl_cc import export
 from jaxrl_cc.deploy import run as deploy_run
-from jaxrl_cc.atomic import write_bytes as write_atomic
+from jaxrl_cc.bench.common import Output, write_json
 
 
 @dataclass
-class Args:
-    run_dirs: tyro.conf.Positional[Annotated[tuple[str, ...], tyro.conf.arg(metavar="RUN_DIR")]]
+class Args(Output):
+    run_dirs: tyro.conf.Positional[Annotated[tuple[str, ...], tyro.conf.arg(metavar="RUN_DIR")]] = ()
     """finished Walker2d run folders with a cached gymnasium.npz (the study's check)"""
     episodes: int = 10
     """episodes of the runner's own play of program 0"""
-    out: str | None = None
-    """JSON to write (default: print only)"""
+
+    COMMITTED = "benchmarks/deploy_check_h100.json"
+    KINDS = {"episodes": "count"}
+
+    def check(self) -> None:
+        for d in self.run_dirs:
+            if not os.path.isfile(os.path.join(d, "gymnasium.npz")):
+                raise ValueError(f"run_dirs: {d!r} has no gymnasium.npz; allowed: finished runs the study checked")
+        if not self.run_dirs:
+            raise ValueError("run_dirs=() is invalid; allowed: one or more run folders")
 
 
 def check_run(run_dir: str, episodes: int) -> dict[str, Any]:
@@ -94,6 +103,5 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, Any]:
               f"exported ({r['artifact']}) "
               f"{r['exported_mean_return']:.1f}, max |diff| {r['max_abs_return_diff']:.3g}, lengths equal "
               f"{r['lengths_equal']}; runner {r['runner']['mean_return']:.1f} over {r['runner']['episodes']} episodes")
-    if args.out:
-        write_atomic(args.out, (json.dumps(out, indent=1) + "\n").encode())
+    write_json(args.out, out)
     return out

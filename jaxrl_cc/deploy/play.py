@@ -19,6 +19,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from jaxrl_cc import checks
+
 PERTURBATIONS = {"mass": ("body_mass", "body_inertia"), "friction": ("geom_friction",), "actuator": ("actuator_gear",)}
 """`--perturb NAME=SCALE`: the MuJoCo model arrays each scale multiplies."""
 
@@ -66,10 +68,9 @@ def load_state(env: Any, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
 
 
 def check_counts(episodes: Any, max_steps: Any) -> None:
-    """Raise ValueError naming `episodes` or `max_steps` unless each is a positive int."""
+    """Raise ValueError naming `episodes` or `max_steps` unless each is a count (`jaxrl_cc.checks`)."""
     for name, v in (("episodes", episodes), ("max_steps", max_steps)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"play: {name} must be a positive int, got {v!r}")
+        checks.check(name, int(v) if isinstance(v, np.integer) else v, "count")
 
 
 def _start(envs: list, seed: int, initial_states: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:

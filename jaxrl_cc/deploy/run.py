@@ -18,13 +18,22 @@ from typing import Any
 
 import numpy as np
 
+from jaxrl_cc import checks
+
 from jaxrl_cc.deploy import play as gym_play
 from jaxrl_cc.deploy import policy as deployed
 from jaxrl_cc.atomic import write_bytes as write_atomic
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parse errors as one ValueError line (its own exit prints the usage too)."""
+
+    def error(self, message: str) -> None:
+        raise ValueError(f"{message} (see --help)")
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m jaxrl_cc.deploy.run", description=__doc__.splitlines()[0])
+    p = _Parser(prog="python -m jaxrl_cc.deploy.run", description=__doc__.splitlines()[0])
     p.add_argument("policy", help="policy.onnx or policy.npz (experiments/export.py), with its .json beside it")
     p.add_argument("--env", default=None, help="Gymnasium id, e.g. Walker2d-v5 (default: the policy's task)")
     p.add_argument("--episodes", type=int, default=10, help="episodes to play (default 10)")
@@ -68,6 +77,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     deployed.check_path(args.policy)
     perturb = gym_play.parse_perturb(args.perturb)
     gym_play.check_counts(args.episodes, args.max_steps)
+    checks.check("seed", args.seed, "index")
     policy = deployed.load(args.policy)
     name = env_id(policy.meta, args.env)
     check_env(name, policy.meta)

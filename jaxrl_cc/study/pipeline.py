@@ -19,21 +19,20 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import asdict, replace
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from jaxrl_cc import checkpoint, robustness, uncertainty
+from jaxrl_cc import checkpoint, checks, robustness, uncertainty
 from jaxrl_cc.study import interface
 from jaxrl_cc.study.config import StudyConfig
 from jaxrl_cc.study.evaluation import (GridInputs, evaluate_run, evaluate_uncertainty, gym_evaluate_run,
                                        precompile_evaluations)
 from jaxrl_cc.study.filmstrips import render_filmstrips
 from jaxrl_cc.study.report import write_report
-from jaxrl_cc.runs import finished
-from jaxrl_cc.study.training import collect, slim, train
+from jaxrl_cc.runs import finished, read_metrics, read_summary
+from jaxrl_cc.study.training import check_trained_as, collect, slim, train
 from jaxrl_cc.study.sweeps import collect_sweep, resolve_sweep, sweep_name, sweep_spec
 
 COMMAND = "python experiments/compare.py"
@@ -59,19 +58,22 @@ class StudyPlan(NamedTuple):
     randomize: str | None = None  # --randomize: the preset of each algorithm's randomized run (None: none)
 
 
-def parse_per_algo(items: list[str], what: str, cast: Callable[[str], Any] = lambda v: int(float(v))) -> dict[str, Any]:
-    """`["ALGO=N", ...]` of option `--what` as `{ALGO: cast(N)}`; ValueError for a malformed or non-finite N."""
+def parse_per_algo(items: list[str], what: str, kind: str = "count") -> dict[str, Any]:
+    """`["ALGO=N", ...]` of option `--what` as `{ALGO: N}`, N of `kind` (`jaxrl_cc.checks`: an int for
+    "count", a float for "finite"); ValueError for a malformed N or one that is not of the kind."""
     out = {}
     for item in items:
         if "=" not in item:
             raise ValueError(f"--{what} expects ALGO=N, got {item!r}")
         algo, value = item.split("=", 1)
         try:
-            out[algo] = cast(value)
+            number = float(value)
         except ValueError:
             raise ValueError(f"--{what} {item!r}: N must be a number") from None
-        if not math.isfinite(out[algo]):
+        if not math.isfinite(number):
             raise ValueError(f"--{what} {item!r}: N must be finite")
+        out[algo] = int(number) if kind == "count" and number.is_integer() else number
+        checks.check(f"--{what} {algo}", out[algo], kind)
     return out
 
 
@@ -98,7 +100,7 @@ def _plan_per_algo(config: StudyConfig) -> tuple[dict, dict, dict, dict]:
     """`(steps_cap, eval_cap, stop_at, buffer_cap)`, each checked against --algos (unless --runs)."""
     steps_cap = parse_per_algo(config.total_env_steps, "total-env-steps")
     eval_cap = parse_per_algo(config.eval_every, "eval-every")
-    stop_at = parse_per_algo(config.stop_at_return, "stop-at-return", float)
+    stop_at = parse_per_algo(config.stop_at_return, "stop-at-return", "finite")
     buffer_cap = parse_per_algo(config.buffer_size, "buffer-size")
     on_policy = sorted(a for a in buffer_cap if interface.split_entry(a, "")[0] in interface.on_policy_algos())
     if on_policy:
@@ -111,13 +113,6 @@ def _plan_per_algo(config: StudyConfig) -> tuple[dict, dict, dict, dict]:
         if unknown and not config.runs:
             raise ValueError(f"--{what}: {', '.join(unknown)} not among --algos ({', '.join(config.algos)})")
     return steps_cap, eval_cap, stop_at, buffer_cap
-
-
-def _check_count(value: Any, what: str, minimum: int) -> None:
-    """Raise ValueError unless `value` is an int (not a bool) >= `minimum`."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        adjective = "a positive int" if minimum == 1 else f"an int >= {minimum}"
-        raise ValueError(f"--{what} must be {adjective}, got {value!r}")
 
 
 def check_envs(config: StudyConfig) -> None:
@@ -145,6 +140,7 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
     `--quick`: preset cheap, at most 2 seeds (also per sweep value), 4 evaluation episodes of at
     most 50 steps. `env` is the task of a one-task study of `--envs` (None: the preset's).
     """
+    config.validate()
     check_envs(config)
     preset, num_seeds, eval_episodes, eval_steps = config.preset, config.num_seeds, config.eval_episodes, config.eval_steps
     if config.quick:
@@ -163,11 +159,8 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
             raise ValueError("--randomize trains the randomized runs: it cannot be combined with --runs")
     for name in config.uncertainty_sets:
         uncertainty.get(name)
-    _check_count(config.uncertainty_points, "uncertainty-points", 1)
-    _check_count(config.gym_episodes, "gym-episodes", 0)
     sweeps, skipped = _plan_sweeps(config, preset)
     sweep_seeds = config.sweep_seeds if config.sweep_seeds is not None else num_seeds
-    _check_count(sweep_seeds, "sweep-seeds", 1)
     if config.quick:
         sweep_seeds = min(sweep_seeds, 2)
     steps_cap, eval_cap, stop_at, buffer_cap = _plan_per_algo(config)
@@ -177,6 +170,41 @@ def plan_study(config: StudyConfig, env: str | None = None) -> StudyPlan:
     return StudyPlan(preset, num_seeds, eval_episodes, eval_steps, min(config.gym_episodes, eval_episodes), sweeps,
                      skipped, sweep_seeds, steps_cap, eval_cap, stop_at, buffer_cap,
                      config.out or os.path.join(config.run_root, "report"), env, randomize)
+
+
+def check_found_runs(config: StudyConfig, plan: StudyPlan) -> None:
+    """Before anything is trained or evaluated, so a refused study has done nothing: raise FileNotFoundError
+    for a `--runs` folder that is not a finished run, ValueError for a finished run whose files cannot be
+    read (`check_readable`), and for a run folder of the study (RUN_ROOT/ALGO, its randomized and sweep
+    runs) holding a run of another algorithm or preset, or one trained otherwise
+    (`training.check_trained_as`; `--retrain` replaces those)."""
+    if config.runs:
+        for run_dir in config.runs:
+            if not finished(run_dir):
+                raise FileNotFoundError(f"{run_dir!r} is not a finished run (needs summary.json, metrics.csv, and "
+                                        "checkpoint/ or policy.msgpack)")
+            check_readable(run_dir)
+        return
+    if config.retrain:
+        return
+    name = sweep_name(config.sweep) if config.sweep else None
+    folders = [(e, d, rz, None, plan.buffer_cap.get(e)) for e, d, rz in study_runs(config, plan)]
+    folders += [(a, os.path.join(config.run_root, f"sweep-{name}", a), None, sweep_spec(*plan.sweeps[a]), None)
+                for a in plan.sweeps]
+    for entry, run_dir, randomize, sweep, buffer_size in folders:
+        if os.path.isfile(os.path.join(run_dir, "config.json")):
+            algo, preset = entry_algo_preset(config, plan, entry)
+            check_trained_as(run_dir, sweep, buffer_size, config.physics_precision, plan.env, randomize, algo, preset)
+            if finished(run_dir):
+                check_readable(run_dir)
+
+
+def check_readable(run_dir: str) -> None:
+    """Raise ValueError (one line naming the file) unless the finished run's config.json, summary.json and
+    metrics.csv can be read."""
+    interface.read_config(run_dir)
+    read_summary(run_dir)
+    read_metrics(run_dir)
 
 
 def command_line(argv: list[str] | None) -> str:
@@ -329,9 +357,12 @@ def run_tasks(config: StudyConfig, argv: list[str] | None = None) -> dict[str, s
 
     check_envs(config)
     out = config.out or os.path.join(config.run_root, "report")
+    subs = {env: replace(config, envs=(), run_root=os.path.join(config.run_root, env), out=os.path.join(out, env))
+            for env in config.envs}
+    for env, sub in subs.items():  # every task's options and found runs checked before any task trains
+        check_found_runs(sub, plan_study(sub, env))
     task_outs = {}
-    for env in config.envs:
-        sub = replace(config, envs=(), run_root=os.path.join(config.run_root, env), out=os.path.join(out, env))
+    for env, sub in subs.items():
         print(f"== task {env}", flush=True)
         run_study(sub, argv, env=env)
         task_outs[env] = sub.out
@@ -355,6 +386,7 @@ def run_study(config: StudyConfig, argv: list[str] | None = None, env: str | Non
     if config.envs:
         return run_tasks(config, argv)
     plan = plan_study(config, env)
+    check_found_runs(config, plan)
     study: dict[str, Any] = {"meta": study_meta(config, plan, argv), "algos": {}}
     entries = study_runs(config, plan)
     run_dirs = [d for _, d, _ in entries]
@@ -365,11 +397,7 @@ def run_study(config: StudyConfig, argv: list[str] | None = None, env: str | Non
         precompiled = precompile_evaluations(run_dirs, tuple(config.perturbations), plan.eval_episodes,
                                              plan.eval_steps, config.seed, config.reevaluate)
     for algo, run_dir, randomize in entries:
-        if config.runs:
-            if not finished(run_dir):
-                raise FileNotFoundError(f"{run_dir!r} is not a finished run (needs summary.json, metrics.csv, and "
-                                        "checkpoint/ or policy.msgpack)")
-        else:
+        if not config.runs:  # (--runs folders: checked by check_found_runs)
             _train_one(config, plan, algo, run_dir, randomize)
             if config.train_only:
                 continue
