@@ -1,8 +1,8 @@
-"""Every numeric option of the study (`compare.py`, `StudyConfig.KINDS`), of `render.py` (`Args.KINDS`) and
-of every benchmark (`python -m jaxrl_cc.bench NAME`, each `Args.KINDS`) refuses bad values of its kind
-(hypothesis draws them: out of range, zero or negative, NaN/inf, huge, not a number): exit status 2,
-one line `error: ...` naming the option, and nothing compiled (tests/bad_values.py). RunSpec's table
-(`run.py`) takes the same helper."""
+"""Every numeric option of `run.py` (`RunSpec.KINDS`), of the study (`compare.py`, `StudyConfig.KINDS`), of
+`render.py` (`Args.KINDS`) and of every benchmark (`python -m jaxrl_cc.bench NAME`, each `Args.KINDS`)
+refuses bad values of its kind (hypothesis draws them: out of range, zero or negative, NaN/inf, huge,
+not a number): exit status 2, one line `error: ...` naming the option, and nothing compiled
+(tests/bad_values.py)."""
 
 import importlib
 
@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from jaxrl_cc.bench import __main__ as bench
+from jaxrl_cc.spec import RunSpec
 from jaxrl_cc.study.config import StudyConfig
 from tests.bad_values import Compiles, dashed, refuses, script
 
@@ -25,7 +26,8 @@ def _bench_tables() -> list[tuple[str, dict[str, str]]]:
 
 POSITIONAL = {("gym_reference", "n")}  # options given without a flag
 BASE_ARGV = {"policy_health": ["/nonexistent/run"], "collect_train": []}
-CASES = ([("compare", field, kind) for field, kind in StudyConfig.KINDS.items()]
+CASES = ([("run", field, kind) for field, kind in RunSpec.KINDS.items()]
+         + [("compare", field, kind) for field, kind in StudyConfig.KINDS.items()]
          + [("render", field, kind) for field, kind in script("render").Args.KINDS.items()]
          + [(f"bench {name}", field, kind) for name, table in _bench_tables() for field, kind in table.items()])
 
@@ -41,7 +43,7 @@ def _entry(name: str):
 def test_every_table_is_tried():
     """The tables are read (a check that can fail): the study's, render's and a dozen benchmarks'."""
     commands = {c for c, _, _ in CASES}
-    assert {"compare", "render", "bench seeds", "bench soak", "bench env_throughput"} <= commands
+    assert {"run", "compare", "render", "bench seeds", "bench soak", "bench env_throughput"} <= commands
     assert len(commands) >= 15 and len(CASES) >= 80
 
 
