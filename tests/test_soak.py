@@ -93,3 +93,32 @@ def test_resuming_a_soak_without_a_checkpoint_is_bad_input_and_writes_nothing(tm
     with pytest.raises(FileNotFoundError, match="not a run folder"):  # exit 2 (jaxrl_cc.cli), before the run starts
         soak.main(_args(tmp_path, resume=True))
     assert not os.path.exists(tmp_path / "soak.json")
+
+
+def test_first_and_last_minute_ratio_by_hand():
+    # values sampled each 10 s from t=5 (compile until 5 s): the first minute 5..65 s holds 1, 2, ..., 7 (median 4),
+    # the last minute (of a run ending at 185 s) 125..185 s holds 13..19 (median 16)
+    points = [(5.0 + 10 * i, float(i + 1)) for i in range(19)]
+    assert soak.first_last_window(points, start_s=5.0) == 4.0
+    assert soak.first_last_window(points, start_s=0.0) == 4.0  # the window starts at the first point
+    assert soak.first_last_window(points[:10], start_s=5.0) is None  # 90 s: the minutes would overlap
+    assert soak.first_last_window([(1.0, 9.0), *points], start_s=5.0) == 4.0  # a sample while compiling is left out
+
+
+@pytest.mark.slow
+def test_ten_minute_cpu_soak_keeps_memory_and_throughput_flat(tmp_path):
+    """The cheap preset trained for 10 minutes on the CPU: its resident memory and throughput in the last
+    minute agree with the first within 5%."""
+    import json
+    import subprocess
+    import sys
+
+    out, run_dir = str(tmp_path / "soak.json"), str(tmp_path / "run")
+    cmd = [sys.executable, "-m", "jaxrl_cc.bench", "soak", "--preset", "cheap", "--num-seeds", "2", "--num-envs", "None",
+           "--batch-size", "None", "--buffer-size", "None", "--eval-every", "20000", "--budget-s", "600",
+           "--sample-s", "1", "--run-dir", run_dir, "--out", out]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.load(open(out))
+    assert abs(result["rss_last_over_first_minute"] - 1) <= 0.05, result["rss_last_over_first_minute"]
+    assert abs(result["throughput_last_over_first_minute"] - 1) <= 0.05, result["throughput_last_over_first_minute"]

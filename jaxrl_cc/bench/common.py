@@ -231,10 +231,17 @@ def xla_env() -> dict:
 
 
 def device_memory() -> dict:
-    """The first device's bytes in use, peak and limit, where the backend reports them (not the CPU)."""
+    """The first device's bytes in use, peak and limit, where the backend reports them (not the CPU), and
+    this process's resident memory (`rss_bytes`, where /proc tells it: the CPU's memory in use)."""
     stats = jax.devices()[0].memory_stats() if hasattr(jax.devices()[0], "memory_stats") else None
     stats = stats or {}
-    return {k: int(stats[k]) for k in ("peak_bytes_in_use", "bytes_in_use", "bytes_limit") if k in stats}
+    out = {k: int(stats[k]) for k in ("peak_bytes_in_use", "bytes_in_use", "bytes_limit") if k in stats}
+    try:
+        with open("/proc/self/statm") as f:
+            out["rss_bytes"] = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        pass
+    return out
 
 
 def default_total_env_steps(algo: str, preset: str, eval_every: int | None = None) -> int:

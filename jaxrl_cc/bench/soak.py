@@ -14,7 +14,8 @@ Trains with `jaxrl_cc.runner.run` (checkpointing at the end unless --no-checkpoi
 versions, the resolved config, memory samples over time (bytes in use, peak, limit), the
 throughput of every training chunk (env steps / s over all programs, from `metrics.csv`), and
 a slowdown figure: median throughput of the last third of the chunks over that of the first
-third (1.0 = no slowdown). A failure of the run (non-finite value, out of memory, retrace warning)
+third (1.0 = no slowdown), and the last minute of training against the first: resident memory
+(the host's, which is the device's on a CPU) and throughput. A failure of the run (non-finite value, out of memory, retrace warning)
 is a measured outcome: it is recorded in the JSON with its message instead of being lost
 (`status: failed`), and the command exits with status 1 naming it. Bad input is no measurement: the
 options and the run's spec are checked before the run starts (one line, exit status 2, no JSON).
@@ -114,6 +115,18 @@ def slowdown(chunks: list[dict]) -> float | None:
     return float(last / first)
 
 
+def first_last_window(points: list[tuple[float, float]], start_s: float, window_s: float = 60.0) -> float | None:
+    """Median of the values `(t, v)` in the last `window_s` over their median in the first `window_s` after
+    `start_s` (None unless both windows hold points and are apart): e.g. resident memory, or a chunk's
+    throughput, of the last minute of training against its first."""
+    pts = [(t, v) for t, v in points if t >= start_s]
+    if not pts or pts[-1][0] - pts[0][0] < 2 * window_s:
+        return None
+    first = [v for t, v in pts if t <= pts[0][0] + window_s]
+    last = [v for t, v in pts if t >= pts[-1][0] - window_s]
+    return float(np.median(last) / np.median(first))
+
+
 def read_run(run_dir: str, num_seeds: int) -> tuple[dict | None, list[dict], int]:
     """The run folder's config.json (None before it is written), its metrics.csv rows (one per
     program per chunk) and the number of programs (from the config, else `num_seeds`)."""
@@ -142,6 +155,12 @@ def fill(result: dict, args: Args, samples: list[dict], summary: dict | None) ->
                                                       "stopped_by")}
     snapshot = list(samples)
     result["memory_samples"] = snapshot
+    if summary is not None:  # the first and last minutes of training (the samples' clock starts before compiling)
+        start = summary["compile_and_warmup_s"]
+        result["rss_last_over_first_minute"] = first_last_window(
+            [(m["t_s"], m["rss_bytes"]) for m in snapshot if "rss_bytes" in m], start)
+        result["throughput_last_over_first_minute"] = first_last_window(
+            [(c["wall_s"], c["env_steps_per_s"]) for c in result.get("chunks", [])], 0.0)
     peaks = [m["peak_bytes_in_use"] for m in snapshot if "peak_bytes_in_use" in m]
     result["peak_bytes_in_use"] = max(peaks) if peaks else None
     limits = [m["bytes_limit"] for m in snapshot if "bytes_limit" in m]
@@ -214,7 +233,8 @@ def main(args: Args) -> dict:
     fill(result, args, samples, summary)
     write_json(args.out, result)
     print(json.dumps({k: result.get(k) for k in ("status", "failure", "peak_bytes_in_use", "bytes_limit",
-                                                  "throughput_last_over_first_third")}, default=str))
+                                                  "throughput_last_over_first_third", "rss_last_over_first_minute",
+                                                  "throughput_last_over_first_minute")}, default=str))
     if result["failure"]:
         raise cli.Failed(f"the soak failed ({failure_line(result['failure'])}); recorded in {args.out}")
     return result
