@@ -90,3 +90,30 @@ class CacheStats:
 
     def record(self) -> dict:
         return {"dir": self.dir, "hits": self.hits, "misses": self.misses}
+
+
+class CompileCount:
+    """Counts the XLA compilations of this process while entered (`jax.monitoring`'s backend-compile
+    events), for the training loop to show that nothing recompiles between chunks; the listener is
+    removed on exit, so importing jaxrl_cc leaves jax's listeners as they were.
+
+        with CompileCount() as compiles:
+            ...
+            compiles.count   # compilations so far
+    """
+
+    EVENT = "/jax/core/compile/backend_compile_duration"
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def _on_duration(self, event: str, duration: float, **kwargs) -> None:
+        if event == self.EVENT:
+            self.count += 1
+
+    def __enter__(self) -> CompileCount:
+        jax.monitoring.register_event_duration_secs_listener(self._on_duration)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        jax.monitoring.unregister_event_duration_listener(self._on_duration)

@@ -14,6 +14,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxrl_cc import _mjx, inloop_eval
@@ -188,3 +189,50 @@ def compose_train(init: Callable, warmup: Callable, run_chunk: Callable, evaluat
         return jax.lax.scan(body, ts, jax.random.split(k_eval, tc.num_evals))
 
     return train
+
+
+# ------------------------------------------------------------------ the non-finite guard
+class NonFiniteError(FloatingPointError):
+    """A loss, metric or state became NaN/inf; the message names the step and the component."""
+
+
+def _health_problem(name: str) -> str:
+    """What a `nonfinite_*` count of the chunk's health checks names (jaxrl_cc.loops)."""
+    return {"nonfinite_obs": "observations", "nonfinite_reward": "rewards"}.get(name, name.removeprefix("nonfinite_"))
+
+
+def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[str], steps_per_iter: int = 0,
+                 num_iters: int = 0) -> None:
+    """Raise `NonFiniteError` naming the component, the env step and the programs where something is NaN/inf.
+
+    First the health checks (`nonfinite_obs`, `nonfinite_reward`, `nonfinite_agent.FIELD`: the first
+    iteration of the chunk that failed each, `jaxrl_cc.loops.chunk_metrics`): the earliest one is
+    named, with the env step it happened at (from `steps_per_iter` and the chunk's `num_iters`), and
+    the others it spread to. `nonfinite_env_steps` counts physics blow-ups the env's guard already
+    ended, and is only reported. Then every metric; NaN is allowed where it means "nothing yet": no
+    training episode ended in the period, or an in-loop evaluation has no result yet (`eval_valid` 0)."""
+    checks = [n for n in metrics if n.startswith("nonfinite_") and n != "nonfinite_env_steps"]
+    failed = [n for n in checks if (np.asarray(metrics[n]) > 0).any()]
+    if failed:
+        def first_iter(n):
+            v = np.asarray(metrics[n]).reshape(-1)
+            return int(v[v > 0].min())
+
+        # the likely cause first: the earliest, then what the env returned, then parameters, then the rest
+        failed.sort(key=lambda n: (first_iter(n), n not in ("nonfinite_obs", "nonfinite_reward"),
+                                   not n.endswith("params"), n))
+        first, it = failed[0], first_iter(failed[0])
+        which = [labels[i] for i in np.flatnonzero(np.asarray(metrics[first]).reshape(-1) == it)]
+        at = env_steps - (num_iters - it) * steps_per_iter if num_iters else env_steps
+        also = f"; it spread to {', '.join(_health_problem(n) for n in failed[1:])}" if failed[1:] else ""
+        raise NonFiniteError(f"non-finite {_health_problem(first)} at env step {at} in {', '.join(which)}{also}")
+    pending = np.asarray(metrics.get("eval_valid", 1.0)) <= 0
+    for name, value in metrics.items():
+        if name in ("train_episode_return", "eval_return_std"):
+            continue  # NaN means "no episode finished in this period"
+        bad = ~np.isfinite(np.asarray(value, np.float64))
+        if name in ("eval_return", "eval_length"):
+            bad &= ~pending
+        if bad.any():
+            which = [labels[i] for i in np.flatnonzero(bad.reshape(-1))]
+            raise NonFiniteError(f"non-finite {name} at env step {env_steps} in {', '.join(which)}")

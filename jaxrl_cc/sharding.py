@@ -3,7 +3,7 @@
 Two placements, each a 1-D `Mesh` over the chosen devices:
 
 * **programs** (`Placement.programs`): the leading axis of the vmapped train state (sweep
-  values x seeds, see `jaxrl_cc.runner.state_axes`) is split over the devices with
+  values x seeds, see `jaxrl_cc.train.state_axes`) is split over the devices with
   `NamedSharding(mesh, P("programs"))`; the one unbatched leaf (the shared update counter,
   axis None) is replicated. The programs never read each other's data, so when `jax.jit`
   partitions the vmapped program along that axis (GSPMD propagates the input and output
@@ -126,7 +126,7 @@ class Placement:
         return self._named(P(PROGRAMS) if self.axis == PROGRAMS else P())
 
     def state(self, axes: Any) -> Any:
-        """Shardings of a vmapped TrainState, given its vmap axes (`runner.state_axes`: 0 or None per leaf).
+        """Shardings of a vmapped TrainState, given its vmap axes (`train.state_axes`: 0 or None per leaf).
 
         programs: leaves batched over programs (axis 0) are split along it, the unbatched counter
         is replicated. envs: `env_state` leaves (`[programs, B, ...]`) are split along B, the rest

@@ -5,13 +5,16 @@
 
 `experiments/run.py` parses exactly these fields (`tyro.cli(RunSpec)`); `config.json` records the
 spec (`"args"`), and `--resume RUN_DIR` reads it back. What the spec resolves to (the algorithm
-and train configs, the env and its options, the programs' labels) is `jaxrl_cc.runner.Plan`.
+and train configs, the env and its options, the programs' labels) is `jaxrl_cc.plan.Plan`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
+import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -188,3 +191,80 @@ class RunSpec:
         if unknown:
             raise ValueError(f"config.json args has fields {unknown} that RunSpec does not know")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+# ------------------------------------------------------------------ --set and --sweep values
+def parse_value(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"expected a number, got {text!r}") from None
+
+
+def numeric_fields(config: Any) -> list[str]:
+    """The fields of an algorithm config that are pytree leaves: numbers a sweep can vary."""
+    return [f.name for f in dataclasses.fields(config) if f.metadata.get("pytree_node", True)]
+
+
+def _parse_bool(text: str) -> bool:
+    if text.lower() not in ("true", "false"):
+        raise ValueError(f"expected true or false, got {text!r}")
+    return text.lower() == "true"
+
+
+def _parse_int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"expected an int, got {text!r}") from None
+
+
+def _parse_sizes(text: str, optional: bool = False) -> tuple[int, ...] | None:
+    """Layer sizes "256,256"; "none" too where the field may be None."""
+    if optional and text.lower() == "none":
+        return None
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"expected sizes like 256,256{' or none' if optional else ''}, got {text!r}") from None
+
+
+def _static_parser(kind: Any) -> Callable[[str], Any] | None:
+    """How `--set` reads a static (structural) field of type `kind`: a bool, an int, or layer sizes
+    (`tuple[int, ...]`, optionally `| None`); None for a type it cannot set."""
+    if kind in (bool, int):
+        return _parse_bool if kind is bool else _parse_int
+    args = set(typing.get_args(kind))
+    sizes = tuple[int, ...]
+    if kind == sizes or args == {sizes, type(None)}:
+        return functools.partial(_parse_sizes, optional=kind != sizes)
+    return None
+
+
+def settable_fields(config: Any) -> dict[str, Callable[[str], Any]]:
+    """The fields `--set` can change, each with its parser: every numeric field, and the static ones
+    that are bools, ints or layer sizes (each change of those is another compiled program)."""
+    hints = typing.get_type_hints(type(config))
+    out = {}
+    for f in dataclasses.fields(config):
+        parser = parse_value if f.metadata.get("pytree_node", True) else _static_parser(hints[f.name])
+        if parser is not None:
+            out[f.name] = parser
+    return out
+
+
+def apply_overrides(config: Any, assignments: list[str]) -> Any:
+    """`FIELD=VALUE` strings applied to a config; unknown fields and unreadable values are rejected by name."""
+    allowed = settable_fields(config)
+    changes = {}
+    for item in assignments:
+        if "=" not in item:
+            raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
+        name, value = item.split("=", 1)
+        if name not in allowed:
+            raise ValueError(f"--set {name}: unknown hyperparameter for {type(config).__module__}; allowed: {', '.join(allowed)}")
+        try:
+            changes[name] = allowed[name](value)
+        except ValueError as err:
+            raise ValueError(f"--set {name}={value}: {err}") from None
+    return config.replace(**changes)

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from jaxrl_cc import cli
+from jaxrl_cc import cli, programs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # experiments/run.py, imported from its file (experiments/ is no package)
@@ -36,7 +36,7 @@ def test_tiny_walker2d_run_resolves_writes_its_config_and_lowers(tmp_path):
     assert cfg["labels"] == ["seed=0", "seed=1"] and cfg["train_config"]["num_envs"] == 8
     assert cfg["args"]["algo"] == "sac" and cfg["args"]["num_seeds"] == 2 and cfg["algo_config"]["hidden_sizes"] == [64, 64]
     assert cfg["schedule"]["total_env_steps"] == plan.schedule["total_env_steps"] > 0
-    init, _, chunk, _, _, traces = runner._jitted(plan)
+    init, _, chunk, _, _, traces = programs._jitted(plan)
     ts = jax.eval_shape(init, plan.keys, plan.configs)
     chunk_text = chunk.lower(ts, plan.configs, plan.keys).as_text()
     assert traces == {"chunk": 1, "eval": 0}

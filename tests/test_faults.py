@@ -1,14 +1,14 @@
 """Faults injected into a training run and caught: NaN in the observations, rewards, parameters and
 gradients is reported with its env step and component (extreme and non-finite actions: tests/test_env.py).
 The training checks are the ones the runner applies after each chunk
-(`runner.check_finite` on the chunk's metrics), on PointMass."""
+(`loops.check_finite` on the chunk's metrics), on PointMass."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import runner
+from jaxrl_cc import loops, runner
 from jaxrl_cc.algos import sac
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.train import TrainConfig, make_train
@@ -45,8 +45,8 @@ def _first_chunk(env, algo=sac):
 @pytest.mark.parametrize("field, component", [("obs", "observations"), ("reward", "rewards")])
 def test_nan_from_the_env_is_named(field, component):
     metrics, env_steps = _first_chunk(Poisoned(field))
-    with pytest.raises(runner.NonFiniteError, match=rf"non-finite {component} at env step 68 in seed=0; it spread to "):
-        runner.check_finite(metrics, env_steps, LABELS, TC.num_envs, TC.iters_per_eval)
+    with pytest.raises(loops.NonFiniteError, match=rf"non-finite {component} at env step 68 in seed=0; it spread to "):
+        loops.check_finite(metrics, env_steps, LABELS, TC.num_envs, TC.iters_per_eval)
 
 
 class _PoisonedSac:
@@ -71,11 +71,11 @@ class _PoisonedSac:
 @pytest.mark.parametrize("where, component", [("params", "agent.critic_params"), ("grads", "agent.actor_params")])
 def test_nan_in_parameters_or_gradients_is_named(where, component):
     metrics, env_steps = _first_chunk(PointMass(), _PoisonedSac(where))
-    with pytest.raises(runner.NonFiniteError, match=rf"non-finite {component} at env step 68 in seed=0"):
-        runner.check_finite(metrics, env_steps, LABELS, TC.num_envs, TC.iters_per_eval)
+    with pytest.raises(loops.NonFiniteError, match=rf"non-finite {component} at env step 68 in seed=0"):
+        loops.check_finite(metrics, env_steps, LABELS, TC.num_envs, TC.iters_per_eval)
 
 
 def test_a_healthy_chunk_passes_and_counts_nothing():
     metrics, env_steps = _first_chunk(PointMass())
-    runner.check_finite(metrics, env_steps, LABELS)
+    loops.check_finite(metrics, env_steps, LABELS)
     assert all(float(v.sum()) == 0 for k, v in metrics.items() if k.startswith("nonfinite_")), metrics

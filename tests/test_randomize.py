@@ -18,7 +18,7 @@ from jaxrl_cc.algos import td3
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.envs.wrappers import AutoReset
 from jaxrl_cc.spec import RunSpec
-from jaxrl_cc.train import make_train
+from jaxrl_cc.train import make_train, state_axes
 from tests.test_robustness import PerturbedPointMass
 
 ALL_SCALARS = ["mass_scale=0.5:2", "friction_scale=0.2:1.5", "actuator_scale=0.3:1", "obs_noise=0:0.3",
@@ -226,7 +226,7 @@ def test_config_json_records_the_ranges_and_resume_continues_them(tmp_path):
     runs.write_config(run_dir, plan.resolved)
     tr = make_train(td3, plan.env, plan.randomization)
     init = lambda k: tr.init(k, plan.config, plan.tc)  # noqa: E731
-    ts = jax.vmap(init, out_axes=runner.state_axes(jax.eval_shape(init, jax.random.PRNGKey(0))))(plan.keys)
+    ts = jax.vmap(init, out_axes=state_axes(jax.eval_shape(init, jax.random.PRNGKey(0))))(plan.keys)
     checkpoint.save_train_state(os.path.join(run_dir, runs.CHECKPOINT), ts, jax.random.PRNGKey(0),
                                 meta={"chunks_done": 1, "train_s": 0.0, "wall_s": 0.0}, step=1)
     # the run's state, perturbations of its envs included, loads back (what the study and the renderer read)

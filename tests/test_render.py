@@ -21,7 +21,7 @@ from jaxrl_cc import checkpoint, policy_io, presets, render, runner
 from jaxrl_cc.algos import sac
 from jaxrl_cc.envs import make_env
 from jaxrl_cc.envs.walker2d import Walker2d
-from jaxrl_cc.train import make_train
+from jaxrl_cc.train import make_train, state_axes
 
 NUM_STEPS = 12
 
@@ -36,7 +36,7 @@ def run_dir(tmp_path_factory):
     path = str(tmp_path_factory.mktemp("run"))
     env, config, tc = Walker2d(), presets.algo_config("sac", "tiny"), presets.train_config("sac", "tiny")
     tr = make_train(sac, env)
-    axes = runner.state_axes(jax.eval_shape(lambda k: tr.init(k, config, tc), jax.random.PRNGKey(0)))
+    axes = state_axes(jax.eval_shape(lambda k: tr.init(k, config, tc), jax.random.PRNGKey(0)))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     ts = jax.jit(jax.vmap(lambda k: tr.init(k, config, tc), out_axes=axes))(keys)
     resolved = {"algo": "sac", "preset": "tiny", "env": "walker2d", "env_options": {"physics_precision": "highest"},

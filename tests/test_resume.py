@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, policy_io, runner
+from jaxrl_cc import checkpoint, loops, policy_io, runner
 from jaxrl_cc import runs
 from jaxrl_cc.algos import sac
 
@@ -200,7 +200,7 @@ def test_nan_stops_the_run_naming_step_and_component_and_keeps_last_checkpoint(t
 
     monkeypatch.setattr(sac, "update", poisoned)
     run_dir = str(tmp_path / "nan")
-    with pytest.raises(runner.NonFiniteError, match=r"non-finite critic_loss at env step 656 in seed=0"):
+    with pytest.raises(loops.NonFiniteError, match=r"non-finite critic_loss at env step 656 in seed=0"):
         runner.run(algo="sac", preset="cheap", total_env_steps=856, eval_every=200, run_dir=run_dir, quiet=True,
                    checkpoint_every=1)
     meta = checkpoint.load_meta(os.path.join(run_dir, "checkpoint"))

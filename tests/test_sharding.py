@@ -75,14 +75,14 @@ def _seeds_check() -> dict:
     from jaxrl_cc import runner, sharding
     from jaxrl_cc.algos import sac
     from jaxrl_cc.envs.point_mass import PointMass
-    from jaxrl_cc.train import TrainConfig, make_train
+    from jaxrl_cc.train import TrainConfig, make_train, state_axes
 
     tc = TrainConfig(total_env_steps=200, num_envs=4, updates_per_step=2, batch_size=16, buffer_size=256,
                      learning_starts=64, eval_every=64, num_eval_episodes=2, eval_steps=10)
     cfg = sac.Config(hidden_sizes=(8,))
     tr = make_train(sac, PointMass())
     keys = jax.random.split(jax.random.PRNGKey(1), 4)
-    axes = runner.state_axes(jax.eval_shape(lambda k: tr.init(k, cfg, tc), keys[0]))
+    axes = state_axes(jax.eval_shape(lambda k: tr.init(k, cfg, tc), keys[0]))
     train = jax.vmap(lambda k: tr.train(k, cfg, tc), out_axes=(axes, 0))
 
     placement = sharding.Placement.programs(jax.devices(), 4)
@@ -110,6 +110,7 @@ def _envs_check() -> dict:
     import jax
 
     from jaxrl_cc import runner, sharding, train_onpolicy
+    from jaxrl_cc.train import state_axes
     from jaxrl_cc.algos import ppo
     from jaxrl_cc.envs.point_mass import PointMass
 
@@ -118,7 +119,7 @@ def _envs_check() -> dict:
                                     num_eval_episodes=2, eval_steps=10)
     tr = train_onpolicy.make_train(ppo, PointMass())
     keys = jax.random.split(jax.random.PRNGKey(2), 1)
-    axes = runner.state_axes(jax.eval_shape(lambda k: tr.init(k, cfg, tc), keys[0]))
+    axes = state_axes(jax.eval_shape(lambda k: tr.init(k, cfg, tc), keys[0]))
     train = jax.vmap(lambda k: tr.train(k, cfg, tc), out_axes=(axes, 0))
 
     plain = jax.jit(train)(keys)

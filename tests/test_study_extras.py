@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, gym_eval, policy_io, presets, runner
+from jaxrl_cc import checkpoint, gym_eval, plan, policy_io, presets, runner
 from jaxrl_cc import runs as run_folder
 from jaxrl_cc.algos import td3
 from jaxrl_cc.deploy import play
@@ -256,12 +256,13 @@ def test_runner_sets_tied_sweep_fields_together(tmp_path, monkeypatch):
         raise Built
 
     monkeypatch.setattr(td3.Config, "replace", replace)
-    monkeypatch.setattr(runner.rb, "check_capacity", stop)
+    monkeypatch.setattr(plan.rb, "check_capacity", stop)
     with pytest.raises(Built):
         runner.run(algo="td3", preset="cheap", num_seeds=2, sweep="actor_lr+critic_lr=1e-3,3e-4",
                    run_dir=str(tmp_path / "r"), quiet=True)
     tied = [c for c in replaced if c]
-    assert tied == [{"actor_lr": 1e-3, "critic_lr": 1e-3}] * 2 + [{"actor_lr": 3e-4, "critic_lr": 3e-4}] * 2
+    # each value once to check it, once to stack it (its seeds repeat it): both fields set together
+    assert tied == [{"actor_lr": 1e-3, "critic_lr": 1e-3}, {"actor_lr": 3e-4, "critic_lr": 3e-4}] * 2
     with pytest.raises(ValueError, match="--sweep nonsense: not a numeric hyperparameter"):
         runner.run(algo="td3", preset="cheap", sweep="actor_lr+nonsense=1,2", run_dir=str(tmp_path / "r"), quiet=True)
 

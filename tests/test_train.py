@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, presets, runner
+from jaxrl_cc import checkpoint, loops, plan, presets, runner, spec
 from jaxrl_cc.algos import sac, td3
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.train import TrainConfig, make_train
@@ -108,15 +108,15 @@ def test_checkpoint_round_trip(tmp_path, trainer):
 
 def test_non_finite_metric_is_reported_with_step_and_component():
     metrics = {"critic_loss": np.array([0.1, np.nan]), "train_episode_return": np.array([np.nan, np.nan])}
-    with pytest.raises(runner.NonFiniteError, match=r"critic_loss at env step 512 in seed=1"):
-        runner.check_finite(metrics, 512, ["seed=0", "seed=1"])
-    runner.check_finite({"train_episode_return": np.array([np.nan])}, 0, ["seed=0"])  # no finished episode is fine
+    with pytest.raises(loops.NonFiniteError, match=r"critic_loss at env step 512 in seed=1"):
+        loops.check_finite(metrics, 512, ["seed=0", "seed=1"])
+    loops.check_finite({"train_episode_return": np.array([np.nan])}, 0, ["seed=0"])  # no finished episode is fine
     # an in-loop evaluation with no result yet is NaN by design, a NaN result is not
     pending = {"eval_return": np.array([np.nan, np.nan]), "eval_length": np.array([np.nan, np.nan]),
                "eval_valid": np.array([0.0, 0.0])}
-    runner.check_finite(pending, 64, ["seed=0", "seed=1"])
-    with pytest.raises(runner.NonFiniteError, match=r"eval_return at env step 64 in seed=1"):
-        runner.check_finite({**pending, "eval_valid": np.array([1.0, 1.0]), "eval_return": np.array([1.0, np.nan]),
+    loops.check_finite(pending, 64, ["seed=0", "seed=1"])
+    with pytest.raises(loops.NonFiniteError, match=r"eval_return at env step 64 in seed=1"):
+        loops.check_finite({**pending, "eval_valid": np.array([1.0, 1.0]), "eval_return": np.array([1.0, np.nan]),
                              "eval_length": np.array([5.0, 5.0])}, 64, ["seed=0", "seed=1"])
 
 
@@ -140,8 +140,8 @@ def test_train_config_validation():
 
 def test_overrides_name_the_field():
     with pytest.raises(ValueError, match="allowed: .*actor_lr"):
-        runner.apply_overrides(sac.Config(), ["bogus=1"])
-    assert runner.apply_overrides(td3.Config(), ["tau=0.01"]).tau == 0.01
+        spec.apply_overrides(sac.Config(), ["bogus=1"])
+    assert spec.apply_overrides(td3.Config(), ["tau=0.01"]).tau == 0.01
     with pytest.raises(ValueError, match="unknown algo 'ppo2'; allowed: sac, td3, ddpg"):
         presets.algo_module("ppo2")
 
@@ -151,7 +151,7 @@ def test_runner_vmap_keeps_td3_delayed_update_a_real_cond():
     tr = make_train(td3, PointMass())
     cfg = td3.Config(hidden_sizes=(8,))
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    axes = runner.state_axes(jax.eval_shape(lambda k: tr.init(k, cfg, TC), keys[0]))
+    axes = train.state_axes(jax.eval_shape(lambda k: tr.init(k, cfg, TC), keys[0]))
     ts = jax.vmap(lambda k: tr.init(k, cfg, TC), out_axes=axes)(keys)
     assert ts.agent.step.shape == () and ts.agent.critic_params is not None
     chunk = jax.vmap(lambda t: tr.run_chunk(t, cfg, TC, 1), in_axes=(axes,), out_axes=(axes, 0))
@@ -167,16 +167,16 @@ def test_schedule_says_what_a_config_rounds():
     from jaxrl_cc import presets, runner
 
     tc = presets.train_config("sac", "default")  # 5M steps, 1024 envs, eval every 500k, warm-up 20,480
-    s = runner.schedule(tc, tc.num_envs)
+    s = plan.schedule(tc, tc.num_envs)
     assert (s["warmup_env_steps"], s["eval_period_env_steps"], s["num_evals"]) == (20_480, 488 * 1024, 9)
     assert s["total_env_steps"] == 20_480 + 9 * 488 * 1024 == 4_517_888 and s["rounded"]
     assert "asked total_env_steps=5,000,000, eval_every=500,000" in s["text"]
     exact = TrainConfig(total_env_steps=256 + 3 * 64, num_envs=8, eval_every=64, learning_starts=256, batch_size=64,
                         buffer_size=4096)
-    s = runner.schedule(exact, exact.num_envs)
+    s = plan.schedule(exact, exact.num_envs)
     assert not s["rounded"] and s["total_env_steps"] == exact.total_env_steps and s["num_evals"] == 3
     assert s["text"] == "448 env steps per seed = warm-up 256 + 3 evaluation period(s) of 64 (8 x 8)"
     on = presets.train_config("ppo", "cheap")
-    s = runner.schedule(on, on.steps_per_iter)
+    s = plan.schedule(on, on.steps_per_iter)
     assert s["warmup_env_steps"] == 0 and s["total_env_steps"] == s["num_evals"] * s["eval_period_env_steps"]
     assert s["rounded"] == (s["total_env_steps"] != on.total_env_steps or s["eval_period_env_steps"] != on.eval_every)

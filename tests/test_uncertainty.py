@@ -128,7 +128,7 @@ def _fake_runner(monkeypatch, calls):
             config, tc, env = presets.algo_config(algo, preset), presets.train_config(algo, preset), PointMass()
             trainer = make_train(presets.algo_module(algo), env, rz.resolve(randomize).sampler(env))
             init = lambda k: trainer.init(k, config, tc)  # noqa: E731
-            axes = runner.state_axes(jax.eval_shape(init, jax.random.PRNGKey(0)))
+            axes = state_axes(jax.eval_shape(init, jax.random.PRNGKey(0)))
             ts = jax.jit(jax.vmap(init, out_axes=axes))(jnp.stack([jax.random.PRNGKey(s) for s in range(num_seeds)]))
             shutil.rmtree(os.path.join(run_dir, "checkpoint"))
             checkpoint.save(os.path.join(run_dir, "checkpoint"), {"ts": ts, "eval_key": jax.random.PRNGKey(10_000)},

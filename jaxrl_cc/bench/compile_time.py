@@ -4,7 +4,7 @@
 
 For each algorithm, in fresh processes (`python -m jaxrl_cc.bench compile_time --child ...`):
 
-* `cold`: the runner's start-up (`runner.compile_programs`, the warm-up, the chunk and evaluation
+* `cold`: the runner's start-up (`programs.compile_programs`, the warm-up, the chunk and evaluation
   compiles it overlaps on an accelerator), what `summary.json` reports as `compile_and_warmup_s`,
   with an empty persistent compilation cache;
 * `warm`: the same in a second process that finds the cache the first one filled (a user's second
@@ -88,7 +88,7 @@ def programs(spec) -> dict:
     from jaxrl_cc import runner
 
     plan = runner.resolve(spec)
-    init, warm, chunk, evaluate, _, _ = runner._jitted(plan)
+    init, warm, chunk, evaluate, _, _ = programs._jitted(plan)
     out = {}
     exe, out["init"] = _timed(init, plan.keys, plan.configs)
     ts = jax.block_until_ready(exe(plan.keys, plan.configs))

@@ -96,7 +96,8 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, Any]:
 
     runs = [check_run(d, args.episodes) for d in args.run_dirs]
     out = {"what": __doc__.splitlines()[0], **provenance.record(None if argv is None else [sys.argv[0], *argv]),
-           "physics": "Gymnasium's MuJoCo (C engine, float64); policies on the CPU, float32", "runs": runs}
+           "simulator": "gymnasium", "physics": "Gymnasium's MuJoCo (C engine, float64); policies on the CPU, float32",
+           "runs": runs}
     out["packages"].update({k: export.package_version(k) for k in ("jax2onnx", "onnxruntime", "gymnasium")})
     for r in out["runs"]:
         print(f"{r['run_dir']}: cached {r['cached_mean_return']:.1f}, JAX here {r['jax_mean_return_here']:.1f}, "

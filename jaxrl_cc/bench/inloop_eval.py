@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import jax
 
-from jaxrl_cc import provenance
+from jaxrl_cc import provenance, train, train_onpolicy
 from jaxrl_cc.bench.common import Output, check_algos, median_time, write_json
 
 
@@ -59,11 +59,11 @@ def measure(algo: str, args: Args) -> dict:
 
     plan = runner.resolve(RunSpec(algo=algo, preset=args.preset, num_seeds=args.num_seeds, quiet=True,
                                   checkpoint=False).validate())
-    make = runner.make_train_onpolicy if plan.on_policy else runner.make_train
+    make = train_onpolicy.make_train if plan.on_policy else train.make_train
     tr, config, keys = make(plan.module, plan.env), plan.config, plan.keys
     out = {"iters": args.iters, "iters_per_eval": plan.tc.iters_per_eval}
     for name, tc in (("plain", plan.tc.replace(eval_in_loop=False)), ("inloop", plan.tc.replace(eval_in_loop=True))):
-        axes = runner.state_axes(jax.eval_shape(lambda k, tc=tc: tr.init(k, config, tc), keys[0]))
+        axes = train.state_axes(jax.eval_shape(lambda k, tc=tc: tr.init(k, config, tc), keys[0]))
         init = jax.jit(jax.vmap(lambda k, tc=tc: tr.warmup(tr.init(k, config, tc), config, tc), out_axes=axes))
         chunk = jax.jit(jax.vmap(lambda ts, k, tc=tc: tr.run_chunk(ts, config, tc, args.iters, k), in_axes=(axes, 0),
                                  out_axes=(axes, 0)))

@@ -32,7 +32,7 @@ import jax
 import numpy as np
 import tyro
 
-from jaxrl_cc import provenance, runner, runs
+from jaxrl_cc import outputs, provenance, runner, runs
 from jaxrl_cc.atomic import replacing as atomic
 from jaxrl_cc.bench.common import Output, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
@@ -151,7 +151,7 @@ def brax_train(algo: str, budget_s: float, seed: int, overrides: dict | None = N
             on_eval(curve)
         # stop before an evaluation period that would end past the budget (as the runner does)
         last_period = curve["wall_s"][-1] - curve["wall_s"][-2] if len(curve["wall_s"]) > 1 else 0.0
-        if runner.budget_exhausted(now - t0[0], last_period, budget_s):
+        if outputs.budget_exhausted(now - t0[0], last_period, budget_s):
             raise _Stop
 
     try:

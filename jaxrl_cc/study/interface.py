@@ -15,9 +15,9 @@ from typing import Any
 
 import jax
 
-from jaxrl_cc import export, policy_io, presets, randomize, runner, runs
+from jaxrl_cc import export, loops, policy_io, presets, randomize, runner, runs, spec
 
-NonFiniteError = runner.NonFiniteError
+NonFiniteError = loops.NonFiniteError
 """What `train_run` raises when a program's training produced a non-finite value."""
 POLICY_FILE = policy_io.POLICY_FILE
 """The exported policy of a run folder (`export_policy`), which a slimmed run keeps."""
@@ -82,12 +82,12 @@ def check_randomize(preset: str) -> None:
 # ------------------------------------------------------------------ training
 def numeric_fields(config: Any) -> list[str]:
     """The config fields a sweep can vary."""
-    return runner.numeric_fields(config)
+    return spec.numeric_fields(config)
 
 
 def parse_value(text: str) -> float:
     """One value of a sweep's `FIELD=V1,V2,...`, as the runner parses it."""
-    return runner.parse_value(text)
+    return spec.parse_value(text)
 
 
 def train_run(algo: str, preset: str, num_seeds: int, seed: int, run_dir: str, time_budget_s: float | None,
