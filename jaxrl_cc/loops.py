@@ -9,6 +9,8 @@ composition of a whole run into one function of a key (`compose_train`).
 from __future__ import annotations
 
 import dataclasses
+import functools
+import typing
 from collections.abc import Callable
 from typing import Any
 
@@ -18,6 +20,7 @@ import numpy as np
 from flax import struct
 
 from jaxrl_cc import _mjx, inloop_eval
+from jaxrl_cc.algos.base import act_deterministic
 from jaxrl_cc.evaluate import EvalResult, evaluate
 
 # metrics that are not averaged over a chunk: episode returns (NaN where no episode ended) and a count
@@ -27,14 +30,15 @@ EPISODE_RETURN, NONFINITE = "train_episode_return", "nonfinite_env_steps"
 def check_positive_ints(config: Any) -> None:
     """Every field of a train config must be a positive int (sizes and schedule are static), or a bool
     where it is declared one."""
+    hints, name = typing.get_type_hints(type(config)), type(config).__name__
     for f in dataclasses.fields(config):
         v = getattr(config, f.name)
-        if f.type in (bool, "bool"):
+        if hints[f.name] is bool:
             if not isinstance(v, bool):
-                raise ValueError(f"TrainConfig.{f.name} must be True or False, got {v!r}")
+                raise ValueError(f"{name}.{f.name} must be True or False, got {v!r}")
             continue
         if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-            raise ValueError(f"TrainConfig.{f.name} must be a positive int, got {v!r}")
+            raise ValueError(f"{name}.{f.name} must be a positive int, got {v!r}")
 
 
 @struct.dataclass(kw_only=True)
@@ -133,9 +137,7 @@ def make_evaluate(algo: Any, env: Any) -> Callable[..., EvalResult]:
     `tc.num_eval_episodes` fresh episodes of at most `tc.eval_steps` steps (separate envs)."""
 
     def evaluate_policy(ts: Any, key: jax.Array, config: Any, tc: Any) -> EvalResult:
-        def policy(params, obs):
-            return algo.act(params, obs, jax.random.PRNGKey(0), config, True)  # the key is unused: deterministic
-
+        policy = functools.partial(act_deterministic, algo, config)
         # early exit: a while loop, whose batched stop test under the programs' vmap selects the whole state,
         # MuJoCo Warp's shared contact buffers included, which Warp's Data cannot carry; a fixed-length scan
         # gives the same results
@@ -156,10 +158,7 @@ def begin_chunk_evaluation(ts: Any, algo: Any, wrapped: Any, config: Any, key: j
     ts = ts.replace(evaluation=inloop_eval.start(ts.evaluation, wrapped, ts.agent.actor_params, key, ts.env_steps,
                                                  ts.env_state))
 
-    def act(params, obs):  # the key is unused: deterministic
-        return algo.act(params, obs, jax.random.PRNGKey(0), config, True)
-
-    return ts, act
+    return ts, functools.partial(act_deterministic, algo, config)
 
 
 def end_chunk_evaluation(ts: Any, metrics: dict, tc: Any) -> dict:

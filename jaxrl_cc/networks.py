@@ -23,6 +23,10 @@ LOG_STD_MAX = 2.0
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
+def _kernel_init(gain: float | None) -> Any:
+    return nn.initializers.lecun_normal() if gain is None else nn.initializers.orthogonal(gain)
+
+
 class MLP(nn.Module):
     """Fully connected network: `hidden_sizes` ReLU layers then a linear output of `out_dim`.
 
@@ -33,6 +37,9 @@ class MLP(nn.Module):
     `dtype` is the dtype of the layers' computation (`jnp.bfloat16`: bf16 matrix products, as FastTD3's
     mixed precision); the parameters stay float32 (the master weights, which the optimizer updates)
     and the output is float32. None computes in the parameters' float32.
+
+    `hidden_gain` and `out_gain` initialize the hidden and output kernels orthogonally with these gains
+    (PPO's sqrt(2) and 0.01 or 1.0: [WM] Sec. 3.2); None keeps flax's LeCun normal. Biases start at zero.
     """
 
     hidden_sizes: Sequence[int]
@@ -40,14 +47,16 @@ class MLP(nn.Module):
     activation: str = "relu"
     layer_norm: bool = False
     dtype: Any = None
+    hidden_gain: float | None = None
+    out_gain: float | None = None
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         act = getattr(nn, self.activation)
         for size in self.hidden_sizes:
-            x = nn.Dense(size, dtype=self.dtype)(x)
+            x = nn.Dense(size, dtype=self.dtype, kernel_init=_kernel_init(self.hidden_gain))(x)
             x = act(nn.LayerNorm(dtype=self.dtype)(x) if self.layer_norm else x)
-        out = nn.Dense(self.out_dim, dtype=self.dtype)(x)
+        out = nn.Dense(self.out_dim, dtype=self.dtype, kernel_init=_kernel_init(self.out_gain))(x)
         return out if self.dtype is None else out.astype(jnp.float32)
 
     @staticmethod

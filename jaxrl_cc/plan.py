@@ -160,7 +160,7 @@ def _configs(spec: RunSpec, algo_config: Any) -> tuple[ModuleType, bool, Any, An
     tc.validate()
     config.validate()
     if spec.shard_envs and not entry.on_policy:
-        raise ValueError(f"--shard-envs applies to the on-policy algorithms ({', '.join(presets.ON_POLICY)}), "
+        raise ValueError(f"--shard-envs applies to the on-policy algorithms ({', '.join(algos.names(on_policy=True))}), "
                          f"not {spec.algo}; off-policy runs shard seeds with --devices alone")
     if spec.shard_envs and distributed.is_multi_process():
         raise ValueError(f"--shard-envs is not supported across {jax.process_count()} processes; allowed: "
@@ -202,13 +202,6 @@ def _programs(spec: RunSpec, config: Any) -> tuple[list[str], str | None, list, 
     return labels, sweep_field, sweep_values, configs, 0, keys
 
 
-def randomization_of(spec: RunSpec, saved: dict[str, Any] | None) -> randomize.Randomization | None:
-    """The run's domain randomization: the resumed run's own (config.json `randomization`), else the spec's."""
-    if saved is not None and saved.get("randomization"):
-        return randomize.Randomization.from_dict(saved["randomization"])
-    return randomize.resolve(spec.randomize, spec.randomize_range, spec.randomize_fields)
-
-
 def resolve(spec: RunSpec, algo_config: Any = None, explicit: frozenset[str] = frozenset()) -> Plan:
     """Validate `spec` and resolve it into a `Plan`; nothing is compiled, config.json is not written yet.
 
@@ -229,7 +222,9 @@ def resolve(spec: RunSpec, algo_config: Any = None, explicit: frozenset[str] = f
     if spec.video and not hasattr(env, "mj_model"):
         raise ValueError(f"--video renders a MuJoCo task; env {env_name!r} has no MuJoCo model; allowed: --video with "
                          "walker2d, hopper, halfcheetah, ant or humanoid")
-    randomization = randomization_of(spec, saved)
+    # a resumed run's own randomization (config.json), else the spec's
+    randomization = (randomize.Randomization.of_run(saved) if saved is not None
+                     else randomize.resolve(spec.randomize, spec.randomize_range, spec.randomize_fields))
     labels, sweep_field, sweep_values, configs, cfg_axis, keys = _programs(spec, config)
     n = len(labels)
     device_list = sharding.resolve_devices(spec.devices)

@@ -1,7 +1,7 @@
-"""Load a finished run back from its folder: configs, the whole TrainState, and a policy.
+"""Load a finished run back from its folder: configs, the whole OffPolicyTrainState, and a policy.
 
 A run folder (its format: `jaxrl_cc.runs`) holds `config.json` (algo, preset, env, env_options,
-labels, algo_config, train_config as plain values) and `checkpoint/` (orbax, the TrainState
+labels, algo_config, train_config as plain values) and `checkpoint/` (orbax, the OffPolicyTrainState
 of every program with a leading program axis, see `train.state_axes`). Restoring needs
 the exact pytree structure, so it is rebuilt abstractly with `jax.eval_shape` over the same
 vmapped `init` the runner used (nothing is computed or allocated):
@@ -35,18 +35,16 @@ from jaxrl_cc.envs import make_env
 from jaxrl_cc.runs import from_dict as _from_dict
 from jaxrl_cc.runs import has_checkpoint as _has_checkpoint
 from jaxrl_cc.runs import read_config  # noqa: F401  (policy_io.read_config: the run folder's config.json)
-from jaxrl_cc.train import TrainConfig, TrainState, make_train, state_axes
+from jaxrl_cc.train import OffPolicyTrainConfig, OffPolicyTrainState, make_train, state_axes
 
 Policy = Callable[[jax.Array], jax.Array]
 
 
-def state_template(algo: ModuleType, config: Any, tc: TrainConfig, env: Any, num_programs: int,
-                   randomization: Any = None) -> TrainState:
-    """Abstract (ShapeDtypeStruct) TrainState of `num_programs` vmapped programs, as `runner.run` builds it
+def state_template(algo: ModuleType, config: Any, tc: OffPolicyTrainConfig, env: Any, num_programs: int,
+                   randomization: Any = None) -> OffPolicyTrainState:
+    """Abstract (ShapeDtypeStruct) OffPolicyTrainState of `num_programs` vmapped programs, as `runner.run` builds it
     (`randomization`: the `randomize.Sampler` of a randomized run, whose envs carry perturbations)."""
-    # the train config's type says which loop trains the algorithm
-    on_policy = isinstance(tc, train_onpolicy.TrainConfig)
-    tr = (train_onpolicy.make_train if on_policy else make_train)(algo, env, randomization)
+    tr = (train_onpolicy.make_train if algos.is_on_policy(config) else make_train)(algo, env, randomization)
     key = jax.random.PRNGKey(0)
     axes = state_axes(jax.eval_shape(lambda k: tr.init(k, config, tc), key))
     keys = jax.ShapeDtypeStruct((num_programs, *key.shape), key.dtype)
@@ -58,14 +56,14 @@ def _setup(run_dir: str) -> tuple[dict[str, Any], ModuleType, Any, Any, Any]:
     cfg = read_config(run_dir)
     algo = presets.algo_module(cfg["algo"])
     config = _from_dict(algo.Config, cfg["algo_config"])
-    tc_cls = train_onpolicy.TrainConfig if cfg["algo"] in presets.ON_POLICY else TrainConfig
+    tc_cls = train_onpolicy.OnPolicyTrainConfig if algos.get(cfg["algo"]).on_policy else OffPolicyTrainConfig
     return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"], **runs.env_options(cfg))
 
 
-def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainState]:
+def load_run(run_dir: str) -> tuple[ModuleType, Any, OffPolicyTrainConfig, Any, OffPolicyTrainState]:
     """`(algo_module, algo_config, train_config, env, trainstate)` of a finished run.
 
-    `trainstate` is the whole final TrainState (leaves `[n_programs, ...]`, except the
+    `trainstate` is the whole final OffPolicyTrainState (leaves `[n_programs, ...]`, except the
     shared `agent.step` counter, a scalar), as numpy arrays restored from `RUN_DIR/checkpoint`.
     """
     cfg, algo, config, tc, env = _setup(run_dir)
@@ -74,13 +72,9 @@ def load_run(run_dir: str) -> tuple[ModuleType, Any, TrainConfig, Any, TrainStat
         raise FileNotFoundError(f"run folder {run_dir!r} has no checkpoint/ (trained with --no-checkpoint?)"
                                 + ("" if os.path.exists(os.path.join(run_dir, POLICY_FILE)) else
                                    f" and no {POLICY_FILE} (a slimmed run's policy)"))
-    target = state_template(algo, config, tc, env, len(cfg["labels"]), randomization_of(cfg, env))
+    randomization = randomize.Randomization.of_run(cfg)
+    target = state_template(algo, config, tc, env, len(cfg["labels"]), randomization and randomization.sampler(env))
     return algo, config, tc, env, ckpt.restore_train_state(directory, target)[0]
-
-
-def randomization_of(cfg: dict[str, Any], env: Any) -> Any:
-    """The `randomize.Sampler` a run's config.json records (`randomization`) for `env`; None for a nominal run."""
-    return randomize.Randomization.from_dict(cfg["randomization"]).sampler(env) if cfg.get("randomization") else None
 
 
 POLICY_FILE = runs.POLICY
@@ -127,14 +121,11 @@ def load_actor_params(run_dir: str) -> tuple[ModuleType, Any, Any, Any]:
     return algo, config, env, params
 
 
-def deterministic_act(config: Any, params: Any, obs: jax.Array) -> jax.Array:
-    """The deterministic action of the algorithm whose `Config` type `config` has (sac, td3/ddpg)."""
-    algo = algos.module_of_config(config)
-    return algo.act(params, obs, jax.random.PRNGKey(0), config, True)  # the key is unused when deterministic
+deterministic_act = algos.deterministic_act  # the policy every export and evaluation of a run plays
 
 
-def policy_from_state(algo: ModuleType, config: Any, ts: TrainState, program: int = 0) -> tuple[Policy, Any]:
-    """Deterministic policy of one program of a vmapped TrainState, and its actor parameters.
+def policy_from_state(algo: ModuleType, config: Any, ts: OffPolicyTrainState, program: int = 0) -> tuple[Policy, Any]:
+    """Deterministic policy of one program of a vmapped OffPolicyTrainState, and its actor parameters.
 
     `policy(obs [..., obs_dim]) -> action [..., act_dim]` in [-1, 1] (SAC: tanh of the mean;
     TD3/DDPG: the actor without exploration noise). It is a `jax.tree_util.Partial` holding

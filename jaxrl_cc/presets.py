@@ -18,10 +18,8 @@ from typing import Any
 from jaxrl_cc import algos, train_onpolicy
 from jaxrl_cc.algos import ppo, sac, td3
 from jaxrl_cc.envs import env_names
-from jaxrl_cc.train import TrainConfig
+from jaxrl_cc.train import OffPolicyTrainConfig
 
-ALGOS = algos.names()
-ON_POLICY = algos.names(on_policy=True)
 _TUNED = ("sac", "td3", "ddpg", "ppo", "a2c")  # the algorithms whose configs are tuned per preset below
 PRESETS = ("default", "tiny", "cheap", "fast")
 ENVS = env_names()
@@ -89,8 +87,8 @@ def _on_policy_config(name: str, preset: str):
     return ppo.Config(num_epochs=4, num_minibatches=32, **kw) if name == "ppo" else ppo.a2c_config(**kw)
 
 
-def _on_policy_train_config(name: str, preset: str) -> train_onpolicy.TrainConfig:
-    T = train_onpolicy.TrainConfig
+def _on_policy_train_config(name: str, preset: str) -> train_onpolicy.OnPolicyTrainConfig:
+    T = train_onpolicy.OnPolicyTrainConfig
     if preset == "cheap":
         if name == "ppo":
             return T(total_env_steps=16_384, num_envs=16, rollout_length=32, eval_every=4096, num_eval_episodes=32,
@@ -113,10 +111,10 @@ def train_config(name: str, preset: str):
     if entry.on_policy:
         return _on_policy_train_config(name if name in _TUNED else "ppo", "default" if preset == "fast" else preset)
     if preset == "tiny":
-        return TrainConfig(total_env_steps=1024, num_envs=8, updates_per_step=2, batch_size=64, buffer_size=4096,
+        return OffPolicyTrainConfig(total_env_steps=1024, num_envs=8, updates_per_step=2, batch_size=64, buffer_size=4096,
                            learning_starts=256, eval_every=384, num_eval_episodes=2, eval_steps=50)
     if preset == "cheap":
-        return TrainConfig(total_env_steps=6000, num_envs=4, updates_per_step=4, batch_size=64, buffer_size=10_000,
+        return OffPolicyTrainConfig(total_env_steps=6000, num_envs=4, updates_per_step=4, batch_size=64, buffer_size=10_000,
                            learning_starts=256, eval_every=1000, num_eval_episodes=16, eval_steps=50)
     if preset == "fast":
         return _fast_train_config(name)
@@ -132,16 +130,16 @@ def train_config(name: str, preset: str):
     # collapsed; benchmarks/sac_walker2d_8min_h200.json); with 5M (H100) it reached 4586 in 474 s
     # (benchmarks/sac_walker2d_8min_h100.json). TD3 met its goal with 1M (td3_walker2d_8min_h100).
     buffer_size = 5_000_000 if name == "sac" else 1_000_000
-    return TrainConfig(total_env_steps=5_000_000, num_envs=1024, updates_per_step=256, batch_size=512,
+    return OffPolicyTrainConfig(total_env_steps=5_000_000, num_envs=1024, updates_per_step=256, batch_size=512,
                        buffer_size=buffer_size, learning_starts=20_480, eval_every=500_000, num_eval_episodes=10,
                        eval_steps=1000)
 
 
-def _fast_train_config(name: str) -> TrainConfig:
+def _fast_train_config(name: str) -> OffPolicyTrainConfig:
     """Few large updates per step of 1024 envs: FastTD3's 2 updates of batch 32,768, FastSAC's 8 of
     8,192. 5M transitions of replay per seed (FastTD3 keeps 10,240 steps of each of 1024 envs)."""
     updates, batch = (8, 8192) if name == "sac" else (2, 32_768)
-    return TrainConfig(total_env_steps=5_000_000, num_envs=1024, updates_per_step=updates, batch_size=batch,
+    return OffPolicyTrainConfig(total_env_steps=5_000_000, num_envs=1024, updates_per_step=updates, batch_size=batch,
                        buffer_size=5_000_000, learning_starts=32_768, eval_every=250_000, num_eval_episodes=10,
                        eval_steps=1000)
 

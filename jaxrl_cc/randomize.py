@@ -77,6 +77,11 @@ class Randomization:
         box = boxes.from_dict(d["ranges"], "config.json randomization")
         return cls(box, d.get("fields_per_reset"), d.get("preset"))
 
+    @classmethod
+    def of_run(cls, cfg: dict[str, Any]) -> Randomization | None:
+        """The randomization a run's config.json records (`randomization`); None for a nominal run."""
+        return cls.from_dict(cfg["randomization"]) if cfg.get("randomization") else None
+
     def sampler(self, env: Any) -> Sampler:
         """The arrays `draw` needs for `env` (absolute fields need its model: `boxes.check_env`)."""
         boxes.check_env(self.box, env, WHAT)

@@ -2,11 +2,11 @@
 
 `make_train(algo, env)` returns pure functions of `(state, algo_config, train_config)`:
 
-    init(key, config, tc)                  -> TrainState           (agent, buffer, envs, key)
-    warmup(ts, config, tc)                 -> TrainState           (random actions until learning_starts)
-    run_chunk(ts, config, tc, num_iters)   -> (TrainState, metrics) (lax.scan of env step + updates)
+    init(key, config, tc)                  -> OffPolicyTrainState           (agent, buffer, envs, key)
+    warmup(ts, config, tc)                 -> OffPolicyTrainState           (random actions until learning_starts)
+    run_chunk(ts, config, tc, num_iters)   -> (OffPolicyTrainState, metrics) (lax.scan of env step + updates)
     evaluate(ts, key, config, tc)          -> EvalResult            (deterministic, separate eval envs)
-    train(key, config, tc)                 -> (TrainState, metrics) (everything above, one function)
+    train(key, config, tc)                 -> (OffPolicyTrainState, metrics) (everything above, one function)
 
 Every function is a pure function of a key and configs, so `jax.vmap(train, in_axes=(0, None,
 None))` trains independent seeds in one program (no gradients are shared: each seed has
@@ -34,7 +34,7 @@ from jaxrl_cc.loops import (Schedule, agent_health, begin_chunk_evaluation, chec
 
 
 @struct.dataclass(kw_only=True)
-class TrainConfig(Schedule):
+class OffPolicyTrainConfig(Schedule):
     """Sizes and schedule of an off-policy run (all static and keyword-only; `Schedule` holds the
     length, width and evaluation fields). One iteration is one step of the `num_envs` envs."""
 
@@ -46,19 +46,19 @@ class TrainConfig(Schedule):
     learning_starts: int = struct.field(pytree_node=False, default=10_000)
     """transitions collected with uniform random actions before the first update"""
 
-    def validate(self) -> "TrainConfig":
+    def validate(self) -> "OffPolicyTrainConfig":
         check_positive_ints(self)
         if self.batch_size > self.buffer_size:
-            raise ValueError(f"TrainConfig.batch_size={self.batch_size} exceeds buffer_size={self.buffer_size}")
+            raise ValueError(f"OffPolicyTrainConfig.batch_size={self.batch_size} exceeds buffer_size={self.buffer_size}")
         if self.learning_starts < self.batch_size:
             raise ValueError(
-                f"TrainConfig.learning_starts={self.learning_starts} must be >= batch_size={self.batch_size}"
+                f"OffPolicyTrainConfig.learning_starts={self.learning_starts} must be >= batch_size={self.batch_size}"
             )
         if self.num_envs > self.buffer_size:
-            raise ValueError(f"TrainConfig.num_envs={self.num_envs} exceeds buffer_size={self.buffer_size}")
+            raise ValueError(f"OffPolicyTrainConfig.num_envs={self.num_envs} exceeds buffer_size={self.buffer_size}")
         if self.learning_starts >= self.total_env_steps:
             raise ValueError(
-                f"TrainConfig.learning_starts={self.learning_starts} must be < total_env_steps={self.total_env_steps}"
+                f"OffPolicyTrainConfig.learning_starts={self.learning_starts} must be < total_env_steps={self.total_env_steps}"
             )
         return self
 
@@ -68,7 +68,7 @@ class TrainConfig(Schedule):
 
 
 @struct.dataclass
-class TrainState:
+class OffPolicyTrainState:
     agent: Any  # the algorithm's State
     buffer: rb.BufferState
     env_state: AutoResetState  # [num_envs]
@@ -86,7 +86,7 @@ class Trainer(NamedTuple):
 
 
 def state_axes(ts: Any) -> Any:
-    """vmap axes of a TrainState (off- or on-policy) over programs: 0 everywhere except `agent.step`.
+    """vmap axes of a OffPolicyTrainState (off- or on-policy) over programs: 0 everywhere except `agent.step`.
 
     Every program takes the same number of updates, so the agent's update counter is one shared
     scalar. Keeping it unbatched keeps TD3's delayed actor update a real `lax.cond` under vmap
@@ -106,15 +106,15 @@ def n_step_of(config: Any) -> int:
     return getattr(config, "n_step", 1)
 
 
-def check_n_step_fits(config: Any, tc: TrainConfig) -> None:
+def check_n_step_fits(config: Any, tc: OffPolicyTrainConfig) -> None:
     """An n-step run needs n - 1 vectorized steps of the envs written before the first sample."""
     n = n_step_of(config)
     if n > 1 and tc.learning_starts <= (n - 1) * tc.num_envs:
-        raise ValueError(f"TrainConfig.learning_starts={tc.learning_starts} must be > (n_step - 1) * num_envs = "
+        raise ValueError(f"OffPolicyTrainConfig.learning_starts={tc.learning_starts} must be > (n_step - 1) * num_envs = "
                          f"{(n - 1) * tc.num_envs} with n_step={n}")
 
 
-def sample_batch(buf: rb.BufferState, key: jax.Array, config: Any, tc: TrainConfig) -> rb.Transition:
+def sample_batch(buf: rb.BufferState, key: jax.Array, config: Any, tc: OffPolicyTrainConfig) -> rb.Transition:
     """A minibatch `[batch_size]`: one-step transitions, or with `config.n_step` = n > 1 the n-step
     transitions of runs of n successive steps of one env (`buffer.n_step_transition`, discount in `gamma`)."""
     n = n_step_of(config)
@@ -130,8 +130,8 @@ def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> Trainer
     wrapped = AutoReset(env, randomization)
     obs_dim, act_dim = env.observation_size, env.action_size
 
-    def env_step(ts: TrainState, action: jax.Array, eval_act: Any = None, eval_steps: int = 0
-                 ) -> tuple[TrainState, rb.Transition]:
+    def env_step(ts: OffPolicyTrainState, action: jax.Array, eval_act: Any = None, eval_steps: int = 0
+                 ) -> tuple[OffPolicyTrainState, rb.Transition]:
         if eval_act is None:
             es = jax.vmap(wrapped.step)(ts.env_state, action)
         else:  # the evaluation episodes ride along as extra rows of the same step
@@ -149,7 +149,7 @@ def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> Trainer
         ts = ts.replace(env_state=es, buffer=rb.add(ts.buffer, tr), env_steps=ts.env_steps + action.shape[0])
         return ts, es
 
-    def init(key: jax.Array, config: Any, tc: TrainConfig) -> TrainState:
+    def init(key: jax.Array, config: Any, tc: OffPolicyTrainConfig) -> OffPolicyTrainState:
         check_n_step_fits(config, tc)
         k_agent, k_env, key = jax.random.split(key, 3)
         agent = algo.init(k_agent, config, obs_dim, act_dim)
@@ -157,9 +157,9 @@ def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> Trainer
         buf = rb.init(tc.buffer_size, example_transition(obs_dim, act_dim))
         evaluation = (inloop_eval.init(wrapped, agent.actor_params, env_state, tc.eval_cohorts, tc.num_eval_episodes)
                       if tc.eval_in_loop else None)
-        return TrainState(agent, buf, env_state, key, jnp.int32(0), evaluation)
+        return OffPolicyTrainState(agent, buf, env_state, key, jnp.int32(0), evaluation)
 
-    def warmup(ts: TrainState, config: Any, tc: TrainConfig) -> TrainState:
+    def warmup(ts: OffPolicyTrainState, config: Any, tc: OffPolicyTrainConfig) -> OffPolicyTrainState:
         def body(ts, _):
             key, k_act = jax.random.split(ts.key)
             action = jax.random.uniform(k_act, (tc.num_envs, act_dim), minval=-1.0, maxval=1.0)
@@ -169,8 +169,8 @@ def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> Trainer
         ts, _ = jax.lax.scan(body, ts, None, length=tc.warmup_iters)
         return ts
 
-    def run_chunk(ts: TrainState, config: Any, tc: TrainConfig, num_iters: int,
-                  eval_key: jax.Array | None = None) -> tuple[TrainState, dict]:
+    def run_chunk(ts: OffPolicyTrainState, config: Any, tc: OffPolicyTrainConfig, num_iters: int,
+                  eval_key: jax.Array | None = None) -> tuple[OffPolicyTrainState, dict]:
         ts, eval_act = begin_chunk_evaluation(ts, algo, wrapped, config, eval_key)  # jaxrl_cc.inloop_eval
 
         def update_body(carry, _):

@@ -2,12 +2,12 @@
 
 The on-policy analogue of `jaxrl_cc.train`. `make_train(algo, env)` returns pure functions:
 
-    init(key, config, tc)                  -> TrainState             (agent, envs, key)
-    warmup(ts, config, tc)                 -> TrainState             (identity: no warm-up on-policy)
-    rollout(ts, config, tc)                -> (TrainState, Rollout, EpisodeStats)  (T steps x B envs)
-    run_chunk(ts, config, tc, num_iters)   -> (TrainState, metrics)  (lax.scan of rollout + update)
+    init(key, config, tc)                  -> OnPolicyTrainState             (agent, envs, key)
+    warmup(ts, config, tc)                 -> OnPolicyTrainState             (identity: no warm-up on-policy)
+    rollout(ts, config, tc)                -> (OnPolicyTrainState, Rollout, EpisodeStats)  (T steps x B envs)
+    run_chunk(ts, config, tc, num_iters)   -> (OnPolicyTrainState, metrics)  (lax.scan of rollout + update)
     evaluate(ts, key, config, tc)          -> EvalResult             (deterministic, separate eval envs)
-    train(key, config, tc)                 -> (TrainState, metrics)  (everything above, one function)
+    train(key, config, tc)                 -> (OnPolicyTrainState, metrics)  (everything above, one function)
 
 One iteration is a rollout of `rollout_length` steps of `num_envs` auto-resetting environments
 with the current stochastic policy, then one `algo.update` on it (which computes GAE and runs
@@ -19,7 +19,7 @@ does): `init`, `update`, `act`, `sample(actor_params, obs, key, config) -> (raw_
 `value(state, obs, config)`, `check_batch_size`, `Rollout`, and a State with `actor_params`
 (everything `act` needs, observation statistics included). The environment receives clip(raw_action, -1, 1); the rollout keeps the raw action.
 
-Nothing here names a device: with the environment axis B of `TrainState.env_state` sharded
+Nothing here names a device: with the environment axis B of `OnPolicyTrainState.env_state` sharded
 over several devices (`jaxrl_cc.sharding.Placement.envs`, `--shard-envs`), the same functions
 run data-parallel, the minibatch means of `algo.update` becoming means over the global batch.
 """
@@ -40,7 +40,7 @@ from jaxrl_cc.loops import (Schedule, agent_health, begin_chunk_evaluation, chec
 
 
 @struct.dataclass(kw_only=True)
-class TrainConfig(Schedule):
+class OnPolicyTrainConfig(Schedule):
     """Sizes and schedule of an on-policy run (all static and keyword-only; `Schedule` holds the
     length, width and evaluation fields). One iteration is a rollout of `rollout_length` steps of
     the `num_envs` envs (B) and one update; nothing is collected before learning."""
@@ -51,17 +51,17 @@ class TrainConfig(Schedule):
     rollout_length: int = struct.field(pytree_node=False, default=20)
     """steps per environment per iteration (T); one update per T * B transitions"""
 
-    def validate(self) -> TrainConfig:
+    def validate(self) -> OnPolicyTrainConfig:
         """Raise `ValueError` naming the field; return `self` if the schedule is consistent."""
         check_positive_ints(self)
         if self.eval_every < self.steps_per_iter:
             raise ValueError(
-                f"TrainConfig.eval_every={self.eval_every} is less than one iteration, "
+                f"OnPolicyTrainConfig.eval_every={self.eval_every} is less than one iteration, "
                 f"num_envs * rollout_length = {self.steps_per_iter}"
             )
         if self.total_env_steps < self.iters_per_eval * self.steps_per_iter:
             raise ValueError(
-                f"TrainConfig.total_env_steps={self.total_env_steps} is less than one evaluation period "
+                f"OnPolicyTrainConfig.total_env_steps={self.total_env_steps} is less than one evaluation period "
                 f"({self.iters_per_eval} iterations of {self.steps_per_iter} transitions)"
             )
         return self
@@ -72,7 +72,7 @@ class TrainConfig(Schedule):
 
 
 @struct.dataclass
-class TrainState:
+class OnPolicyTrainState:
     agent: Any  # the algorithm's State
     env_state: AutoResetState  # [num_envs]
     key: jax.Array
@@ -105,7 +105,7 @@ def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> OnPolic
     wrapped = AutoReset(env, randomization)
     obs_dim, act_dim = env.observation_size, env.action_size
 
-    def init(key: jax.Array, config: Any, tc: TrainConfig) -> TrainState:
+    def init(key: jax.Array, config: Any, tc: OnPolicyTrainConfig) -> OnPolicyTrainState:
         tc.validate()
         algo.check_batch_size(tc.steps_per_iter, config)
         k_agent, k_env, key = jax.random.split(key, 3)
@@ -113,13 +113,13 @@ def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> OnPolic
         env_state = jax.vmap(wrapped.reset)(jax.random.split(k_env, tc.num_envs))
         evaluation = (inloop_eval.init(wrapped, agent.actor_params, env_state, tc.eval_cohorts, tc.num_eval_episodes)
                       if tc.eval_in_loop else None)
-        return TrainState(agent, env_state, key, jnp.int32(0), evaluation)
+        return OnPolicyTrainState(agent, env_state, key, jnp.int32(0), evaluation)
 
-    def warmup(ts: TrainState, config: Any, tc: TrainConfig) -> TrainState:
+    def warmup(ts: OnPolicyTrainState, config: Any, tc: OnPolicyTrainConfig) -> OnPolicyTrainState:
         return ts
 
-    def rollout(ts: TrainState, config: Any, tc: TrainConfig, eval_act: Any = None
-                ) -> tuple[TrainState, Any, EpisodeStats]:
+    def rollout(ts: OnPolicyTrainState, config: Any, tc: OnPolicyTrainConfig, eval_act: Any = None
+                ) -> tuple[OnPolicyTrainState, Any, EpisodeStats]:
         """`rollout_length` steps of the stochastic policy in every environment, one `lax.scan`
         (with `eval_act`, the in-loop evaluation episodes step as extra rows: `jaxrl_cc.inloop_eval`)."""
         actor_params = ts.agent.actor_params
@@ -150,8 +150,8 @@ def make_train(algo: ModuleType, env: Any, randomization: Any = None) -> OnPolic
         ts = ts.replace(env_state=env_state, evaluation=evaluation, key=key, env_steps=ts.env_steps + tc.steps_per_iter)
         return ts, ro, stats
 
-    def run_chunk(ts: TrainState, config: Any, tc: TrainConfig, num_iters: int,
-                  eval_key: jax.Array | None = None) -> tuple[TrainState, dict]:
+    def run_chunk(ts: OnPolicyTrainState, config: Any, tc: OnPolicyTrainConfig, num_iters: int,
+                  eval_key: jax.Array | None = None) -> tuple[OnPolicyTrainState, dict]:
         ts, eval_act = begin_chunk_evaluation(ts, algo, wrapped, config, eval_key)  # jaxrl_cc.inloop_eval
 
         def body(ts, _):

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import cli, export, gym_eval, policy_io, presets, runner
+from jaxrl_cc import algos, cli, export, gym_eval, policy_io, presets, runner
 from jaxrl_cc import runs as run_folder
 from jaxrl_cc.deploy import play
 from jaxrl_cc.deploy import policy as deployed
@@ -50,10 +50,10 @@ def _shaken_actor(algo: str, preset: str, changes: dict, seed: int = 0):
     # a kernel [fan_in, fan_out] gets N(0, 1/fan_in): pre-activations of order 1, as in a trained actor
     params = jax.tree.map(lambda x: x + rng.standard_normal(x.shape).astype(np.float32)
                           * np.float32(x.shape[0] ** -0.5 if x.ndim == 2 else 0.1), params)
-    stats = params.obs_norm if algo in presets.ON_POLICY else params.get("obs_norm")
+    stats = params.obs_norm if algos.get(algo).on_policy else params.get("obs_norm")
     if stats is not None:
         stats = stats._replace(var=jnp.asarray(rng.uniform(0.05, 4.0, OBS), jnp.float32))
-        params = params._replace(obs_norm=stats) if algo in presets.ON_POLICY else {**params, "obs_norm": stats}
+        params = params._replace(obs_norm=stats) if algos.get(algo).on_policy else {**params, "obs_norm": stats}
     return config, params
 
 
@@ -61,7 +61,7 @@ def _shaken_actor(algo: str, preset: str, changes: dict, seed: int = 0):
 def test_exported_actions_equal_the_jax_policy_on_10000_observations(name, algo, preset, changes):
     config, params = _shaken_actor(algo, preset, changes)
     normalized = export._normalizes(config)
-    assert normalized == (preset == "fast" or (algo in presets.ON_POLICY and "normalize_observations" not in changes))
+    assert normalized == (preset == "fast" or (algos.get(algo).on_policy and "normalize_observations" not in changes))
     obs = (3.0 * np.random.default_rng(1).standard_normal((10_000, OBS))).astype(np.float32)
     want = np.asarray(jax.jit(lambda o: policy_io.deterministic_act(config, params, o))(obs))
     assert (np.abs(want) > 0.9).mean() > 0.01 and np.std(want) > 0.1  # saturating and spread: a test that can fail
@@ -91,7 +91,7 @@ def _fake_run(run_dir: str, algo: str, num_seeds: int = 2) -> None:
     rng = np.random.default_rng(0)
     ts = jax.tree.map(lambda s: (0.5 * rng.standard_normal(s.shape)).astype(s.dtype) if jnp.issubdtype(s.dtype, jnp.floating)
                       else np.zeros(s.shape, s.dtype), template)
-    if algo in presets.ON_POLICY:  # statistics of something: a positive variance
+    if algos.get(algo).on_policy:  # statistics of something: a positive variance
         ts = ts.replace(agent=ts.agent.replace(obs_norm=ts.agent.obs_norm._replace(var=np.abs(ts.agent.obs_norm.var) + 0.5)))
     from jaxrl_cc import checkpoint
 

@@ -11,9 +11,9 @@ import pytest
 from jaxrl_cc import loops, runner
 from jaxrl_cc.algos import sac
 from jaxrl_cc.envs.point_mass import PointMass
-from jaxrl_cc.train import TrainConfig, make_train
+from jaxrl_cc.train import OffPolicyTrainConfig, make_train
 
-TC = TrainConfig(total_env_steps=64 + 2 * 32, num_envs=4, updates_per_step=1, batch_size=16, buffer_size=256,
+TC = OffPolicyTrainConfig(total_env_steps=64 + 2 * 32, num_envs=4, updates_per_step=1, batch_size=16, buffer_size=256,
                  learning_starts=64, eval_every=32, num_eval_episodes=1, eval_steps=5)
 CONFIG = sac.Config(hidden_sizes=(8,))
 LABELS = ["seed=0"]

@@ -1,4 +1,4 @@
-"""Importing the library starts no jax backend.
+"""Importing the library starts no jax backend and registers no jax.monitoring listener.
 
 A jax array made at import time (a `jnp` constant at module level) starts every backend, and on a
 GPU that preallocates 75% of its memory in whatever process imported us: a parent process that
@@ -24,9 +24,14 @@ def test_importing_every_module_and_script_starts_no_backend():
         assert {"jaxrl_cc.bench.ablation", "jaxrl_cc.bench.seeds", "jaxrl_cc.bench.env_throughput"} <= set(names)
         sys.argv = ["x"]
         import jax._src.xla_bridge as xb
+        from jax._src import monitoring
+        def listeners():
+            return [len(monitoring.get_event_listeners()), len(monitoring.get_event_duration_listeners())]
+        before = listeners()
         for name in names:
             importlib.import_module(name)
             assert not xb.backends_are_initialized(), f"importing {name} started the backends"
+            assert listeners() == before, f"importing {name} registered a jax.monitoring listener"
         scripts = sorted(glob.glob(os.path.join("experiments", "*.py")))
         for path in scripts:
             spec = importlib.util.spec_from_file_location("script_" + os.path.basename(path)[:-3], path)

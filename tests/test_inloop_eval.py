@@ -11,10 +11,10 @@ from jaxrl_cc import presets
 from jaxrl_cc.algos import sac
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.evaluate import evaluate
-from jaxrl_cc.train import TrainConfig, make_train
+from jaxrl_cc.train import OffPolicyTrainConfig, make_train
 
 # 25 env steps a chunk, 40-step episodes: two cohorts in flight, each reported two chunks after it began
-TC = TrainConfig(total_env_steps=256 + 3 * 100, num_envs=4, updates_per_step=2, batch_size=32, buffer_size=1024,
+TC = OffPolicyTrainConfig(total_env_steps=256 + 3 * 100, num_envs=4, updates_per_step=2, batch_size=32, buffer_size=1024,
                  learning_starts=256, eval_every=100, num_eval_episodes=6, eval_steps=40, eval_in_loop=True)
 
 
@@ -73,7 +73,7 @@ def test_ppo_in_loop_results_equal_the_separate_evaluation():
     from jaxrl_cc.algos import ppo
 
     env, config = PointMass(), presets.algo_config("ppo", "cheap")
-    tc = train_onpolicy.TrainConfig(total_env_steps=3 * 256, num_envs=8, rollout_length=8, eval_every=256,
+    tc = train_onpolicy.OnPolicyTrainConfig(total_env_steps=3 * 256, num_envs=8, rollout_length=8, eval_every=256,
                                     num_eval_episodes=5, eval_steps=40, eval_in_loop=True)
     assert tc.env_steps_per_chunk == 32 and tc.eval_cohorts == 2
     trainer = train_onpolicy.make_train(ppo, env)
@@ -92,7 +92,7 @@ def test_ppo_in_loop_results_equal_the_separate_evaluation():
 def test_the_switch_is_a_bool_and_the_cohorts_follow_the_schedule():
     import pytest
 
-    with pytest.raises(ValueError, match="TrainConfig.eval_in_loop must be True or False, got 1"):
+    with pytest.raises(ValueError, match="OffPolicyTrainConfig.eval_in_loop must be True or False, got 1"):
         TC.replace(eval_in_loop=1).validate()
     default = presets.train_config("sac", "default")  # 488 env steps a chunk, 1000-step episodes
     assert default.env_steps_per_chunk == 488 and default.eval_cohorts == 3 and not default.eval_in_loop

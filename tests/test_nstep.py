@@ -9,7 +9,7 @@ import pytest
 
 from jaxrl_cc import buffer as rb
 from jaxrl_cc.algos import sac, td3
-from jaxrl_cc.train import TrainConfig, check_n_step_fits
+from jaxrl_cc.train import OffPolicyTrainConfig, check_n_step_fits
 
 
 def _seq(reward, terminated, truncated):
@@ -79,7 +79,7 @@ def test_n_step_batch_discount_reaches_the_critic_target(algo):
 
 
 def test_n_step_needs_the_warm_up_to_cover_its_runs_and_is_validated():
-    tc = TrainConfig(total_env_steps=6000, num_envs=4, batch_size=8, buffer_size=1000, learning_starts=12,
+    tc = OffPolicyTrainConfig(total_env_steps=6000, num_envs=4, batch_size=8, buffer_size=1000, learning_starts=12,
                      eval_every=1000)
     check_n_step_fits(td3.Config(n_step=3), tc)  # 12 > 2 * 4
     with pytest.raises(ValueError, match=r"learning_starts=12 must be > \(n_step - 1\) \* num_envs = 12"):

@@ -13,7 +13,7 @@ from jaxrl_cc import networks, normalize
 from jaxrl_cc.algos import ppo
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.envs.wrappers import AutoReset
-from jaxrl_cc.train_onpolicy import TrainConfig, make_train
+from jaxrl_cc.train_onpolicy import OnPolicyTrainConfig, make_train
 
 OBS_DIM, ACT_DIM, T, B = 2, 2, 8, 4  # PointMass's sizes, and SMALL_TC's rollout: one update compile serves all
 CFG = ppo.Config(hidden_sizes=(5,), value_hidden_sizes=(4, 3), num_epochs=3, num_minibatches=4, vf_clip=0.3,
@@ -328,9 +328,9 @@ def test_a2c_is_one_unclipped_policy_gradient_step():
 POINT_MASS = make_train(ppo, PointMass())
 TRAIN = jax.jit(POINT_MASS.train, static_argnums=2)
 LEARN_CFG = ppo.Config(hidden_sizes=(32, 32), lr=3e-3, gamma=0.95, num_epochs=4, num_minibatches=4)
-LEARN_TC = TrainConfig(total_env_steps=16_384, num_envs=16, rollout_length=32, eval_every=4096,
+LEARN_TC = OnPolicyTrainConfig(total_env_steps=16_384, num_envs=16, rollout_length=32, eval_every=4096,
                        num_eval_episodes=32, eval_steps=50)
-SMALL_TC = TrainConfig(total_env_steps=128, num_envs=4, rollout_length=8, eval_every=64, num_eval_episodes=2,
+SMALL_TC = OnPolicyTrainConfig(total_env_steps=128, num_envs=4, rollout_length=8, eval_every=64, num_eval_episodes=2,
                        eval_steps=5)
 SMALL_CFG = CFG
 
@@ -413,12 +413,12 @@ def test_configs_name_the_invalid_field():
         ppo.Config(num_minibatches=0).validate()
     with pytest.raises(ValueError, match="Config.activation"):
         ppo.Config(activation="sigmoidish").validate()
-    with pytest.raises(ValueError, match="TrainConfig.num_envs"):
-        TrainConfig(num_envs=0).validate()
-    with pytest.raises(ValueError, match="TrainConfig.eval_every"):
-        TrainConfig(num_envs=64, rollout_length=10, eval_every=100).validate()
-    with pytest.raises(ValueError, match="TrainConfig.total_env_steps"):
-        TrainConfig(num_envs=4, rollout_length=8, eval_every=64, total_env_steps=63).validate()
+    with pytest.raises(ValueError, match="OnPolicyTrainConfig.num_envs"):
+        OnPolicyTrainConfig(num_envs=0).validate()
+    with pytest.raises(ValueError, match="OnPolicyTrainConfig.eval_every"):
+        OnPolicyTrainConfig(num_envs=64, rollout_length=10, eval_every=100).validate()
+    with pytest.raises(ValueError, match="OnPolicyTrainConfig.total_env_steps"):
+        OnPolicyTrainConfig(num_envs=4, rollout_length=8, eval_every=64, total_env_steps=63).validate()
     with pytest.raises(ValueError, match="num_minibatches=5 must divide"):
         POINT_MASS.init(jax.random.key(0), SMALL_CFG.replace(num_minibatches=5), SMALL_TC)
 

@@ -127,10 +127,10 @@ def test_zero_width_ranges_equal_nominal_bit_for_bit(walker):
 def test_randomized_training_is_keyed_and_evaluates_nominally():
     """A randomized off-policy run twice from one key: the same state bit for bit; its envs carry draws, and
     in-loop evaluation episodes start from the nominal perturbation."""
-    from jaxrl_cc.train import TrainConfig
+    from jaxrl_cc.train import OffPolicyTrainConfig
 
     env, config = PointMass(), td3.Config(hidden_sizes=(8,))
-    tc = TrainConfig(total_env_steps=96, num_envs=4, updates_per_step=1, batch_size=8, buffer_size=64,
+    tc = OffPolicyTrainConfig(total_env_steps=96, num_envs=4, updates_per_step=1, batch_size=8, buffer_size=64,
                      learning_starts=16, eval_every=32, num_eval_episodes=2, eval_steps=5)
     rz = randomize.resolve("strong")
     tr = make_train(td3, env, rz.sampler(env))

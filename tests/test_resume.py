@@ -209,9 +209,9 @@ def test_nan_stops_the_run_naming_step_and_component_and_keeps_last_checkpoint(t
 
 def test_restore_into_another_architecture_names_the_leaf(tmp_path):
     from jaxrl_cc.envs.point_mass import PointMass
-    from jaxrl_cc.train import TrainConfig, make_train
+    from jaxrl_cc.train import OffPolicyTrainConfig, make_train
 
-    tc = TrainConfig(total_env_steps=400, num_envs=2, updates_per_step=1, batch_size=8, buffer_size=64,
+    tc = OffPolicyTrainConfig(total_env_steps=400, num_envs=2, updates_per_step=1, batch_size=8, buffer_size=64,
                      learning_starts=16, eval_every=64, num_eval_episodes=1, eval_steps=5)
     tr = make_train(sac, PointMass())
     small = tr.init(jax.random.PRNGKey(0), sac.Config(hidden_sizes=(8,)), tc)

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, evaluate, presets, render, robustness, runner, stats, train, train_onpolicy
+from jaxrl_cc import algos, checkpoint, evaluate, presets, render, robustness, runner, stats, train, train_onpolicy
 from jaxrl_cc import runs as run_folder
 from jaxrl_cc.algos import td3
 from jaxrl_cc.envs.base import EnvState
@@ -330,7 +330,7 @@ def _fake_run(run_dir, algo, num_seeds, preset="cheap"):
     """A run folder in runner.run's format (untrained state: nothing is learned, no training compiled)."""
     env = PointMass()
     config, tc = presets.algo_config(algo, preset), presets.train_config(algo, preset)
-    tr = (train_onpolicy.make_train if algo in presets.ON_POLICY else make_train)(presets.algo_module(algo), env)
+    tr = (train_onpolicy.make_train if algos.get(algo).on_policy else make_train)(presets.algo_module(algo), env)
     axes = train.state_axes(jax.eval_shape(lambda k: tr.init(k, config, tc), jax.random.PRNGKey(0)))
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(num_seeds)])
     ts = jax.jit(jax.vmap(lambda k: tr.init(k, config, tc), out_axes=axes))(keys)

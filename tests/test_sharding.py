@@ -75,9 +75,9 @@ def _seeds_check() -> dict:
     from jaxrl_cc import runner, sharding
     from jaxrl_cc.algos import sac
     from jaxrl_cc.envs.point_mass import PointMass
-    from jaxrl_cc.train import TrainConfig, make_train, state_axes
+    from jaxrl_cc.train import OffPolicyTrainConfig, make_train, state_axes
 
-    tc = TrainConfig(total_env_steps=200, num_envs=4, updates_per_step=2, batch_size=16, buffer_size=256,
+    tc = OffPolicyTrainConfig(total_env_steps=200, num_envs=4, updates_per_step=2, batch_size=16, buffer_size=256,
                      learning_starts=64, eval_every=64, num_eval_episodes=2, eval_steps=10)
     cfg = sac.Config(hidden_sizes=(8,))
     tr = make_train(sac, PointMass())
@@ -115,7 +115,7 @@ def _envs_check() -> dict:
     from jaxrl_cc.envs.point_mass import PointMass
 
     cfg = ppo.Config(hidden_sizes=(8,), num_epochs=2, num_minibatches=2)
-    tc = train_onpolicy.TrainConfig(total_env_steps=256, num_envs=8, rollout_length=16, eval_every=128,
+    tc = train_onpolicy.OnPolicyTrainConfig(total_env_steps=256, num_envs=8, rollout_length=16, eval_every=128,
                                     num_eval_episodes=2, eval_steps=10)
     tr = train_onpolicy.make_train(ppo, PointMass())
     keys = jax.random.split(jax.random.PRNGKey(2), 1)

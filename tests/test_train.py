@@ -8,9 +8,9 @@ import pytest
 from jaxrl_cc import checkpoint, loops, plan, presets, runner, spec
 from jaxrl_cc.algos import sac, td3
 from jaxrl_cc.envs.point_mass import PointMass
-from jaxrl_cc.train import TrainConfig, make_train
+from jaxrl_cc.train import OffPolicyTrainConfig, make_train, state_axes
 
-TC = TrainConfig(total_env_steps=400, num_envs=4, updates_per_step=2, batch_size=16, buffer_size=256,
+TC = OffPolicyTrainConfig(total_env_steps=400, num_envs=4, updates_per_step=2, batch_size=16, buffer_size=256,
                  learning_starts=64, eval_every=64, num_eval_episodes=2, eval_steps=10)
 CFG = sac.Config(hidden_sizes=(8,))
 
@@ -133,9 +133,9 @@ def test_stop_at_return_waits_for_a_result():
 
 def test_train_config_validation():
     with pytest.raises(ValueError, match="num_envs"):
-        TrainConfig(num_envs=0).validate()
+        OffPolicyTrainConfig(num_envs=0).validate()
     with pytest.raises(ValueError, match="learning_starts"):
-        TrainConfig(learning_starts=10, batch_size=256).validate()
+        OffPolicyTrainConfig(learning_starts=10, batch_size=256).validate()
 
 
 def test_overrides_name_the_field():
@@ -151,7 +151,7 @@ def test_runner_vmap_keeps_td3_delayed_update_a_real_cond():
     tr = make_train(td3, PointMass())
     cfg = td3.Config(hidden_sizes=(8,))
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    axes = train.state_axes(jax.eval_shape(lambda k: tr.init(k, cfg, TC), keys[0]))
+    axes = state_axes(jax.eval_shape(lambda k: tr.init(k, cfg, TC), keys[0]))
     ts = jax.vmap(lambda k: tr.init(k, cfg, TC), out_axes=axes)(keys)
     assert ts.agent.step.shape == () and ts.agent.critic_params is not None
     chunk = jax.vmap(lambda t: tr.run_chunk(t, cfg, TC, 1), in_axes=(axes,), out_axes=(axes, 0))
@@ -171,7 +171,7 @@ def test_schedule_says_what_a_config_rounds():
     assert (s["warmup_env_steps"], s["eval_period_env_steps"], s["num_evals"]) == (20_480, 488 * 1024, 9)
     assert s["total_env_steps"] == 20_480 + 9 * 488 * 1024 == 4_517_888 and s["rounded"]
     assert "asked total_env_steps=5,000,000, eval_every=500,000" in s["text"]
-    exact = TrainConfig(total_env_steps=256 + 3 * 64, num_envs=8, eval_every=64, learning_starts=256, batch_size=64,
+    exact = OffPolicyTrainConfig(total_env_steps=256 + 3 * 64, num_envs=8, eval_every=64, learning_starts=256, batch_size=64,
                         buffer_size=4096)
     s = plan.schedule(exact, exact.num_envs)
     assert not s["rounded"] and s["total_env_steps"] == exact.total_env_steps and s["num_evals"] == 3

@@ -11,6 +11,7 @@ import pytest
 
 from jaxrl_cc import evaluate, perturb, uncertainty
 from jaxrl_cc.envs.point_mass import PointMass
+from jaxrl_cc.train import state_axes
 from jaxrl_cc.uncertainty import UncertaintySet
 from tests.test_robustness import PerturbedPointMass, outward
 

@@ -6,4 +6,5 @@
     state = algo.module.init(key, config, obs_dim, act_dim)
 """
 
-from jaxrl_cc.algos.base import Algorithm, get, module_of_config, names, register  # noqa: F401
+from jaxrl_cc.algos.base import (Algorithm, act_deterministic, deterministic_act, get, is_on_policy,  # noqa: F401
+                                 module_of_config, names, register)

@@ -115,6 +115,11 @@ def names(on_policy: bool | None = None) -> tuple[str, ...]:
     return tuple(n for n, a in _REGISTRY.items() if on_policy is None or a.on_policy == on_policy)
 
 
+def is_on_policy(config: Any) -> bool:
+    """Whether the algorithm whose `Config` type `config` has learns on-policy (the registry's `on_policy`)."""
+    return any(a.on_policy for a in _REGISTRY.values() if type(config) is a.module.Config)
+
+
 def module_of_config(config: Any) -> ModuleType:
     """The algorithm module whose `Config` type `config` has (TD3 and DDPG share one)."""
     for algorithm in _REGISTRY.values():
@@ -122,6 +127,18 @@ def module_of_config(config: Any) -> ModuleType:
         if type(config) is module.Config:
             return module
     raise TypeError(f"no registered algorithm has a config of type {type(config).__qualname__}")
+
+
+def act_deterministic(algo: Any, config: Any, actor_params: Any, obs: jax.Array) -> jax.Array:
+    """`algo`'s deterministic action `[..., act_dim]` for `obs [..., obs_dim]` (its `act` with
+    `deterministic=True`, whose key is unused): what every evaluation and exported policy plays."""
+    return algo.act(actor_params, obs, jax.random.PRNGKey(0), config, True)
+
+
+def deterministic_act(config: Any, actor_params: Any, obs: jax.Array) -> jax.Array:
+    """`act_deterministic` of the algorithm whose `Config` type `config` has (a top-level function of
+    arrays and a config, for `jax.tree_util.Partial`)."""
+    return act_deterministic(module_of_config(config), config, actor_params, obs)
 
 
 register(Algorithm("sac", "jaxrl_cc.algos.sac", on_policy=False))

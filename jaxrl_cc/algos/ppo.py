@@ -138,7 +138,7 @@ def a2c_config(**overrides: Any) -> Config:
         V(final observation) after truncation -- [A3C]'s "longest available n-step return";
       * `normalize_advantages=False` (raw advantages, as in [A3C] and Stable-Baselines3's A2C).
     Unchanged: Adam (where [A3C] and SB3 use RMSProp), the loss weights, gradient clipping,
-    observation normalization. A2C's usual short rollouts (e.g. T = 5) are a TrainConfig setting.
+    observation normalization. A2C's usual short rollouts (e.g. T = 5) are an OnPolicyTrainConfig setting.
     """
     fields = dict(num_epochs=1, num_minibatches=1, clip_surrogate=False, vf_clip=0.0, gae_lambda=1.0,
                   normalize_advantages=False)
@@ -146,27 +146,6 @@ def a2c_config(**overrides: Any) -> Config:
 
 
 # --------------------------------------------------------------------------- networks
-
-
-class MLP(nn.Module):
-    """`hidden_sizes` layers of `activation`, then a linear `out_dim` layer; orthogonal init.
-
-    Hidden kernels are orthogonal with gain sqrt(2), the output kernel with gain `out_scale`
-    (0.01 for the policy mean, so the initial policy is nearly state-independent [WM] Sec. 3.2;
-    1.0 for the value); biases are zero.
-    """
-
-    hidden_sizes: Sequence[int]
-    out_dim: int
-    activation: str = "tanh"
-    out_scale: float = 1.0
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        act = getattr(nn, self.activation)
-        for size in self.hidden_sizes:
-            x = act(nn.Dense(size, kernel_init=nn.initializers.orthogonal(math.sqrt(2.0)))(x))
-        return nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
 
 
 class GaussianPolicy(nn.Module):
@@ -178,7 +157,8 @@ class GaussianPolicy(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        mean = MLP(self.hidden_sizes, self.act_dim, self.activation, out_scale=0.01)(obs)
+        # orthogonal kernels, the mean's output at gain 0.01: a nearly state-independent initial policy [WM] Sec. 3.2
+        mean = networks.MLP(self.hidden_sizes, self.act_dim, self.activation, hidden_gain=math.sqrt(2.0), out_gain=0.01)(obs)
         log_std = self.param("log_std", nn.initializers.zeros, (self.act_dim,))
         return mean, log_std
 
@@ -196,7 +176,7 @@ class ValueNet(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return MLP(self.hidden_sizes, 1, self.activation, out_scale=1.0)(obs)[..., 0]
+        return networks.MLP(self.hidden_sizes, 1, self.activation, hidden_gain=math.sqrt(2.0), out_gain=1.0)(obs)[..., 0]
 
 
 def _policy_net(config: Config, act_dim: int) -> GaussianPolicy:

@@ -246,12 +246,12 @@ def device_memory() -> dict:
 def default_total_env_steps(algo: str, preset: str, eval_every: int | None = None) -> int:
     """Warm-up (off-policy) + two evaluation periods (of `eval_every` transitions, default the
     preset's): compile once, then two timed chunks."""
-    from jaxrl_cc import presets
+    from jaxrl_cc import algos, presets
 
     tc = presets.train_config(algo, preset)
     if eval_every is not None:
         tc = tc.replace(eval_every=eval_every)
-    if algo in presets.ON_POLICY:
+    if algos.get(algo).on_policy:
         return 2 * tc.iters_per_eval * tc.steps_per_iter
     return tc.warmup_iters * tc.num_envs + 2 * tc.iters_per_eval * tc.num_envs
 

@@ -69,7 +69,7 @@ class Args(Output):
 
 def measure(args: Args, algo: str, num_seeds: int) -> dict:
     """One size in this process: a short run of `num_seeds` vmapped seeds; status ok / oom / error."""
-    from jaxrl_cc import presets, runner, runs
+    from jaxrl_cc import algos, presets, runner, runs
 
     total = args.total_env_steps or default_total_env_steps(algo, args.preset)
     entry = {"algo": algo, "num_seeds": num_seeds, "total_env_steps_per_seed": total}
@@ -78,7 +78,7 @@ def measure(args: Args, algo: str, num_seeds: int) -> dict:
     try:
         s = runner.run(algo=algo, preset=args.preset, num_seeds=num_seeds, total_env_steps=total,
                        num_envs=args.num_envs, updates_per_step=args.updates_per_step, eval_every=args.eval_every,
-                       buffer_size=args.buffer_size if algo not in presets.ON_POLICY else None,
+                       buffer_size=None if algos.get(algo).on_policy else args.buffer_size,
                        run_dir=run_dir, checkpoint=False, quiet=True)
     except Exception as err:  # noqa: BLE001 - an OOM (or any failure) is a result; bad input is raised (failure)
         entry.update(status="oom" if is_oom(err) else "error", wall_s=round(time.perf_counter() - t0, 2),

@@ -15,7 +15,7 @@ from typing import Any
 
 import jax
 
-from jaxrl_cc import export, loops, policy_io, presets, randomize, runner, runs, spec
+from jaxrl_cc import algos, export, loops, policy_io, presets, randomize, runner, runs, spec
 
 NonFiniteError = loops.NonFiniteError
 """What `train_run` raises when a program's training produced a non-finite value."""
@@ -31,12 +31,12 @@ def preset_names() -> tuple[str, ...]:
 
 def all_algos() -> tuple[str, ...]:
     """Every algorithm `jaxrl_cc.presets` trains."""
-    return tuple(presets.ALGOS)
+    return algos.names()
 
 
 def on_policy_algos() -> tuple[str, ...]:
     """The algorithms without a replay buffer."""
-    return tuple(presets.ON_POLICY)
+    return algos.names(on_policy=True)
 
 
 def gymnasium_id(env_name: str) -> str:
