@@ -56,6 +56,9 @@ def _import_mjx():
             from mujoco import mjx
     finally:
         quiet.flush()
+    if "warp" in sys.modules:  # MuJoCo Warp loaded: no line per kernel module it compiles or loads
+        warp = sys.modules["warp"]
+        warp.config.quiet, warp.config.log_level = True, warp.LOG_WARNING
     return mjx
 
 
@@ -174,3 +177,23 @@ def _is_array_tree(x) -> bool:
 def holds_vmap_leaf(tree) -> bool:
     """Whether `tree` holds an `is_vmap_leaf` node (a MuJoCo Warp `Data`)."""
     return any(is_vmap_leaf(x) for x in jax.tree.leaves(tree, is_leaf=is_vmap_leaf))
+
+
+def put_model(mj_model, impl: str, contact_forces: bool = False):
+    """`mjx.put_model(mj_model, impl=impl)`. On MuJoCo Warp with `contact_forces`, every forward pass of a step
+    ends with Warp's own `rne_postconstraint` (its option `run_rne_postconstraint`), so after a step `cfrc_ext`
+    holds what MuJoCo's `mj_rnePostConstraint` computes after `mj_step` (MJX's `rne_postconstraint` is JAX-only).
+    """
+    model = mjx.put_model(mj_model, impl=impl)
+    if impl != "warp" or not contact_forces:
+        return model
+    opt = model.opt._impl
+    if not hasattr(opt, "run_rne_postconstraint"):
+        raise ValueError("impl='warp' with contact forces needs MuJoCo Warp's run_rne_postconstraint option, which "
+                         "this mujoco-mjx lacks; allowed: mujoco-mjx >= 4.2, or impl='jax'")
+    return model.replace(opt=model.opt.replace(_impl=opt.replace(run_rne_postconstraint=True)))
+
+
+def without_contact_forces(data):
+    """`data` with `cfrc_ext` [nbody, 6] zeroed (a fresh state's, as after MuJoCo's `mj_resetData`)."""
+    return data.replace(_impl=data._impl.replace(cfrc_ext=jnp.zeros_like(data._impl.cfrc_ext)))

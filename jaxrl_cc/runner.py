@@ -168,22 +168,26 @@ def check_finite(metrics: dict[str, np.ndarray], env_steps: int, labels: list[st
             raise NonFiniteError(f"non-finite {name} at env step {env_steps} in {', '.join(which)}")
 
 
-def env_options(env_name: str, physics_precision: str, impl: str = "jax", naconmax: int | None = None,
+def env_options(env_name: str, physics_precision: str, impl: str | None = None, naconmax: int | None = None,
                 njmax: int | None = None) -> dict[str, Any]:
     """The env's constructor options a run records in config.json (`env_options`); checked here.
 
     `physics_precision` goes to the envs that take it (the MJX ones); PointMass has no physics. MuJoCo
     Warp's options (`impl="warp"` and its sizes) are recorded only for a Warp run; the env checks them.
+    `impl` None is the task's default (`base.default_impl`); "jax" is recorded where that is another.
     """
     from jaxrl_cc.envs import base
     from jaxrl_cc.envs.walker2d import check_physics_precision
 
     check_physics_precision(physics_precision, owner="--physics-precision: Walker2d")
     out = {"physics_precision": physics_precision} if base.env_accepts(env_name, "physics_precision") else {}
+    impl = base.default_impl(env_name) if impl is None else impl
     if impl != "jax" or naconmax is not None or njmax is not None:
         if not base.env_accepts(env_name, "impl"):
             raise ValueError(f"--impl {impl}: env {env_name!r} has no MJX physics; allowed: --impl jax")
         out.update(impl=impl, naconmax=naconmax, njmax=njmax)
+    elif base.default_impl(env_name) != "jax":
+        out["impl"] = "jax"
     return out
 
 
@@ -256,6 +260,7 @@ def _resumed(spec: RunSpec) -> tuple[RunSpec, dict[str, Any], Any]:
         args["total_env_steps"] = spec.total_env_steps
     # a run saved before the option existed ran the backend's default precision
     args["physics_precision"] = runs.env_options(saved).get("physics_precision", "highest")
+    args["impl"] = runs.env_options(saved).get("impl", "jax")  # recorded where not "jax"
     args.setdefault("env", saved["env"])
     defining = RunSpec.from_dict(args)
     keep = {f: getattr(defining, f) for f in DEFINING}
@@ -352,7 +357,7 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     else:
         placement = sharding.Placement.programs(
             device_list, n, f"num_seeds={spec.num_seeds} x {len(sweep_values)} sweep value(s)")
-    if spec.impl == "warp" and placement.num_devices > 1:  # Warp's shared contact buffers have no program axis
+    if env_opts.get("impl") == "warp" and placement.num_devices > 1:  # Warp's shared contact buffers have no program axis
         raise ValueError(f"--impl warp runs on one device, got --devices {spec.devices!r}; allowed: --devices 1")
     if not on_policy:  # copies per device: the program axis is split, unless the "devices" share host RAM
         per_device = n // jax.process_count() if jax.default_backend() == "cpu" else n // placement.num_devices

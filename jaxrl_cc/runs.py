@@ -100,8 +100,18 @@ def env_options(cfg: dict[str, Any]) -> dict[str, Any]:
     """config.json's `env_options`; a walker2d run saved before they were recorded ran the physics at
     the backend's default precision (`physics_precision="default"`), and is rebuilt so."""
     if "env_options" in cfg:
-        return dict(cfg["env_options"])
+        return _impl_named(cfg.get("env", "walker2d"), dict(cfg["env_options"]))
     return {"physics_precision": "default"} if cfg.get("env", "walker2d") == "walker2d" else {}
+
+
+def _impl_named(env: str, options: dict[str, Any]) -> dict[str, Any]:
+    """`options` with `impl="jax"` where it is absent (a run records it only where it is not "jax", or the
+    task's default is another) and the task's default is another (Ant's, "warp"): the run's implementation."""
+    from jaxrl_cc.envs import base
+
+    if "impl" not in options and env in base.env_names() and base.default_impl(env) != "jax":
+        return {**options, "impl": "jax"}
+    return options
 
 
 def check_same_run(saved: dict[str, Any], resolved: dict[str, Any]) -> None:

@@ -39,9 +39,9 @@ class RunSpec:
     physics_precision: Literal["highest", "default"] = "highest"
     """MJX envs' physics: highest (true float32 matrix products, Gymnasium's error on every backend) or
     default (the backend's own precision, TF32 on tensor-core GPUs: faster, ~0.1 max obs error per step)"""
-    impl: Literal["jax", "warp"] = "jax"
+    impl: Literal["jax", "warp"] | None = None
     """MJX envs' physics implementation: jax (differentiable, any backend) or warp (MuJoCo Warp's kernels;
-    needs warp-lang; Walker2d, Hopper, HalfCheetah)"""
+    needs warp-lang); default: the task's, the one that conforms to MuJoCo (Ant: warp; the others: jax)"""
     naconmax: int | None = None
     """--impl warp: contacts allocated for all the worlds a program steps (default: the env's)"""
     njmax: int | None = None

@@ -2,7 +2,12 @@
 
 * physics from Gymnasium's `ant.xml` (RK4, timestep 0.01), `frame_skip` 5 (dt = 0.05); the action
   goes to `ctrl`, clipped by MuJoCo to the control range; after the physics steps the external
-  contact forces `cfrc_ext` are computed (`mjx.rne_postconstraint`, Gymnasium's `mj_rnePostConstraint`);
+  contact forces `cfrc_ext` are computed (Gymnasium's `mj_rnePostConstraint`: MuJoCo Warp's own on
+  "warp", `mjx.rne_postconstraint` on "jax");
+* physics on MuJoCo Warp by default (`impl="warp"`): MJX's JAX implementation orients the friction
+  pyramid of a capsule's contact with the floor otherwise than MuJoCo when the capsule stands steeply
+  (docs/environment.md, "Ant"), which moves the step by up to the contact forces' clip width; Warp
+  follows MuJoCo. `impl="jax"` stays available (differentiable, no warp-lang);
 * the main body is body 1 (the torso): forward reward = w_f * (x_after - x_before) / dt of its
   `xpos`, as MuJoCo's lagging kinematics give it on both sides;
 * costs: control w_c * sum(action^2) (0.5, unclipped action) and contact w_k * sum(clip(cfrc_ext,
@@ -46,7 +51,7 @@ class Ant(GymMujocoEnv):
     task_options = {"forward_reward_weight": 1.0, "ctrl_cost_weight": 0.5, "contact_cost_weight": 5e-4,
                     "healthy_reward": 1.0, "terminate_when_unhealthy": True, "healthy_z_range": (0.2, 1.0),
                     "contact_force_range": (-1.0, 1.0), "include_cfrc_ext_in_observation": True}
-    shared_defaults = {"reset_noise_scale": 0.1, "frame_skip": 5}
+    shared_defaults = {"reset_noise_scale": 0.1, "frame_skip": 5, "impl": "warp"}  # see the module docstring
     main_body_id = 1  # the torso, whose xy velocity is the forward reward
 
     def contact_forces(self, data: mjx.Data) -> jax.Array:

@@ -101,6 +101,13 @@ def env_accepts(name: str, option: str) -> bool:
     return option in inspect.signature(env_factory(name)).parameters
 
 
+def default_impl(name: str) -> str:
+    """The physics implementation the env registered as `name` runs by default, its option `impl`'s default:
+    the one that conforms to MuJoCo for that task ("jax" for an env without the option, as PointMass)."""
+    parameter = inspect.signature(env_factory(name)).parameters.get("impl")
+    return "jax" if parameter is None else parameter.default
+
+
 @functools.lru_cache(maxsize=None)
 def _cached(name: str, options: tuple[tuple[str, Any], ...]) -> Env:
     return env_factory(name)(**dict(options))

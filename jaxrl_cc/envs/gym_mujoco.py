@@ -15,8 +15,10 @@ What every task shares, following `gymnasium/envs/mujoco/mujoco_env.py` and the 
   zeroed so nothing non-finite reaches a learner (not in Gymnasium);
 * `physics_precision`: the precision of the matrix products inside the physics step, scoped to
   it (`PHYSICS_PRECISIONS`); solver caps `solver_iterations` and `ls_iterations`;
-* `impl`: MJX's physics implementation (`IMPLS`): "jax" (the default, differentiable) or MuJoCo Warp
-  ("warp", `check_impl`; `jax.jit`, `vmap` and `lax.scan` work, `jax.grad` does not).
+* `impl`: MJX's physics implementation (`IMPLS`): "jax" (differentiable) or MuJoCo Warp ("warp",
+  `check_impl`; `jax.jit`, `vmap` and `lax.scan` work, `jax.grad` does not). A task's default is the one
+  that conforms to MuJoCo (`shared_defaults`: Ant's is "warp", the others' "jax"; docs/environment.md has
+  both implementations' errors per task).
 
 A task subclass sets `xml_name`, `gymnasium_id` and `info_keys`, the class attributes in which the
 tasks differ (which root coordinates the observation leaves out, a velocity clip, normal velocity
@@ -42,7 +44,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc._mjx import mjx, put_model, without_contact_forces
 from jaxrl_cc.envs.base import EnvState
 from jaxrl_cc.perturb import Perturbation, apply_to_model
 
@@ -62,8 +64,7 @@ IMPLS = ("jax", "warp")
 WARP_NACONMAX, WARP_NJMAX = 8 * 65_536, 64
 
 
-def check_impl(owner: str, impl: Any, naconmax: int | None, njmax: int | None,
-               computes_contact_forces: bool) -> dict[str, int]:
+def check_impl(owner: str, impl: Any, naconmax: int | None, njmax: int | None) -> dict[str, int]:
     """Validate MJX's implementation against Warp's sizes (each None or an int >= 1, checked by the caller);
     returns the `make_data` keywords ({} for "jax")."""
     if not isinstance(impl, str) or impl not in IMPLS:
@@ -73,14 +74,11 @@ def check_impl(owner: str, impl: Any, naconmax: int | None, njmax: int | None,
             raise ValueError(f"{owner}({name}={value!r}) sizes MuJoCo Warp's buffers; it needs impl='warp'")
     if impl == "jax":
         return {}
-    if computes_contact_forces:
-        raise ValueError(f"{owner}(impl='warp'): the task reads contact forces (mjx.rne_postconstraint), which MJX "
-                         "computes with impl='jax' only")
     try:
         import warp  # noqa: F401
     except ImportError:
         raise ValueError(f"{owner}(impl='warp') needs warp-lang, which is not installed: "
-                         "pip install 'mujoco-mjx[warp]'") from None
+                         "pip install 'mujoco-mjx[warp]' (or impl='jax')") from None
     return {"naconmax": int(naconmax or WARP_NACONMAX), "njmax": int(njmax or WARP_NJMAX)}
 
 
@@ -221,7 +219,7 @@ class GymMujocoEnv:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{owner}({name}={value!r}) must be an int >= 1")
-        self._warp_sizes = check_impl(owner, impl, naconmax, njmax, self.computes_contact_forces)
+        self._warp_sizes = check_impl(owner, impl, naconmax, njmax)
         self.impl = impl
         self.frame_skip = int(frame_skip)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
@@ -233,7 +231,7 @@ class GymMujocoEnv:
         if ls_iterations is not None:
             mj_model.opt.ls_iterations = int(ls_iterations)
         self.mj_model = mj_model
-        self.model = mjx.put_model(mj_model, impl=impl)
+        self.model = put_model(mj_model, impl, contact_forces=self.computes_contact_forces)
         self.dt = float(mj_model.opt.timestep) * self.frame_skip
         self.init_qpos = jnp.asarray(mj_model.qpos0, jnp.float32)
         self.init_qvel = jnp.zeros(mj_model.nv, jnp.float32)
@@ -376,12 +374,17 @@ class GymMujocoEnv:
 
     def _settle(self, data: mjx.Data) -> mjx.Data:
         """A fresh state as the task reads it (Gymnasium's `set_state` runs `mj_forward`): its kinematics with
-        `kinematics_at_reset` (Ant, Humanoid: their rewards read body positions), else as it is."""
-        return mjx.forward(self.model, data) if self.kinematics_at_reset else data
+        `kinematics_at_reset` (Ant, Humanoid: their rewards read body positions), else as it is. Its contact
+        forces are zero, as after Gymnasium's `mj_resetData` (MuJoCo Warp's forward pass computes them)."""
+        if not self.kinematics_at_reset:
+            return data
+        data = mjx.forward(self.model, data)
+        return without_contact_forces(data) if self.computes_contact_forces else data
 
     def _after_physics(self, model: Any, data: mjx.Data) -> mjx.Data:
-        """After the `frame_skip` physics steps: the contact forces with `computes_contact_forces` (Ant, Humanoid)."""
-        return mjx.rne_postconstraint(model, data) if self.computes_contact_forces else data
+        """After the `frame_skip` physics steps: the contact forces with `computes_contact_forces` (Ant, Humanoid),
+        Gymnasium's `mj_rnePostConstraint`: MJX's on "jax"; MuJoCo Warp's steps end with their own (`put_model`)."""
+        return mjx.rne_postconstraint(model, data) if self.computes_contact_forces and self.impl == "jax" else data
 
     def check_action(self, action: jax.Array) -> jax.Array:
         """Validate the action's shape and dtype at trace time (clear error, no silent broadcast)."""
