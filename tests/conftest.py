@@ -28,6 +28,10 @@ import tempfile  # noqa: E402
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:  # xdist workers inherit the controller's folder
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxrl_cc_jit_")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# MuJoCo Warp's kernels, compiled on the CPU by warp-lang (~1 s each, some 40 modules for a task), likewise: once
+# per session, in a fresh folder that the workers and subprocesses share (warp's kernel cache, WARP_CACHE_PATH).
+if "WARP_CACHE_PATH" not in os.environ:
+    os.environ["WARP_CACHE_PATH"] = tempfile.mkdtemp(prefix="jaxrl_cc_warp_")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 import jaxrl_cc  # noqa: E402,F401  (before jax starts: its CPU deadlock workaround, jaxrl_cc/_xla_cpu.py)

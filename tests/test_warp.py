@@ -1,11 +1,9 @@
-"""MJX's Warp implementation (`impl="warp"`, MuJoCo Warp through warp-lang) against Gymnasium, as the JAX one is.
+"""MJX's Warp implementation (`impl="warp"`, MuJoCo Warp through warp-lang): options, each task's default, contact
+forces, per-env perturbations under vmap giving the JAX implementation's steps, and the runner training on it.
 
-The same teacher-forced check as tests/test_locomotion.py (and Walker2d's in tests/test_env.py) with the
-env built on Warp: Gymnasium states loaded with `reset_to`, one step, then 20 steps open loop, within the
-JAX implementation's tolerances; and per-env perturbations under vmap giving the JAX implementation's
-steps. These run where warp-lang is installed (mujoco-mjx's [warp] extra; Warp runs its kernels on the
-CPU too); without it, only the option checks run. Ant and Humanoid read contact forces, which MJX
-computes with impl="jax" only: refused, with the reason.
+Its conformance with Gymnasium, task by task beside the JAX implementation's, is tests/test_conformance.py.
+These run where warp-lang is installed (mujoco-mjx's [warp] extra; Warp runs its kernels on the CPU too);
+without it, only the option checks run.
 """
 
 import jax
@@ -13,9 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc.envs import make_env
+from jaxrl_cc.envs import base, make_env
 from jaxrl_cc.perturb import Perturbation
-from tests.test_locomotion import B, CASES, check_conformance
 
 try:
     import warp  # noqa: F401
@@ -24,27 +21,33 @@ try:
 except ImportError:
     HAS_WARP = False
 needs_warp = pytest.mark.skipif(not HAS_WARP, reason="warp-lang is not installed (pip install 'mujoco-mjx[warp]')")
-WARP_CASES = {**CASES, "walker2d": ("Walker2d-v5", 1e-3, 2e-4, ("reward_forward", "reward_ctrl", "reward_survive"))}
 
 
-def test_impl_options_are_checked():
+def test_impl_options_are_checked_and_each_task_has_its_default():
     with pytest.raises(ValueError, match=r"Hopper\(impl='wrap'\) is not allowed; allowed: jax, warp"):
         make_env("hopper", impl="wrap")
     with pytest.raises(ValueError, match=r"naconmax=64\) sizes MuJoCo Warp's buffers; it needs impl='warp'"):
         make_env("walker2d", naconmax=64)
-    with pytest.raises(ValueError, match=r"Ant\(impl='warp'\): the task reads contact forces"):
-        make_env("ant", impl="warp")
+    assert {name: base.default_impl(name) for name in base.env_names()} == {
+        "walker2d": "jax", "hopper": "jax", "halfcheetah": "jax", "ant": "warp", "humanoid": "warp", "point_mass": "jax"}
     if not HAS_WARP:
-        with pytest.raises(ValueError, match=r"Hopper\(impl='warp'\) needs warp-lang, which is not installed"):
-            make_env("hopper", impl="warp")
+        with pytest.raises(ValueError, match=r"Ant\(impl='warp'\) needs warp-lang, which is not installed"):
+            make_env("ant")
 
 
 @needs_warp
-@pytest.mark.parametrize("name", sorted(WARP_CASES))
-def test_warp_physics_conforms_to_gymnasium(name):
-    env = make_env(name, impl="warp", naconmax=8 * B)
-    assert env.impl == "warp" and "impl='warp'" in repr(env)
-    check_conformance(env, *WARP_CASES[name], name=name)
+def test_contact_forces_are_warps_own_after_the_step_and_zero_at_reset():
+    """Ant on Warp (its default): `cfrc_ext` after a step with contacts is MuJoCo's, within float32 (Gymnasium's
+    observation holds it, clipped); a fresh state's is zero, as after Gymnasium's reset."""
+    from jaxrl_cc import conformance as ref
+
+    env = make_env("ant", naconmax=8 * 4)
+    states = ref.collect_states(4, seed=2, env_id="Ant-v5", every=5)
+    start = jax.vmap(env.reset_to)(jnp.asarray(states["qpos"], jnp.float32), jnp.asarray(states["qvel"], jnp.float32))
+    assert float(jnp.abs(start.data.cfrc_ext).max()) == 0.0
+    out = jax.jit(jax.vmap(env.step))(start, jnp.asarray(states["action"]))
+    assert float(jnp.abs(out.data.cfrc_ext).max()) > 1.0  # contacts push on the legs
+    np.testing.assert_allclose(np.asarray(out.obs), ref.gym_one_step(states, "Ant-v5")["obs"], atol=1e-3)
 
 
 @needs_warp
@@ -89,11 +92,11 @@ def test_select_keeps_the_stepped_states_shared_buffers_and_is_where_elsewhere()
 
 
 @needs_warp
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
-def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo):
-    """`--impl warp` through run.py: the run trains its vmapped programs on Warp (AutoReset, the separate
-    evaluation for PPO, the in-loop one for SAC, checkpoints), records the implementation in config.json,
-    and resumes on it."""
+@pytest.mark.parametrize("algo,env", [("ppo", "walker2d"), ("sac", "walker2d"), ("sac", "ant")])
+def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo, env):
+    """`--impl warp` through run.py (Ant: its default, without the flag): the run trains its vmapped programs on
+    Warp (AutoReset, the separate evaluation for PPO, the in-loop one for SAC, checkpoints), records the
+    implementation in config.json, and resumes on it."""
     from jaxrl_cc import runs
     from tests.test_sharding import _load_script
 
@@ -101,7 +104,8 @@ def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo):
     # (total, eval_every, resumed total) in whole evaluation periods (SAC: after its 256-step warm-up)
     total = {"ppo": ("1024", "512", "2048"), "sac": ("1280", "512", "2304")}[algo]
     out = str(tmp_path / algo)
-    common = ["--algo", algo, "--preset", "tiny", "--num-seeds", "2", "--impl", "warp", "--naconmax", "512",
+    common = ["--algo", algo, "--env", env, "--preset", "tiny", "--num-seeds", "2", "--naconmax", "512",
+              *(["--impl", "warp"] if env == "walker2d" else []),
               *(["--eval-in-loop"] if algo == "sac" else [])]  # evaluation rows stepped beside the training envs
     summary = run.main([*common, "--total-env-steps", total[0], "--eval-every", total[1], "--run-dir", out])
     cfg = runs.read_config(out)
@@ -110,3 +114,30 @@ def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo):
     resumed = run.main(["--resume", out, "--total-env-steps", total[2]])
     assert resumed["curve_env_steps"][-1] == int(total[2]) and np.isfinite(resumed["final_eval_return"]).all()
     assert runs.read_config(out)["env_options"]["impl"] == "warp"
+
+
+def test_runs_without_impl_in_config_ran_jax_and_resume_so():
+    """config.json names `impl` where it is not "jax" or the task's default is another; absent, a run ran "jax"
+    (runs saved before the option), and is rebuilt so, on Ant too, whose default is Warp."""
+    from jaxrl_cc import runner, runs
+
+    assert runner.env_options("ant", "highest") == {"physics_precision": "highest", "impl": "warp", "naconmax": None,
+                                                    "njmax": None}
+    assert runner.env_options("ant", "highest", "jax") == {"physics_precision": "highest", "impl": "jax"}
+    assert runner.env_options("walker2d", "highest") == {"physics_precision": "highest"}
+    old = {"env": "ant", "env_options": {"physics_precision": "highest"}}
+    assert runs.env_options(old) == {"physics_precision": "highest", "impl": "jax"}
+    assert runs.env_options({"env": "walker2d", "env_options": {"physics_precision": "highest"}}) == {
+        "physics_precision": "highest"}
+
+
+@needs_warp
+def test_warps_kernels_are_compiled_into_the_sessions_cache():
+    """tests/conftest.py gives warp a fresh kernel cache per session (WARP_CACHE_PATH), as XLA's: a Warp step
+    compiles its kernels there."""
+    import os
+
+    env = make_env("walker2d", impl="warp", naconmax=8)
+    jax.block_until_ready(jax.jit(env.step)(env.reset(jax.random.PRNGKey(0)), jnp.zeros(env.action_size)))
+    folder = os.path.realpath(os.environ["WARP_CACHE_PATH"])
+    assert os.path.realpath(warp.config.kernel_cache_dir).startswith(folder) and os.listdir(folder)

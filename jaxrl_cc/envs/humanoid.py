@@ -1,12 +1,15 @@
 """Gymnasium `Humanoid-v5` on MuJoCo MJX (`gymnasium/envs/mujoco/humanoid_v5.py`, line by line), with one
 departure: the constraint solver.
 
-* physics from Gymnasium's `humanoid.xml` (RK4, timestep 0.003), `frame_skip` 5 (dt = 0.015). The
-  XML asks for MuJoCo's PGS solver, which MJX does not have; here the solver is Newton (`solver`,
-  "newton" or "cg"), capped like the other tasks' (`solver_iterations`, `ls_iterations`). How far
-  that moves the physics is measured against Gymnasium with its own PGS and with Newton
-  (docs/environment.md, tests/test_locomotion.py);
-* after the physics steps the contact forces `cfrc_ext` are computed (`mjx.rne_postconstraint`);
+* physics from Gymnasium's `humanoid.xml` (timestep 0.003), `frame_skip` 5 (dt = 0.015). The XML asks
+  for MuJoCo's PGS solver, which neither of MJX's implementations has; here the solver is Newton
+  (`solver`, "newton" or "cg"), capped like the other tasks' (`solver_iterations`, `ls_iterations`).
+  How far that moves the physics is measured against Gymnasium with its own PGS (docs/environment.md,
+  tests/test_conformance.py);
+* physics on MuJoCo Warp by default (`impl="warp"`): against Gymnasium its one-step error is a third of
+  the JAX implementation's (the contact forces above all); `impl="jax"` stays available (differentiable);
+* after the physics steps the contact forces `cfrc_ext` are computed (MuJoCo Warp's own
+  `rne_postconstraint` on "warp", `mjx.rne_postconstraint` on "jax");
 * forward reward = w_f * dx / dt of the mass center (sum_b m_b xipos_b / sum_b m_b), w_f = 1.25;
   survive reward = healthy_reward (5) while healthy; control cost = 0.1 * sum(ctrl^2) of the ctrl
   written (the action, plus the perturbation's action noise); contact cost = clip(5e-7 *
@@ -56,7 +59,7 @@ class Humanoid(GymMujocoEnv):
                     "healthy_z_range": (1.0, 2.0), "include_cinert_in_observation": True,
                     "include_cvel_in_observation": True, "include_qfrc_actuator_in_observation": True,
                     "include_cfrc_ext_in_observation": True, "solver": "newton"}
-    shared_defaults = {"reset_noise_scale": 1e-2, "frame_skip": 5}
+    shared_defaults = {"reset_noise_scale": 1e-2, "frame_skip": 5, "impl": "warp"}  # see the module docstring
 
     def __init__(self, **options: Any):
         super().__init__(**options)
@@ -67,7 +70,7 @@ class Humanoid(GymMujocoEnv):
         self.obs_parts = tuple(part for part in _OBS_PARTS if getattr(self, f"include_{part}_in_observation"))
         if self.solver not in SOLVERS:
             raise ValueError(f"Humanoid(solver={self.solver!r}) is not allowed; allowed: {', '.join(SOLVERS)} "
-                             "(MJX has no PGS)")
+                             "(MJX has no PGS, on either implementation)")
 
     def _load(self, mj_model: mujoco.MjModel) -> None:
         mj_model.opt.solver = SOLVERS[self.solver]
