@@ -1,18 +1,20 @@
-"""MJX's two physics implementations on one card: JAX (`impl="jax"`, our default) against MuJoCo Warp.
+"""MJX's two physics implementations on one card: JAX (`impl="jax"`) against MuJoCo Warp (`impl="warp"`).
 
     python -m jaxrl_cc.bench warp_throughput --batches 1024 4096 16384 65536 --out benchmarks/warp_throughput.json
+    python -m jaxrl_cc.bench warp_throughput --env ant --batches 1024 4096 16384 --out benchmarks/warp_throughput_ant.json
 
-For each batch size B and implementation, `B` worlds of the task's own MuJoCo model (Walker2d-v5's
-by default, with its solver settings) step `--steps` physics steps in one `lax.scan` of
+For each batch size B and implementation, `B` worlds of the task's own MJX model on that implementation
+(`--env`, Walker2d-v5's by default, with its solver settings; Ant's and Humanoid's Warp model computes the
+contact forces in every step, as their envs do) step `--steps` physics steps in one `lax.scan` of
 `vmap(mjx.step)` under `jit` (under vmap the batch becomes Warp's worlds), with actions drawn
-uniformly in the control range. Reported: physics steps/s over all worlds (one `mjx.step` each,
-not env steps: an env step is `frame_skip` of them), the compile seconds, and the ratio
-warp / jax. The JAX implementation runs its matrix products at `physics_precision` (default
+uniformly in the control range. Reported: physics steps/s over all worlds (one `mjx.step` each),
+env steps/s (an env step is `frame_skip` of them; the env's observation and reward are not timed),
+the compile seconds, and the ratio warp / jax. The JAX implementation runs its matrix products at `physics_precision` (default
 `highest`, the envs' default; `default` is TF32 on tensor-core GPUs). `agreement` is the largest
 |qpos| difference between the two implementations after 1 and 100 steps from the same states
 under the same actions (both float32; chaotic contact dynamics grow differences over steps).
 
-Warp needs `warp-lang` (mujoco-mjx's `[warp]` extra) and an NVIDIA GPU for its CUDA kernels.
+Warp needs `warp-lang` (mujoco-mjx's `[warp]` extra); it runs on an NVIDIA GPU, and on the CPU (a check of the CLI).
 """
 
 from __future__ import annotations
@@ -77,8 +79,12 @@ def _rollout(model, ctrl_range, steps: int, precision: str, trajectory: bool = F
 
 
 def measure(mj_model, impl: str, batch: int, args: Args) -> tuple[dict, np.ndarray]:
-    """{steps_per_s, compile_s} of one implementation at one batch, and qpos after 1 and 100 steps [2, B, nq]."""
-    model = mjx.put_model(mj_model, impl=impl)
+    """{steps_per_s, env_steps_per_s, compile_s} of one implementation at one batch, and qpos after 1 and 100
+    steps [2, B, nq]."""
+    from jaxrl_cc.envs import make_env
+
+    env = make_env(args.env, impl=impl)
+    model = env.model  # the env's own: on Warp with its contact-force pass where the task reads them
     d = _init(mj_model, impl, batch, args)
     ctrl_range = np.asarray(mj_model.actuator_ctrlrange, np.float32)
     key = jax.random.PRNGKey(1)
@@ -87,7 +93,8 @@ def measure(mj_model, impl: str, batch: int, args: Args) -> tuple[dict, np.ndarr
     compile_s = time.perf_counter() - t0
     call_s = median_time(exe, d, key, repeats=args.repeats)
     qpos = np.asarray(_rollout(model, ctrl_range, 100, args.physics_precision, trajectory=True)(d, key))[[0, 99]]
-    return {"steps_per_s": batch * args.steps / call_s, "compile_s": round(compile_s, 2),
+    return {"steps_per_s": batch * args.steps / call_s,
+            "env_steps_per_s": batch * args.steps / call_s / env.frame_skip, "compile_s": round(compile_s, 2),
             "median_call_s": round(call_s, 4)}, qpos
 
 
@@ -95,7 +102,7 @@ def main(args: Args) -> dict:
     from jaxrl_cc import checkpoint
     from jaxrl_cc.envs import make_env
 
-    env = make_env(args.env)
+    env = make_env(args.env, impl="jax")
     mj_model = env.mj_model
     record = {**provenance.record(), "device": checkpoint.device_label(), "env": args.env,
               "physics_precision": args.physics_precision, "frame_skip": env.frame_skip,
