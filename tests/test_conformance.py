@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+from importlib.metadata import version
 
 import numpy as np
 import pytest
@@ -60,7 +61,9 @@ def measure(task: str, impl: str, seed: int = 5) -> dict:
     states = ref.collect_states(N, seed=seed, env_id=env_id, every=5)
     inputs = ref.open_loop_inputs(N, HORIZON, seed=seed + 2, env_id=env_id)
     return {"task": task, "task_order": list(TASKS).index(task), "gymnasium_id": env_id, "impl": impl,
-            "default": base.default_impl(task) == impl,
+            "default": base.default_impl(task) == impl, "physics_precision": env.physics_precision,
+            "versions": {name: version(name) for name in ("jax", "mujoco", "mujoco-mjx", "warp-lang", "gymnasium")
+                         if name != "warp-lang" or HAS_WARP},
             "one_step": ref.one_step_errors(env, ref.gym_one_step(states, env_id), step),
             "open_loop": ref.open_loop_errors(env, inputs, ref.gym_open_loop(inputs, env_id), step)}
 
