@@ -105,12 +105,15 @@ def single_step(walker):
 # through `render.rollout`, which steps the same instance with the same unbatched program; test_cli.py
 # lowers the runner's Walker2d programs, which reuse the trace of that instance's step).
 SHARED_WALKER_PROGRAMS = {"test_env.py", "test_robustness.py", "test_study_extras.py", "test_render.py", "test_cli.py"}
+# Likewise the files that compile MuJoCo Warp's kernels for Ant: one worker compiles them once, into the session's
+# kernel cache (WARP_CACHE_PATH), and runs them all.
+SHARED_WARP_KERNELS = {"test_warp.py", "test_conformance.py"}
 
 
 # The units of work that take longest on a 2-core CPU, longest first (seconds, measured with the whole suite
 # running). They are handed out first, so that the workers end together instead of one waiting for the other;
 # pyproject.toml's --no-loadscope-reorder keeps this order (xdist would reorder the units by their test counts).
-LONGEST_FIRST = {"walker_programs": 89, "test_resume.py": 44, "test_sharding.py": 29, "test_distributed.py": 26,
+LONGEST_FIRST = {"walker_programs": 89, "warp_kernels": 80, "test_resume.py": 44, "test_sharding.py": 29, "test_distributed.py": 26,
                  "test_ppo.py": 24, "test_train.py": 23, "test_notebooks_a.py": 15, "test_randomize.py": 13,
                  "test_distributional.py": 13, "test_readme.py": 12, "test_offpolicy_switches.py": 12,
                  "test_faults.py": 12, "test_rk4.py": 11, "test_sac.py": 10, "test_inloop_eval.py": 10,
@@ -122,6 +125,7 @@ def pytest_collection_modifyitems(config, items):
     groups = {}
     for item in items:
         name = item.path.name
-        groups[item.nodeid] = group = "walker_programs" if name in SHARED_WALKER_PROGRAMS else name
+        groups[item.nodeid] = group = ("walker_programs" if name in SHARED_WALKER_PROGRAMS else
+                                       "warp_kernels" if name in SHARED_WARP_KERNELS else name)
         item.add_marker(pytest.mark.xdist_group(group))
     items.sort(key=lambda item: -LONGEST_FIRST.get(groups[item.nodeid], 0))  # stable: files keep their order

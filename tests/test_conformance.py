@@ -39,9 +39,10 @@ TASKS = {"walker2d": "Walker2d-v5", "hopper": "Hopper-v5", "halfcheetah": "HalfC
          "humanoid": "Humanoid-v5"}
 OBS_BOUND, REWARD_BOUND = 1e-3, 1e-3
 DEPARTS = {("ant", "jax")}  # MJX-JAX's contact departs from MuJoCo's here (module docstring)
-# the step's compile on a 2-core CPU: JAX's Ant ~90 s, Humanoid ~3 min, Hopper and HalfCheetah ~10 s each (Walker2d's
-# JAX conformance runs by default in tests/test_env.py); Warp's ~20 s each, its kernels compiled once per session
-SLOW = {("ant", "jax"), ("humanoid", "jax"), ("hopper", "jax"), ("halfcheetah", "jax"), ("humanoid", "warp")}
+# Ant on Warp, its default, runs by default; the others with the slow tests. On a 2-core CPU JAX's Humanoid step
+# compiles in ~3 min, Ant's in ~40 s, the others' in ~10 s (Walker2d's JAX conformance runs by default in
+# tests/test_env.py); a task's Warp kernels in 20 to 60 s, once per session.
+SLOW = {(task, impl) for task in TASKS for impl in ("jax", "warp")} - {("ant", "warp")}
 CASES = [pytest.param(task, impl, marks=[pytest.mark.slow] if (task, impl) in SLOW else [], id=f"{task}-{impl}")
          for task in TASKS for impl in ("jax", "warp")]
 

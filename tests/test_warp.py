@@ -38,7 +38,10 @@ def test_impl_options_are_checked_and_each_task_has_its_default():
 @needs_warp
 def test_contact_forces_are_warps_own_after_the_step_and_zero_at_reset():
     """Ant on Warp (its default): `cfrc_ext` after a step with contacts is MuJoCo's, within float32 (Gymnasium's
-    observation holds it, clipped); a fresh state's is zero, as after Gymnasium's reset."""
+    observation holds it, clipped); a fresh state's is zero, as after Gymnasium's reset. Warp compiled its
+    kernels into the session's cache (tests/conftest.py: WARP_CACHE_PATH, a fresh folder as XLA's)."""
+    import os
+
     from jaxrl_cc import conformance as ref
 
     env = make_env("ant", naconmax=8 * 4)
@@ -48,9 +51,12 @@ def test_contact_forces_are_warps_own_after_the_step_and_zero_at_reset():
     out = jax.jit(jax.vmap(env.step))(start, jnp.asarray(states["action"]))
     assert float(jnp.abs(out.data.cfrc_ext).max()) > 1.0  # contacts push on the legs
     np.testing.assert_allclose(np.asarray(out.obs), ref.gym_one_step(states, "Ant-v5")["obs"], atol=1e-3)
+    folder = os.path.realpath(os.environ["WARP_CACHE_PATH"])
+    assert os.path.realpath(warp.config.kernel_cache_dir).startswith(folder) and os.listdir(folder)
 
 
 @needs_warp
+@pytest.mark.slow  # Walker2d on both implementations: ~40 s on a 2-core CPU
 def test_per_env_perturbations_step_as_with_jax():
     n = 4
     pert = Perturbation(mass_scale=jnp.linspace(0.5, 1.5, n), friction_scale=jnp.linspace(0.3, 1.0, n),
@@ -92,7 +98,8 @@ def test_select_keeps_the_stepped_states_shared_buffers_and_is_where_elsewhere()
 
 
 @needs_warp
-@pytest.mark.parametrize("algo,env", [("ppo", "walker2d"), ("sac", "walker2d"), ("sac", "ant")])
+@pytest.mark.parametrize("algo,env", [pytest.param("ppo", "walker2d", marks=pytest.mark.slow),  # ~40 s each
+                                      pytest.param("sac", "walker2d", marks=pytest.mark.slow), ("sac", "ant")])
 def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo, env):
     """`--impl warp` through run.py (Ant: its default, without the flag): the run trains its vmapped programs on
     Warp (AutoReset, the separate evaluation for PPO, the in-loop one for SAC, checkpoints), records the
@@ -130,14 +137,3 @@ def test_runs_without_impl_in_config_ran_jax_and_resume_so():
     assert runs.env_options({"env": "walker2d", "env_options": {"physics_precision": "highest"}}) == {
         "physics_precision": "highest"}
 
-
-@needs_warp
-def test_warps_kernels_are_compiled_into_the_sessions_cache():
-    """tests/conftest.py gives warp a fresh kernel cache per session (WARP_CACHE_PATH), as XLA's: a Warp step
-    compiles its kernels there."""
-    import os
-
-    env = make_env("walker2d", impl="warp", naconmax=8)
-    jax.block_until_ready(jax.jit(env.step)(env.reset(jax.random.PRNGKey(0)), jnp.zeros(env.action_size)))
-    folder = os.path.realpath(os.environ["WARP_CACHE_PATH"])
-    assert os.path.realpath(warp.config.kernel_cache_dir).startswith(folder) and os.listdir(folder)
