@@ -5,7 +5,8 @@ one step from each of N states of Gymnasium rollouts under varied actions (teach
 open loop from N reset-noise states under the same random actions on both sides.
 
 Bounds. On its default implementation (the one that conforms, `base.default_impl`) a task's one-step errors at
-the 99th percentile over states are within 1e-3 on the observation and on the reward. The observation's error
+the 99th percentile over states are within 1e-3 on the observation and on the reward (Humanoid's observation:
+1e-2, `OBS_BOUNDS` says why). The observation's error
 is scaled by max(1, |Gymnasium's value|): float32 rounds relative to magnitude, and Humanoid's contact forces
 reach ~2,000 (2e-5 relative there is 0.04 absolute); the absolute error is measured and tabled beside it.
 Open loop the errors compound, and contacts make the dynamics chaotic (one HalfCheetah episode of 32 leaves
@@ -38,6 +39,12 @@ N, HORIZON = 32, 20
 TASKS = {"walker2d": "Walker2d-v5", "hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5", "ant": "Ant-v5",
          "humanoid": "Humanoid-v5"}
 OBS_BOUND, REWARD_BOUND = 1e-3, 1e-3
+# Humanoid's contact forces are what its constraint solution leaves ill-determined: on Gymnasium's own states
+# MuJoCo's PGS (its XML's) and Newton solvers, both in float64, differ by 4.6e-3 on them at the 99th percentile
+# (forces of a few N to ~2,000), and Newton on Warp (100 iterations or 8) by 8.6e-3 from MuJoCo's Newton, 1.4e-3
+# scaled; its positions and velocities stay within 1e-4 (tests/test_locomotion.py bounds them by 1e-3). Its
+# observation bound is 1e-2.
+OBS_BOUNDS = {"humanoid": 1e-2}
 DEPARTS = {("ant", "jax")}  # MJX-JAX's contact departs from MuJoCo's here (module docstring)
 # Ant on Warp, its default, runs by default; the others with the slow tests. On a 2-core CPU JAX's Humanoid step
 # compiles in ~3 min, Ant's in ~40 s, the others' in ~10 s (Walker2d's JAX conformance runs by default in
@@ -76,9 +83,10 @@ def check_bounds(record: dict) -> None:
         assert one["obs_p99_abs_err"] > 10 * OBS_BOUND, one  # the departure is there (else: revisit the default)
         assert one["obs_max_abs_err"] <= 1.0 + 1e-5 and one["reward_p99_abs_err"] < 0.5, one
         return
-    assert one["obs_p99_scaled_err"] <= OBS_BOUND and one["reward_p99_abs_err"] <= REWARD_BOUND, one
+    bound = OBS_BOUNDS.get(record["task"], OBS_BOUND)
+    assert one["obs_p99_scaled_err"] <= bound and one["reward_p99_abs_err"] <= REWARD_BOUND, one
     assert one["terminated_agreement"] >= 1 - 1 / N, one  # one state may sit within float32 of a health limit
-    growth = OBS_BOUND * (1 + np.arange(HORIZON))
+    growth = bound * (1 + np.arange(HORIZON))
     median = np.asarray(loop["obs_median_scaled_err_per_step"])
     assert (median <= growth).all(), median
 
