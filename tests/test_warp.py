@@ -103,7 +103,8 @@ def test_select_keeps_the_stepped_states_shared_buffers_and_is_where_elsewhere()
 def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo, env):
     """`--impl warp` through run.py (Ant: its default, without the flag): the run trains its vmapped programs on
     Warp (AutoReset, the separate evaluation for PPO, the in-loop one for SAC, checkpoints), records the
-    implementation in config.json, and resumes on it."""
+    implementation in config.json, and resumes on it (Walker2d's runs, with the slow tests: a resume costs as
+    much again; `test_runs_without_impl_in_config_ran_jax_and_resume_so` checks what Ant's resumes read)."""
     from jaxrl_cc import runs
     from tests.test_sharding import _load_script
 
@@ -118,6 +119,8 @@ def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo, env):
     cfg = runs.read_config(out)
     assert cfg["env_options"]["impl"] == "warp" and cfg["env_options"]["naconmax"] == 512
     assert len(summary["final_eval_return"]) == 2 and np.isfinite(summary["final_eval_return"]).all()
+    if env == "ant":
+        return
     resumed = run.main(["--resume", out, "--total-env-steps", total[2]])
     assert resumed["curve_env_steps"][-1] == int(total[2]) and np.isfinite(resumed["final_eval_return"]).all()
     assert runs.read_config(out)["env_options"]["impl"] == "warp"
