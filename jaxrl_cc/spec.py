@@ -40,8 +40,8 @@ class RunSpec:
     """MJX envs' physics: highest (true float32 matrix products, Gymnasium's error on every backend) or
     default (the backend's own precision, TF32 on tensor-core GPUs: faster, ~0.1 max obs error per step)"""
     impl: Literal["jax", "warp"] | None = None
-    """MJX envs' physics implementation: jax (differentiable, any backend) or warp (MuJoCo Warp's kernels;
-    needs warp-lang); default: the task's, the one that conforms to MuJoCo (Ant: warp; the others: jax)"""
+    """MJX envs' physics implementation: jax (differentiable, any backend) or warp (MuJoCo Warp's kernels, needs
+    warp-lang); default: the task's, the one that conforms to MuJoCo (Ant, Humanoid: warp; the others: jax)"""
     naconmax: int | None = None
     """--impl warp: contacts allocated for all the worlds a program steps (default: the env's)"""
     njmax: int | None = None
