@@ -89,7 +89,8 @@ def step_from(qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, env_id: s
 def gym_one_step(states: dict[str, np.ndarray], env_id: str = "Walker2d-v5") -> dict[str, np.ndarray]:
     """`states` (qpos [N, nq], qvel [N, nv], action [N, nu]) with Gymnasium's obs [N, obs], reward [N] and
     terminated [N] of one step from each: the arrays `one_step_errors` takes."""
-    steps = [step_from(q, v, a[None], env_id=env_id) for q, v, a in zip(states["qpos"], states["qvel"], states["action"])]
+    steps = [step_from(q, v, a[None], env_id=env_id)
+             for q, v, a in zip(states["qpos"], states["qvel"], states["action"])]
     return {**states, "obs": np.stack([s[0][0] for s in steps]), "reward": np.asarray([s[1][0] for s in steps]),
             "terminated": np.asarray([s[2][0] for s in steps], np.float32)}
 

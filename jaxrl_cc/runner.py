@@ -357,7 +357,7 @@ def resolve(spec: RunSpec, algo_config: Any = None) -> Plan:
     else:
         placement = sharding.Placement.programs(
             device_list, n, f"num_seeds={spec.num_seeds} x {len(sweep_values)} sweep value(s)")
-    if env_opts.get("impl") == "warp" and placement.num_devices > 1:  # Warp's shared contact buffers have no program axis
+    if env_opts.get("impl") == "warp" and placement.num_devices > 1:  # Warp's shared contact buffers: no program axis
         raise ValueError(f"--impl warp runs on one device, got --devices {spec.devices!r}; allowed: --devices 1")
     if not on_policy:  # copies per device: the program axis is split, unless the "devices" share host RAM
         per_device = n // jax.process_count() if jax.default_backend() == "cpu" else n // placement.num_devices

@@ -1,7 +1,7 @@
 """MJX's two physics implementations on one card: JAX (`impl="jax"`) against MuJoCo Warp (`impl="warp"`).
 
     python -m jaxrl_cc.bench warp_throughput --batches 1024 4096 16384 65536 --out benchmarks/warp_throughput.json
-    python -m jaxrl_cc.bench warp_throughput --env ant --batches 1024 4096 16384 --out benchmarks/warp_throughput_ant.json
+    python -m jaxrl_cc.bench warp_throughput --env ant --batches 1024 4096 16384 --out benchmarks/warp_ant.json
 
 For each batch size B and implementation, `B` worlds of the task's own MJX model on that implementation
 (`--env`, Walker2d-v5's by default, with its solver settings; Ant's and Humanoid's Warp model computes the
@@ -9,12 +9,13 @@ contact forces in every step, as their envs do) step `--steps` physics steps in 
 `vmap(mjx.step)` under `jit` (under vmap the batch becomes Warp's worlds), with actions drawn
 uniformly in the control range. Reported: physics steps/s over all worlds (one `mjx.step` each),
 env steps/s (an env step is `frame_skip` of them; the env's observation and reward are not timed),
-the compile seconds, and the ratio warp / jax. The JAX implementation runs its matrix products at `physics_precision` (default
-`highest`, the envs' default; `default` is TF32 on tensor-core GPUs). `agreement` is the largest
+the compile seconds, and the ratio warp / jax. The JAX implementation runs its matrix products at
+`physics_precision` (default `highest`, the envs' default; `default` is TF32 on tensor-core GPUs). `agreement` is the largest
 |qpos| difference between the two implementations after 1 and 100 steps from the same states
 under the same actions (both float32; chaotic contact dynamics grow differences over steps).
 
-Warp needs `warp-lang` (mujoco-mjx's `[warp]` extra); it runs on an NVIDIA GPU, and on the CPU (a check of the CLI).
+Warp needs `warp-lang` (mujoco-mjx's `[warp]` extra); it runs on an NVIDIA GPU, and on the CPU (a check of
+the CLI).
 """
 
 from __future__ import annotations
