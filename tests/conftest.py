@@ -113,8 +113,8 @@ SHARED_WARP_KERNELS = {"test_warp.py", "test_conformance.py"}
 # The units of work that take longest on a 2-core CPU, longest first (seconds, measured with the whole suite
 # running). They are handed out first, so that the workers end together instead of one waiting for the other;
 # pyproject.toml's --no-loadscope-reorder keeps this order (xdist would reorder the units by their test counts).
-LONGEST_FIRST = {"walker_programs": 89, "warp_kernels": 65, "test_resume.py": 44, "test_sharding.py": 29, "test_distributed.py": 26,
-                 "test_ppo.py": 24, "test_train.py": 23, "test_notebooks_a.py": 15, "test_randomize.py": 13,
+LONGEST_FIRST = {"walker_programs": 89, "warp_kernels": 65, "test_resume.py": 44, "test_sharding.py": 29,
+                 "test_distributed.py": 26, "test_ppo.py": 24, "test_train.py": 23, "test_notebooks_a.py": 15, "test_randomize.py": 13,
                  "test_distributional.py": 13, "test_readme.py": 12, "test_offpolicy_switches.py": 12,
                  "test_faults.py": 12, "test_rk4.py": 11, "test_sac.py": 10, "test_inloop_eval.py": 10,
                  "test_determinism.py": 9, "test_physics_precision.py": 8, "test_uncertainty.py": 7, "test_nstep.py": 6,

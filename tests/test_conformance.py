@@ -111,7 +111,8 @@ def test_one_step_and_open_loop_conformance(task, impl):
     if impl == "warp" and not HAS_WARP:
         pytest.skip("warp-lang is not installed (pip install 'mujoco-mjx[warp]')")
     record = measure(task, impl)
-    print(task, impl, {k: record["one_step"][k] for k in ("obs_p99_abs_err", "obs_p99_scaled_err", "reward_p99_abs_err")})
+    print(task, impl, {k: record["one_step"][k] for k in ("obs_p99_abs_err", "obs_p99_scaled_err",
+                                                          "reward_p99_abs_err")})
     check_bounds(record)
     check_record(record)
 
