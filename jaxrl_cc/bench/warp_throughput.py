@@ -11,8 +11,8 @@ uniformly in the control range. Reported: physics steps/s over all worlds (one `
 env steps/s (an env step is `frame_skip` of them; the env's observation and reward are not timed),
 the compile seconds, and the ratio warp / jax. The JAX implementation runs its matrix products at
 `physics_precision` (default `highest`, the envs' default; `default` is TF32 on tensor-core GPUs).
-`agreement` is the largest |qpos| difference between the two implementations after 1 and 100 steps from the same states
-under the same actions (both float32; chaotic contact dynamics grow differences over steps).
+`agreement` is the largest |qpos| difference between the two implementations after 1 and 100 steps from
+the same states under the same actions (both float32; chaotic contact dynamics grow differences over steps).
 
 Warp needs `warp-lang` (mujoco-mjx's `[warp]` extra); it runs on an NVIDIA GPU, and on the CPU (a check of
 the CLI).
