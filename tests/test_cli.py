@@ -103,7 +103,7 @@ def test_the_script_exits_2_with_one_line_and_no_traceback():
 
 
 def test_time_budget_stops_before_an_evaluation_period_that_would_overrun():
-    from jaxrl_cc.runner import budget_exhausted
+    from jaxrl_cc.outputs import budget_exhausted
 
     assert not budget_exhausted(100.0, 50.0, None)  # no budget
     assert not budget_exhausted(100.0, 50.0, 150.0)  # the next period ends exactly at the budget

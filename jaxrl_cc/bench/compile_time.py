@@ -85,10 +85,11 @@ def _timed(jitted, *args) -> tuple[object, dict]:
 
 def programs(spec) -> dict:
     """Each program's lower and compile seconds, one after the other (see the module docstring)."""
+    from jaxrl_cc import programs as run_programs
     from jaxrl_cc import runner
 
     plan = runner.resolve(spec)
-    init, warm, chunk, evaluate, _, _ = programs._jitted(plan)
+    init, warm, chunk, evaluate, _, _ = run_programs._jitted(plan)
     out = {}
     exe, out["init"] = _timed(init, plan.keys, plan.configs)
     ts = jax.block_until_ready(exe(plan.keys, plan.configs))
