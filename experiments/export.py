@@ -1,4 +1,4 @@
-"""Export a run's deterministic policy to a file that runs without JAX (jaxrl_cc.export).
+"""Export a run's deterministic policy to a file that runs without JAX (jaxrl_cc.runs.export).
 
     python experiments/export.py RUN_DIR --format onnx                 # RUN_DIR/policy.onnx + policy.onnx.json
     python experiments/export.py RUN_DIR --format numpy --program 2    # RUN_DIR/policy_program2.npz + .json
@@ -17,7 +17,8 @@ from typing import Annotated
 
 import tyro
 
-from jaxrl_cc import cli, export
+from jaxrl_cc import cli
+from jaxrl_cc.runs import export
 
 
 @dataclass

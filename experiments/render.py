@@ -5,7 +5,7 @@
     python experiments/render.py RUN_DIR --perturbation mass --severity 0.5   # 1.5x heavier walker
     python experiments/render.py RUN_DIR --steps 300 --width 320 --height 240 --out-dir /tmp/videos
 
-Perturbations (severity 0 is nominal, larger is harder; jaxrl_cc.robustness.SUITE): mass,
+Perturbations (severity 0 is nominal, larger is harder; jaxrl_cc.envs.robustness.SUITE): mass,
 friction, actuator, obs_noise, action_noise, push (N s per shove, one a second), init_noise.
 Headless rendering uses MUJOCO_GL=egl unless MUJOCO_GL is set. Writes
 OUT_DIR/{ALGO}_{LABEL}_{PERTURBATION}_return{R}_length{L}.{mp4|gif,png} (OUT_DIR defaults
@@ -21,7 +21,10 @@ from typing import Annotated
 
 import tyro
 
-from jaxrl_cc import checks, cli, render
+from jaxrl_cc import cli
+from jaxrl_cc.common import checks
+from jaxrl_cc.evaluation import render
+from jaxrl_cc.runs import policy_io
 
 
 @dataclass
@@ -49,7 +52,7 @@ class Args:
     out_dir: str | None = None
     """output folder (default RUN_DIR/videos)"""
 
-    # the numeric fields and their kinds of value (jaxrl_cc.checks): each checked before the rollout
+    # the numeric fields and their kinds of value (jaxrl_cc.common.checks): each checked before the rollout
     KINDS = {"program": "index", "severity": "finite", "steps": "count", "width": "pixels", "height": "pixels",
              "frame_every": "count", "filmstrip_frames": "count", "seed": "index"}
 
@@ -62,7 +65,7 @@ class Args:
 
 def main(argv: list[str] | None = None) -> render.RenderResult:
     args = cli.parse(Args, argv)  # checked (Args.validate) before the run is loaded
-    result = render.render_run(args.run_dir, program=args.program, perturbation=args.perturbation,
+    result = policy_io.render_run(args.run_dir, program=args.program, perturbation=args.perturbation,
                                severity=args.severity, num_steps=args.steps, width=args.width, height=args.height,
                                out_dir=args.out_dir, frame_every=args.frame_every,
                                filmstrip_frames=args.filmstrip_frames, seed=args.seed)

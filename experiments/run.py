@@ -8,8 +8,8 @@
     python experiments/run.py --algo sac --num-seeds 8 --devices all    # seeds sharded over every GPU
     python experiments/run.py --algo ppo --devices all --shard-envs     # one PPO run, envs sharded
 
-The flags are the fields of `jaxrl_cc.spec.RunSpec`. Writes RUN_DIR/{config.json, metrics.csv,
-learning_curve.png, summary.json, checkpoint/} (see `jaxrl_cc.runs`) and TensorBoard events when
+The flags are the fields of `jaxrl_cc.runs.spec.RunSpec`. Writes RUN_DIR/{config.json, metrics.csv,
+learning_curve.png, summary.json, checkpoint/} (see `jaxrl_cc.runs.folder`) and TensorBoard events when
 tensorboardX is installed.
 """
 
@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import sys
 
-from jaxrl_cc import cli, runner
-from jaxrl_cc.spec import RunSpec
+from jaxrl_cc import cli
+from jaxrl_cc.runs import runner
+from jaxrl_cc.runs.spec import RunSpec
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -26,9 +27,9 @@ def main(argv: list[str] | None = None) -> dict:
     given = RunSpec.given(sys.argv[1:] if argv is None else argv)  # with --resume each must agree with the run
     summary = runner.train(spec, explicit=given)
     if spec.video:
-        from jaxrl_cc import render
+        from jaxrl_cc.runs import policy_io
 
-        result = render.render_run(summary["run_dir"], program=0)
+        result = policy_io.render_run(summary["run_dir"], program=0)
         summary["video"], summary["filmstrip"] = result.video, result.filmstrip
         print(f"video: {result.video}\nfilmstrip: {result.filmstrip}")
     return summary

@@ -8,7 +8,7 @@ returns `BAD_INPUT` (2) for the errors that mean the input was wrong (`USER_ERRO
 missing, unreadable or mismatched run folder or checkpoint, an unwritable path, a size too large for
 the memory), or `FAILED` (1) with one line for a run stopped by a non-finite value (its step and
 component are in the message) and for a measurement that failed (`Failed`: recorded in its file), or
-128 + the signal's number for a run a signal stopped after saving (`jaxrl_cc.interrupts`);
+128 + the signal's number for a run a signal stopped after saving (`jaxrl_cc.runs.interrupts`);
 anything else is a bug and keeps its traceback. `parse(Options, argv)` is tyro's parse with its
 errors as one ValueError line (`--help` still prints the help and exits 0), then the options'
 `validate()`; `script(Options, main)` is `run` of `main(parse(Options, argv))`.
@@ -23,8 +23,8 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from jaxrl_cc.checkpoint import CheckpointError
-from jaxrl_cc.interrupts import RunInterrupted
+from jaxrl_cc.runs.checkpoint import CheckpointError
+from jaxrl_cc.runs.interrupts import RunInterrupted
 
 BAD_INPUT, FAILED = 2, 1
 USER_ERRORS = (ValueError, TypeError, OSError, CheckpointError)

@@ -1,4 +1,4 @@
-"""Bad command-line values of each kind of `jaxrl_cc.checks.KINDS`, and the property every entry point
+"""Bad command-line values of each kind of `jaxrl_cc.common.checks.KINDS`, and the property every entry point
 must have for them: exit status 2 and one line `error: ...` naming the option, before anything compiles.
 
     @given(st.data())
@@ -20,7 +20,8 @@ from collections.abc import Callable
 import jax
 from hypothesis import strategies as st
 
-from jaxrl_cc import checks, cli
+from jaxrl_cc import cli
+from jaxrl_cc.common import checks
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -45,7 +46,7 @@ def _ints(low: int, high: int) -> st.SearchStrategy[str]:
 
 
 def bad_text(kind: str) -> st.SearchStrategy[str]:
-    """Command-line texts that no option of `kind` may take (`jaxrl_cc.checks.KINDS`)."""
+    """Command-line texts that no option of `kind` may take (`jaxrl_cc.common.checks.KINDS`)."""
     ints = {"count": (1, checks.INT_MAX), "index": (0, checks.INT_MAX), "pixels": (1, checks.MAX_PIXELS)}
     if kind in ints:
         return st.one_of(_ints(*ints[kind]), st.sampled_from(WRONG_TYPE + NOT_FINITE))

@@ -34,17 +34,17 @@ if "WARP_CACHE_PATH" not in os.environ:
     os.environ["WARP_CACHE_PATH"] = tempfile.mkdtemp(prefix="jaxrl_cc_warp_")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
-import jaxrl_cc  # noqa: E402,F401  (before jax starts: its CPU deadlock workaround, jaxrl_cc/_xla_cpu.py)
+import jaxrl_cc  # noqa: E402,F401  (before jax starts: its CPU deadlock workaround, jaxrl_cc/common/_xla_cpu.py)
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-from jaxrl_cc._gc import fewer_collections  # noqa: E402
+from jaxrl_cc.common._gc import fewer_collections  # noqa: E402
 
 
 @pytest.fixture(scope="session", autouse=True)
 def _fewer_collections():
     """The whole session traces programs: the heap imported by collection time (jax, MJX, every test
-    module) is frozen and young collections are rarer, as during the runner's compile (jaxrl_cc/_gc.py)."""
+    module) is frozen and young collections are rarer, as during the runner's compile (jaxrl_cc/common/_gc.py)."""
     with fewer_collections():
         yield
 

@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxrl_cc.buffer import Transition
-from jaxrl_cc.networks import DeterministicActor, QEnsemble
+from jaxrl_cc.algos.buffer import Transition
+from jaxrl_cc.algos.networks import DeterministicActor, QEnsemble
 
 
 @struct.dataclass

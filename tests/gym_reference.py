@@ -1,3 +1,3 @@
-"""Reference transitions from Gymnasium's CPU `Walker2d-v5` (float64 MuJoCo): `jaxrl_cc.conformance`'s."""
+"""Reference transitions from Gymnasium's CPU `Walker2d-v5` (float64 MuJoCo): `jaxrl_cc.evaluation.conformance`'s."""
 
-from jaxrl_cc.conformance import collect_states, load_state, step_from  # noqa: F401
+from jaxrl_cc.evaluation.conformance import collect_states, load_state, step_from  # noqa: F401

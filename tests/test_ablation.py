@@ -47,7 +47,7 @@ def test_report_table_compares_every_variant_to_td3_at_the_common_steps(tmp_path
 
 
 def test_ddpg_variant_switches_off_all_three_fixes_and_td3_none():
-    from jaxrl_cc import presets
+    from jaxrl_cc.training import presets
 
     base = presets.algo_config("td3", "cheap")
     ddpg = base.replace(**ablation_td3.VARIANTS["DDPG (all three off)"])

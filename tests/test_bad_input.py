@@ -12,10 +12,12 @@ import re
 import jax
 import pytest
 
-from jaxrl_cc import checkpoint, checks, cli, runner, runs
+from jaxrl_cc import cli
+from jaxrl_cc.common import checks
+from jaxrl_cc.runs import checkpoint, folder as runs, runner
 from jaxrl_cc.algos import td3
-from jaxrl_cc.spec import RunSpec
-from jaxrl_cc.train import make_train
+from jaxrl_cc.runs.spec import RunSpec
+from jaxrl_cc.training.train import make_train
 from tests.bad_values import script
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -193,7 +195,7 @@ def test_bad_input_exits_2_with_one_line(folders, capsys, i):
 
 
 def test_every_kind_of_value_has_a_documented_message():
-    """docs/troubleshooting.md shows what each kind of jaxrl_cc.checks allows, in a message of its table."""
+    """docs/troubleshooting.md shows what each kind of jaxrl_cc.common.checks allows, in a message of its table."""
     messages = [m for _, m, _ in doc_rows()]
     for kind in checks.KINDS.values():
         assert any(f"allowed: {kind.allowed}" in m for m in messages), kind.allowed

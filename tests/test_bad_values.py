@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from jaxrl_cc.bench import __main__ as bench
-from jaxrl_cc.spec import RunSpec
+from jaxrl_cc.runs.spec import RunSpec
 from jaxrl_cc.study.config import StudyConfig
 from tests.bad_values import Compiles, dashed, refuses, script
 

@@ -11,10 +11,11 @@ from dataclasses import dataclass
 
 import pytest
 
-from jaxrl_cc import atomic, cli
+from jaxrl_cc import cli
+from jaxrl_cc.common import atomic
 from jaxrl_cc.bench import __main__ as bench
 from jaxrl_cc.bench import common
-from jaxrl_cc.spec import RunSpec
+from jaxrl_cc.runs.spec import RunSpec
 from jaxrl_cc.study.config import StudyConfig
 from tests.bad_values import script
 

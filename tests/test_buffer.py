@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import buffer as rb
+from jaxrl_cc.algos import buffer as rb
 
 
 def _rows(start, n):

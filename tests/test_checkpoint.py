@@ -1,4 +1,4 @@
-"""Checkpoints by name (jaxrl_cc.checkpoint): every leaf restored by its path, checked for shape and
+"""Checkpoints by name (jaxrl_cc.runs.checkpoint): every leaf restored by its path, checked for shape and
 dtype; the newest steps kept; failed, killed and corrupted saves; format-1 checkpoints still read.
 Small pytrees of numpy arrays: nothing here compiles."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from flax import struct
 
-from jaxrl_cc import checkpoint
+from jaxrl_cc.runs import checkpoint
 
 
 @struct.dataclass

@@ -9,7 +9,8 @@ import sys
 
 import pytest
 
-from jaxrl_cc import cli, programs
+from jaxrl_cc import cli
+from jaxrl_cc.runs import programs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # experiments/run.py, imported from its file (experiments/ is no package)
@@ -25,8 +26,8 @@ def test_tiny_walker2d_run_resolves_writes_its_config_and_lowers(tmp_path):
     import jax
     import tyro
 
-    from jaxrl_cc import runner, runs
-    from jaxrl_cc.spec import RunSpec
+    from jaxrl_cc.runs import folder as runs, runner
+    from jaxrl_cc.runs.spec import RunSpec
 
     spec = tyro.cli(RunSpec, args=["--algo", "sac", "--preset", "tiny", "--num-seeds", "2", "--run-dir", str(tmp_path)])
     plan = runner.resolve(spec.validate())
@@ -68,8 +69,8 @@ def test_ddpg_resolves_to_td3_with_its_fixes_off(tmp_path):
     """DDPG trains through the same programs as TD3 (tests/test_ablation.py runs it): its written config."""
     import tyro
 
-    from jaxrl_cc import runner, runs
-    from jaxrl_cc.spec import RunSpec
+    from jaxrl_cc.runs import folder as runs, runner
+    from jaxrl_cc.runs.spec import RunSpec
 
     spec = tyro.cli(RunSpec, args=["--algo", "ddpg", "--preset", "cheap", "--sweep", "actor_lr=1e-3,3e-4",
                                    "--run-dir", str(tmp_path)])
@@ -103,7 +104,7 @@ def test_the_script_exits_2_with_one_line_and_no_traceback():
 
 
 def test_time_budget_stops_before_an_evaluation_period_that_would_overrun():
-    from jaxrl_cc.outputs import budget_exhausted
+    from jaxrl_cc.runs.outputs import budget_exhausted
 
     assert not budget_exhausted(100.0, 50.0, None)  # no budget
     assert not budget_exhausted(100.0, 50.0, 150.0)  # the next period ends exactly at the budget

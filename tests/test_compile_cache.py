@@ -6,8 +6,8 @@ import os
 import pytest
 import tyro
 
-from jaxrl_cc import compile_cache
-from jaxrl_cc.spec import RunSpec
+from jaxrl_cc.runs import compile_cache
+from jaxrl_cc.runs.spec import RunSpec
 
 
 def test_the_cache_folder_follows_jax_then_our_variable_then_the_user_cache():

@@ -1,6 +1,6 @@
 """Every Gymnasium task on both MJX implementations ("jax" and MuJoCo Warp) against Gymnasium's CPU task (float64).
 
-Two checks per task and implementation, on states Gymnasium itself produced (`jaxrl_cc.conformance`):
+Two checks per task and implementation, on states Gymnasium itself produced (`jaxrl_cc.evaluation.conformance`):
 one step from each of N states of Gymnasium rollouts under varied actions (teacher-forced), and 20 steps
 open loop from N reset-noise states under the same random actions on both sides.
 
@@ -30,7 +30,7 @@ from importlib.metadata import version
 import numpy as np
 import pytest
 
-from jaxrl_cc import conformance as ref
+from jaxrl_cc.evaluation import conformance as ref
 from jaxrl_cc.envs import base, make_env
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -62,7 +62,7 @@ except ImportError:
 
 
 def measure(task: str, impl: str, seed: int = 5) -> dict:
-    """One-step and open-loop statistics of `task` on `impl` against Gymnasium (`jaxrl_cc.conformance`)."""
+    """One-step and open-loop statistics of `task` on `impl` against Gymnasium (`jaxrl_cc.evaluation.conformance`)."""
     env = make_env(task, impl=impl, **({"naconmax": 8 * N} if impl == "warp" else {}))
     env_id = TASKS[task]
     step = ref.batched_step(env)  # one program for the reset and the stepped states

@@ -1,4 +1,4 @@
-"""Policies that leave JAX: the ONNX and numpy exports of every actor (`jaxrl_cc.export`) and the
+"""Policies that leave JAX: the ONNX and numpy exports of every actor (`jaxrl_cc.runs.export`) and the
 JAX-free Gymnasium runner (`jaxrl_cc.deploy`).
 
 Nothing here trains or compiles an MJX program: the actors are fresh networks with their weights
@@ -23,12 +23,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import algos, cli, export, gym_eval, policy_io, presets, runner
-from jaxrl_cc import runs as run_folder
+from jaxrl_cc import algos, cli
+from jaxrl_cc.evaluation import gym_eval
+from jaxrl_cc.runs import export, policy_io, runner
+from jaxrl_cc.training import presets
+from jaxrl_cc.runs import folder as run_folder
 from jaxrl_cc.deploy import play
 from jaxrl_cc.deploy import policy as deployed
 from jaxrl_cc.deploy import run as deploy_run
-from jaxrl_cc.spec import RunSpec
+from jaxrl_cc.runs.spec import RunSpec
 from tests.bad_values import script as _script
 from tests.test_study_extras import _fake_walker_run
 
@@ -93,7 +96,7 @@ def _fake_run(run_dir: str, algo: str, num_seeds: int = 2) -> None:
                       else np.zeros(s.shape, s.dtype), template)
     if algos.get(algo).on_policy:  # statistics of something: a positive variance
         ts = ts.replace(agent=ts.agent.replace(obs_norm=ts.agent.obs_norm._replace(var=np.abs(ts.agent.obs_norm.var) + 0.5)))
-    from jaxrl_cc import checkpoint
+    from jaxrl_cc.runs import checkpoint
 
     checkpoint.save_train_state(os.path.join(run_dir, "checkpoint"), ts, jax.random.PRNGKey(0),
                                 meta={"chunks_done": 1, "train_s": 1.0, "wall_s": 1.0}, step=1)
@@ -195,7 +198,7 @@ def test_the_runner_imports_no_jax(folders):
         from jaxrl_cc.deploy import run
         for path in {[export.default_path(run_dir, f, 0) for f in ("onnx", "numpy")]!r}:
             assert run.cli([path, "--episodes", "2", "--max-steps", "20", "--perturb", "friction=0.8"]) == 0
-        loaded = sorted(m for m in ("jax", "jaxlib", "flax", "optax", "jaxrl_cc.export") if m in sys.modules)
+        loaded = sorted(m for m in ("jax", "jaxlib", "flax", "optax", "jaxrl_cc.runs.export") if m in sys.modules)
         print("LOADED", loaded)
     """)
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -16,7 +16,7 @@ import jax
 import pytest
 import tyro
 
-from jaxrl_cc import checkpoint, policy_io, runs
+from jaxrl_cc.runs import checkpoint, folder as runs, policy_io
 from jaxrl_cc.bench import determinism
 
 # C and D (both with deterministic ops, the flags the GPU comparison adds); the pairs across flags (A-C) are

@@ -1,4 +1,4 @@
-"""One run over two processes (`jaxrl_cc.distributed`): 2 processes x 2 CPU devices, joined on localhost.
+"""One run over two processes (`jaxrl_cc.runs.distributed`): 2 processes x 2 CPU devices, joined on localhost.
 
 This file runs as a script in fresh interpreters with forced CPU devices:
 
@@ -67,8 +67,8 @@ def _pair_errors(cluster: list[str]) -> dict:
     """What a run over 2 processes refuses (nothing compiles): a subset of the devices, env sharding."""
     import tyro
 
-    from jaxrl_cc import runner
-    from jaxrl_cc.spec import RunSpec
+    from jaxrl_cc.runs import runner
+    from jaxrl_cc.runs.spec import RunSpec
 
     out = {}
     for name, args in {"devices": [*RUN, "--devices", "2"], "shard_envs": [*RUN, "--shard-envs"]}.items():
@@ -160,7 +160,7 @@ def _until(marker: pathlib.Path, proc: subprocess.Popen, deadline: float, logs: 
 
 def _cut_back(full: str, part: str, step: int) -> None:
     """`part`: a copy of the run folder `full` as it stood once checkpoint step `step` was written."""
-    from jaxrl_cc import checkpoint, runs
+    from jaxrl_cc.runs import checkpoint, folder as runs
 
     shutil.copytree(full, part)
     os.remove(os.path.join(part, runs.SUMMARY))
@@ -200,7 +200,7 @@ def _same_state(a: str, b: str) -> int:
     """Assert the final train states of two run folders are equal bit for bit; the number of leaves."""
     import jax
 
-    from jaxrl_cc import policy_io
+    from jaxrl_cc.runs import policy_io
 
     *_, ts_a = policy_io.load_run(a)
     *_, ts_b = policy_io.load_run(b)
@@ -211,7 +211,7 @@ def _same_state(a: str, b: str) -> int:
 
 
 def _same_rows(a: str, b: str) -> None:
-    from jaxrl_cc import runs
+    from jaxrl_cc.runs import folder as runs
 
     rows_a, rows_b = runs.read_metrics(a), runs.read_metrics(b)
     assert len(rows_a) == len(rows_b) == 2 * 4  # 2 evaluation periods x 4 programs
@@ -237,7 +237,7 @@ def test_two_processes_train_what_one_process_trains_bit_for_bit(launched):
 
 
 def test_only_process_0_writes_and_prints(launched):
-    from jaxrl_cc import runs
+    from jaxrl_cc.runs import folder as runs
 
     out, _, (stdout0, stdout1) = launched
     text = " ".join(stdout0.split())  # rich wraps lines at its console's width

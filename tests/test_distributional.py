@@ -1,4 +1,4 @@
-"""The categorical critic (jaxrl_cc.distributional, `td3.Config(num_atoms=N)`): the C51 projection by hand
+"""The categorical critic (jaxrl_cc.algos.distributional, `td3.Config(num_atoms=N)`): the C51 projection by hand
 on a 5-atom support, and the distributional TD3 critic's mean Q against the scalar critic's on a toy
 problem whose values are known."""
 
@@ -8,9 +8,9 @@ import numpy as np
 import optax
 import pytest
 
-from jaxrl_cc import distributional as dist
+from jaxrl_cc.algos import distributional as dist
 from jaxrl_cc.algos import sac, td3
-from jaxrl_cc.buffer import Transition
+from jaxrl_cc.algos.buffer import Transition
 
 Z = dist.support(5, -2.0, 2.0)  # atoms -2, -1, 0, 1, 2 (spacing 1)
 

@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxrl_cc import perturb
+from jaxrl_cc.envs import perturb
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.envs.walker2d import Walker2d
 from jaxrl_cc.envs.wrappers import AutoReset

@@ -1,6 +1,6 @@
 """The fault campaign: a run killed with SIGKILL at any moment resumes to the bits of the run never killed.
 
-`experiments/run.py` runs in fresh processes, each killed at one of `jaxrl_cc.fault`'s points
+`experiments/run.py` runs in fresh processes, each killed at one of `jaxrl_cc.common.fault`'s points
 (`JAXRL_CC_FAULT`): while compiling, during a training chunk, in the middle of a checkpoint save,
 between metrics.csv's write and its rename, and between summary.json's write and its rename. After
 every kill each file of the run folder must be readable, and `--resume` continues; the end state
@@ -24,7 +24,8 @@ import jax
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, fault, policy_io, runs
+from jaxrl_cc.common import fault
+from jaxrl_cc.runs import checkpoint, folder as runs, policy_io
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN = [sys.executable, os.path.join(ROOT, "experiments", "run.py")]
@@ -95,7 +96,7 @@ def test_short_campaign_killed_writing_metrics(tmp_path):
     """SAC, two periods, the same programs as tests/test_resume.py's (compiled once per session): killed
     between metrics.csv's second write and its rename, period 2's checkpoint not yet saved; resumed in
     this process from period 1's, it ends in the bits of the run never killed (trained here too)."""
-    from jaxrl_cc import runner
+    from jaxrl_cc.runs import runner
 
     kw = dict(algo="sac", preset="cheap", num_seeds=2, eval_every=200, checkpoint_every=1, total_env_steps=656,
               quiet=True)

@@ -8,10 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import loops, runner
+from jaxrl_cc.runs import runner
+from jaxrl_cc.training import loops
 from jaxrl_cc.algos import sac
 from jaxrl_cc.envs.point_mass import PointMass
-from jaxrl_cc.train import OffPolicyTrainConfig, make_train
+from jaxrl_cc.training.train import OffPolicyTrainConfig, make_train
 
 TC = OffPolicyTrainConfig(total_env_steps=64 + 2 * 32, num_envs=4, updates_per_step=1, batch_size=16, buffer_size=256,
                  learning_starts=64, eval_every=32, num_eval_episodes=1, eval_steps=5)

@@ -1,9 +1,9 @@
-"""`jaxrl_cc._gc.fewer_collections`: what it changes inside the block, and that it restores everything after."""
+"""`jaxrl_cc.common._gc.fewer_collections`: what it changes inside the block, and that it restores everything after."""
 
 import gc
 import weakref
 
-from jaxrl_cc._gc import YOUNG, fewer_collections
+from jaxrl_cc.common._gc import YOUNG, fewer_collections
 
 
 class _Node:

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs._mjx import mjx
 from tests.test_rk4 import XML
 
 

@@ -3,7 +3,7 @@
 A jax array made at import time (a `jnp` constant at module level) starts every backend, and on a
 GPU that preallocates 75% of its memory in whatever process imported us: a parent process that
 only launches and merges workers (`experiments/ablation_td3.py --parallel`, `jaxrl_cc.bench.ablation`)
-then leaves its children out of memory. It also makes the CPU workaround of `jaxrl_cc._xla_cpu` come too late.
+then leaves its children out of memory. It also makes the CPU workaround of `jaxrl_cc.common._xla_cpu` come too late.
 """
 
 import os

@@ -1,4 +1,4 @@
-"""Evaluation inside the training chunk (jaxrl_cc.inloop_eval) returns what the separate evaluation
+"""Evaluation inside the training chunk (jaxrl_cc.training.inloop_eval) returns what the separate evaluation
 returns for the same parameters and reset keys: the snapshot taken when its cohort began."""
 
 from types import SimpleNamespace
@@ -7,11 +7,11 @@ import jax
 import numpy as np
 import pytest
 
-from jaxrl_cc import presets
+from jaxrl_cc.training import presets
 from jaxrl_cc.algos import sac
 from jaxrl_cc.envs.point_mass import PointMass
-from jaxrl_cc.evaluate import evaluate
-from jaxrl_cc.train import OffPolicyTrainConfig, make_train
+from jaxrl_cc.training.evaluate import evaluate
+from jaxrl_cc.training.train import OffPolicyTrainConfig, make_train
 
 # 25 env steps a chunk, 40-step episodes: two cohorts in flight, each reported two chunks after it began
 TC = OffPolicyTrainConfig(total_env_steps=256 + 3 * 100, num_envs=4, updates_per_step=2, batch_size=32, buffer_size=1024,
@@ -69,7 +69,7 @@ def test_separate_and_in_loop_training_are_the_same_training(sac_chunks):
 
 
 def test_ppo_in_loop_results_equal_the_separate_evaluation():
-    from jaxrl_cc import train_onpolicy
+    from jaxrl_cc.training import train_onpolicy
     from jaxrl_cc.algos import ppo
 
     env, config = PointMass(), presets.algo_config("ppo", "cheap")

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import conformance as ref
+from jaxrl_cc.evaluation import conformance as ref
 from jaxrl_cc.envs import make_env
 
 B = 16
@@ -74,8 +74,9 @@ def test_every_gymnasium_task_names_its_gymnasium_id_for_the_cross_check():
 def test_the_fast_preset_sizes_its_support_to_the_task():
     import tyro
 
-    from jaxrl_cc import presets, runner
-    from jaxrl_cc.spec import RunSpec
+    from jaxrl_cc.runs import runner
+    from jaxrl_cc.training import presets
+    from jaxrl_cc.runs.spec import RunSpec
 
     for algo in ("td3", "sac"):
         assert (presets.algo_config(algo, "fast").v_min, presets.algo_config(algo, "fast").v_max) == (-20.0, 250.0)

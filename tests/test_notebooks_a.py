@@ -13,7 +13,7 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from jaxrl_cc._gc import YOUNG
+from jaxrl_cc.common._gc import YOUNG
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NOTEBOOK_DIR = os.path.join(REPO, "notebooks")
@@ -50,7 +50,7 @@ class Kernel:
         """Run every cell of notebooks/NAME with notebooks/ as working directory; the file on disk is not
         touched. Raises nbclient's CellExecutionError, with the cell and its traceback, on any error."""
         nb = nbformat.read(os.path.join(NOTEBOOK_DIR, name), as_version=4)
-        # a fresh namespace; young collections rarer while the notebook traces, as in the runner (jaxrl_cc/_gc.py)
+        # a fresh namespace; young collections rarer while the notebook traces, as in the runner (jaxrl_cc/common/_gc.py)
         nb.cells.insert(0, nbformat.v4.new_code_cell(f"%reset -f\nimport gc\ngc.set_threshold({YOUNG}, 10, 10)\ndel gc"))
         if self.client is None:
             self.client = NotebookClient(nb, timeout=600, kernel_name="python3", record_timing=False,

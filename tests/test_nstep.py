@@ -1,4 +1,4 @@
-"""n-step returns (`jaxrl_cc.buffer.sample_sequences`, `n_step_transition`) and TD3's per-env exploration
+"""n-step returns (`jaxrl_cc.algos.buffer.sample_sequences`, `n_step_transition`) and TD3's per-env exploration
 noise: hand-computed returns, runs that never cross an episode end, truncation bootstrapping from the
 final observation, and the buffer's env-major layout across its wrap-around."""
 
@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import buffer as rb
+from jaxrl_cc.algos import buffer as rb
 from jaxrl_cc.algos import sac, td3
-from jaxrl_cc.train import OffPolicyTrainConfig, check_n_step_fits
+from jaxrl_cc.training.train import OffPolicyTrainConfig, check_n_step_fits
 
 
 def _seq(reward, terminated, truncated):

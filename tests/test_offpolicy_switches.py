@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 import tyro
 
-from jaxrl_cc import networks, runner
+from jaxrl_cc.algos import networks
+from jaxrl_cc.runs import runner
 from jaxrl_cc.algos import sac, td3
-from jaxrl_cc.buffer import Transition
-from jaxrl_cc.spec import RunSpec
+from jaxrl_cc.algos.buffer import Transition
+from jaxrl_cc.runs.spec import RunSpec
 
 
 def _batch(n=8):
@@ -110,7 +111,7 @@ def test_obs_normalization_is_the_plain_update_on_the_normalized_batch(algo):
     """With normalize_obs, one update merges the batch into the statistics and then equals the plain
     update on the batch normalized by them; `act` on raw obs equals the plain `act` on normalized obs;
     the optimizer (with weight decay) leaves the statistics alone."""
-    from jaxrl_cc import normalize
+    from jaxrl_cc.algos import normalize
     extra = dict(policy_delay=1) if algo is td3 else {}
     plain = algo.Config(hidden_sizes=(8,), weight_decay=0.1, **extra)
     normed = plain.replace(normalize_obs=True)

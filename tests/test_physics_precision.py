@@ -17,8 +17,8 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from jaxrl_cc import plan, policy_io, runner
-from jaxrl_cc import runs
+from jaxrl_cc.runs import plan, policy_io, runner
+from jaxrl_cc.runs import folder as runs
 from jaxrl_cc.envs import make_env
 from jaxrl_cc.envs.walker2d import PHYSICS_PRECISIONS, Walker2d
 

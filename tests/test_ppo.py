@@ -9,11 +9,11 @@ import optax
 import pytest
 from scipy.stats import norm
 
-from jaxrl_cc import networks, normalize
+from jaxrl_cc.algos import networks, normalize
 from jaxrl_cc.algos import ppo
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.envs.wrappers import AutoReset
-from jaxrl_cc.train_onpolicy import OnPolicyTrainConfig, make_train
+from jaxrl_cc.training.train_onpolicy import OnPolicyTrainConfig, make_train
 
 OBS_DIM, ACT_DIM, T, B = 2, 2, 8, 4  # PointMass's sizes, and SMALL_TC's rollout: one update compile serves all
 CFG = ppo.Config(hidden_sizes=(5,), value_hidden_sizes=(4, 3), num_epochs=3, num_minibatches=4, vf_clip=0.3,

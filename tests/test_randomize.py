@@ -1,4 +1,4 @@
-"""Domain randomization (jaxrl_cc.randomize, jaxrl_cc.boxes) and the absolute masses and frictions of `Perturbation`.
+"""Domain randomization (jaxrl_cc.envs.randomize, jaxrl_cc.envs.boxes) and the absolute masses and frictions of `Perturbation`.
 
 Cost: pure-JAX toy tasks, Walker2d's reset (no physics step) and one small MJX program (kinematics and
 collision, ~2 s on a CPU) for how the floor's friction reaches the contacts.
@@ -12,13 +12,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import boxes, checkpoint, inloop_eval, perturb, policy_io, randomize, robustness, runner, runs
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs import boxes, perturb, randomize, robustness
+from jaxrl_cc.runs import checkpoint, folder as runs, policy_io, runner
+from jaxrl_cc.training import inloop_eval
+from jaxrl_cc.envs._mjx import mjx
 from jaxrl_cc.algos import td3
 from jaxrl_cc.envs.point_mass import PointMass
 from jaxrl_cc.envs.wrappers import AutoReset
-from jaxrl_cc.spec import RunSpec
-from jaxrl_cc.train import make_train, state_axes
+from jaxrl_cc.runs.spec import RunSpec
+from jaxrl_cc.training.train import make_train, state_axes
 from tests.test_robustness import PerturbedPointMass
 
 ALL_SCALARS = ["mass_scale=0.5:2", "friction_scale=0.2:1.5", "actuator_scale=0.3:1", "obs_noise=0:0.3",
@@ -127,7 +129,7 @@ def test_zero_width_ranges_equal_nominal_bit_for_bit(walker):
 def test_randomized_training_is_keyed_and_evaluates_nominally():
     """A randomized off-policy run twice from one key: the same state bit for bit; its envs carry draws, and
     in-loop evaluation episodes start from the nominal perturbation."""
-    from jaxrl_cc.train import OffPolicyTrainConfig
+    from jaxrl_cc.training.train import OffPolicyTrainConfig
 
     env, config = PointMass(), td3.Config(hidden_sizes=(8,))
     tc = OffPolicyTrainConfig(total_env_steps=96, num_envs=4, updates_per_step=1, batch_size=8, buffer_size=64,

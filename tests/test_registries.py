@@ -13,11 +13,12 @@ import jax
 import numpy as np
 import pytest
 
-from jaxrl_cc import algos, policy_io, runner
+from jaxrl_cc import algos
+from jaxrl_cc.runs import policy_io, runner
 from jaxrl_cc.algos.base import AgentModule, Algorithm, OnPolicyModule
 from jaxrl_cc.envs import Env, base, make_env
 from jaxrl_cc.envs.point_mass import PointMass
-from jaxrl_cc.spec import RunSpec
+from jaxrl_cc.runs.spec import RunSpec
 
 
 def test_every_registered_algorithm_implements_its_protocol():
@@ -33,8 +34,8 @@ def test_every_registered_algorithm_implements_its_protocol():
 
 
 def test_a_module_missing_part_of_the_contract_is_refused():
-    entry = Algorithm("broken", "jaxrl_cc.networks", on_policy=False)  # no init / update / act
-    with pytest.raises(TypeError, match=r"jaxrl_cc.networks does not implement AgentModule"):
+    entry = Algorithm("broken", "jaxrl_cc.algos.networks", on_policy=False)  # no init / update / act
+    with pytest.raises(TypeError, match=r"jaxrl_cc.algos.networks does not implement AgentModule"):
         entry.module
 
 

@@ -17,11 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, policy_io, presets, render, runner
+from jaxrl_cc.evaluation import render
+from jaxrl_cc.runs import checkpoint, policy_io, runner
+from jaxrl_cc.training import presets
 from jaxrl_cc.algos import sac
 from jaxrl_cc.envs import make_env
 from jaxrl_cc.envs.walker2d import Walker2d
-from jaxrl_cc.train import make_train, state_axes
+from jaxrl_cc.training.train import make_train, state_axes
 
 NUM_STEPS = 12
 
@@ -92,7 +94,7 @@ def test_bad_run_folder_program_and_perturbation_are_clear_errors(run_dir, tmp_p
     with pytest.raises(ValueError, match=r"program=2 is out of range: this run has 2 program\(s\)"):
         policy_io.load_policy(path, program=2)
     with pytest.raises(ValueError, match="unknown perturbation 'wind'; allowed: none, mass, friction"):
-        render.render_run(path, perturbation="wind")
+        policy_io.render_run(path, perturbation="wind")
     with pytest.raises(ValueError, match="friction_scale must be > 0"):
         render.make_perturbation("friction", 1.5)
     assert render.make_perturbation("none", 3.0) is None and render.make_perturbation(None) is None
@@ -104,7 +106,7 @@ def test_render_run_writes_readable_video_and_filmstrip(run_dir, gl, tmp_path):
 
     path, _ = run_dir
     out = str(tmp_path / "videos")
-    res = render.render_run(path, program=1, num_steps=NUM_STEPS, width=64, height=48, frame_every=1,
+    res = policy_io.render_run(path, program=1, num_steps=NUM_STEPS, width=64, height=48, frame_every=1,
                             filmstrip_frames=4, out_dir=out, progress=False)
     # frames of the requested size, not blank, changing over time
     assert res.frames.shape == (res.episode_length + 1, 48, 64, 3) and res.frames.dtype == np.uint8
@@ -131,12 +133,12 @@ def test_render_run_writes_readable_video_and_filmstrip(run_dir, gl, tmp_path):
     slim.mkdir()
     shutil.copy(os.path.join(path, "config.json"), slim / "config.json")
     shutil.move(policy_io.export_policy(path), slim / policy_io.POLICY_FILE)
-    again = render.render_run(str(slim), program=1, num_steps=NUM_STEPS, width=64, height=48, frame_every=1,
+    again = policy_io.render_run(str(slim), program=1, num_steps=NUM_STEPS, width=64, height=48, frame_every=1,
                               filmstrip_frames=4, out_dir=str(tmp_path / "slim_videos"), progress=False)
     np.testing.assert_array_equal(again.frames, res.frames)
     os.remove(slim / policy_io.POLICY_FILE)
     with pytest.raises(FileNotFoundError, match="no checkpoint/ .* and no policy.msgpack"):
-        render.render_run(str(slim), program=1, num_steps=NUM_STEPS, progress=False)
+        policy_io.render_run(str(slim), program=1, num_steps=NUM_STEPS, progress=False)
 
 
 def test_perturbed_rollout_differs_and_severity_zero_is_nominal(run_dir):
@@ -165,7 +167,7 @@ def test_missing_backend_library_names_the_variable_and_package():
     import subprocess
     import sys
 
-    code = ("import os, jaxrl_cc.render as r, mujoco\n"
+    code = ("import os, jaxrl_cc.evaluation.render as r, mujoco\n"
             "from jaxrl_cc.envs.walker2d import gymnasium_xml_path\n"
             "os.environ['MUJOCO_GL'] = 'osmesa'\n"
             "try:\n    r.FrameRenderer(mujoco.MjModel.from_xml_path(gymnasium_xml_path()), 8, 8).close(); print('OK')\n"
@@ -183,7 +185,7 @@ def test_render_a_real_tiny_run(tmp_path, gl):
     policy, _ = policy_io.load_policy(path, program=1)
     algo, config, _, _, ts = policy_io.load_run(path)
     assert int(ts.env_steps[1]) > 0 and ts.agent.step.shape == ()
-    res = render.render_run(path, program=1, perturbation="friction", severity=0.3, num_steps=20, width=32,
+    res = policy_io.render_run(path, program=1, perturbation="friction", severity=0.3, num_steps=20, width=32,
                             height=32, frame_every=2, progress=False)
     assert "td3_seed1_friction0.3_return" in res.video and os.path.isfile(res.filmstrip)
 

@@ -11,8 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, loops, policy_io, runner
-from jaxrl_cc import runs
+from jaxrl_cc.runs import checkpoint, policy_io, runner
+from jaxrl_cc.training import loops
+from jaxrl_cc.runs import folder as runs
 from jaxrl_cc.algos import sac
 
 # cheap presets with short evaluation periods: 200 steps off-policy (after 256 warm-up: 200 updates),
@@ -29,7 +30,7 @@ PERIODS_AT_T1 = {"td3": 2, "ppo": 1}  # the checkpoint step written at t1
 KILLED_CHILD = """
 import os, sys, time
 from orbax.checkpoint._src.path import atomicity
-from jaxrl_cc import runner
+from jaxrl_cc.runs import runner
 real = atomicity.AtomicRenameTemporaryPath.finalize
 async def finalize(self, *args, **kwargs):
     if self.get_final().name == "2":
@@ -209,7 +210,7 @@ def test_nan_stops_the_run_naming_step_and_component_and_keeps_last_checkpoint(t
 
 def test_restore_into_another_architecture_names_the_leaf(tmp_path):
     from jaxrl_cc.envs.point_mass import PointMass
-    from jaxrl_cc.train import OffPolicyTrainConfig, make_train
+    from jaxrl_cc.training.train import OffPolicyTrainConfig, make_train
 
     tc = OffPolicyTrainConfig(total_env_steps=400, num_envs=2, updates_per_step=1, batch_size=8, buffer_size=64,
                      learning_starts=16, eval_every=64, num_eval_episodes=1, eval_steps=5)

@@ -1,4 +1,4 @@
-"""MJX's RK4 stages compiled rolled (`jaxrl_cc._mjx.set_rk4_unroll`): the same states bit for bit as MJX's
+"""MJX's RK4 stages compiled rolled (`jaxrl_cc.envs._mjx.set_rk4_unroll`): the same states bit for bit as MJX's
 own unrolled stages, on a small RK4 model (a damped, driven double pendulum), and the setting reaches
 the traced program."""
 
@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxrl_cc import _mjx
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs import _mjx
+from jaxrl_cc.envs._mjx import mjx
 
 XML = """
 <mujoco>

@@ -16,16 +16,21 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import algos, checkpoint, evaluate, presets, render, robustness, runner, stats, train, train_onpolicy
-from jaxrl_cc import runs as run_folder
+from jaxrl_cc import algos
+from jaxrl_cc.common import stats
+from jaxrl_cc.envs import robustness
+from jaxrl_cc.evaluation import render
+from jaxrl_cc.runs import checkpoint, runner
+from jaxrl_cc.training import evaluate, presets, train, train_onpolicy
+from jaxrl_cc.runs import folder as run_folder
 from jaxrl_cc.algos import td3
 from jaxrl_cc.envs.base import EnvState
 from jaxrl_cc.envs.point_mass import INFO_KEYS, PointMass
-from jaxrl_cc.perturb import Perturbation, neutral
+from jaxrl_cc.envs.perturb import Perturbation, neutral
 from jaxrl_cc.study import evaluation, metrics, report, training
 from jaxrl_cc.study.config import StudyConfig
 from jaxrl_cc.study.pipeline import run_study
-from jaxrl_cc.train import make_train
+from jaxrl_cc.training.train import make_train
 
 
 def outward(params, obs):

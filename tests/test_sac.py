@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-from jaxrl_cc import networks
+from jaxrl_cc.algos import networks
 from jaxrl_cc.algos import sac
-from jaxrl_cc.buffer import Transition
+from jaxrl_cc.algos.buffer import Transition
 
 OBS_DIM, ACT_DIM, B = 3, 2, 5
 CFG = sac.Config(hidden_sizes=(4,), gamma=0.9, reward_scale=2.0, init_alpha=0.7, tau=0.1)

@@ -1,4 +1,4 @@
-"""Sharding over several devices (`jaxrl_cc.sharding`, `--devices`, `--shard-envs`) on 4 simulated CPUs.
+"""Sharding over several devices (`jaxrl_cc.runs.sharding`, `--devices`, `--shard-envs`) on 4 simulated CPUs.
 
 pytest has already imported jax with one CPU device, so the checks run in one subprocess
 started with `XLA_FLAGS=--xla_force_host_platform_device_count=4` (this file run as a script);
@@ -72,10 +72,10 @@ def _seeds_check() -> dict:
     import jax
     import numpy as np
 
-    from jaxrl_cc import runner, sharding
+    from jaxrl_cc.runs import runner, sharding
     from jaxrl_cc.algos import sac
     from jaxrl_cc.envs.point_mass import PointMass
-    from jaxrl_cc.train import OffPolicyTrainConfig, make_train, state_axes
+    from jaxrl_cc.training.train import OffPolicyTrainConfig, make_train, state_axes
 
     tc = OffPolicyTrainConfig(total_env_steps=200, num_envs=4, updates_per_step=2, batch_size=16, buffer_size=256,
                      learning_starts=64, eval_every=64, num_eval_episodes=2, eval_steps=10)
@@ -109,8 +109,9 @@ def _envs_check() -> dict:
     """PPO, one seed: the environment axis sharded over 4 devices vs the same run on one device."""
     import jax
 
-    from jaxrl_cc import runner, sharding, train_onpolicy
-    from jaxrl_cc.train import state_axes
+    from jaxrl_cc.runs import runner, sharding
+    from jaxrl_cc.training import train_onpolicy
+    from jaxrl_cc.training.train import state_axes
     from jaxrl_cc.algos import ppo
     from jaxrl_cc.envs.point_mass import PointMass
 
@@ -139,7 +140,7 @@ def _envs_check() -> dict:
 
 def _cli_check(out_dir: str) -> dict:
     """experiments/run.py --devices all (SAC, 4 seeds) against --devices 1, and the clear errors."""
-    from jaxrl_cc import runner, runs
+    from jaxrl_cc.runs import folder as runs, runner
 
     run = _load_script("run")
 
@@ -183,13 +184,13 @@ def _multi_gpu_check(out_dir: str) -> dict:
 def _child(out_dir: str) -> None:
     import jax
 
-    from jaxrl_cc._gc import fewer_collections
+    from jaxrl_cc.common._gc import fewer_collections
 
     result = {"num_devices": len(jax.devices()), "seconds": {}}
     for name, check in (("seeds", _seeds_check), ("envs", _envs_check), ("cli", lambda: _cli_check(out_dir)),
                         ("multi", lambda: _multi_gpu_check(out_dir))):
         t, cpu = time.perf_counter(), time.process_time()
-        with fewer_collections():  # as the runner traces (jaxrl_cc/_gc.py)
+        with fewer_collections():  # as the runner traces (jaxrl_cc/common/_gc.py)
             result[name] = check()
         result["seconds"][name] = {"wall": round(time.perf_counter() - t, 1), "cpu": round(time.process_time() - cpu, 1)}
     with open(os.path.join(out_dir, "result.json"), "w") as f:
@@ -284,7 +285,7 @@ def test_clear_errors(result, name, pattern):
 def test_one_device_places_nothing():
     import jax
 
-    from jaxrl_cc import sharding
+    from jaxrl_cc.runs import sharding
 
     placement = sharding.Placement.programs(sharding.resolve_devices(1), 3)  # any count on one device
     assert placement.mesh is None and placement.batch is None and placement.state({"x": 0}) is None
@@ -303,7 +304,7 @@ def _bench_seeds():
 
 def test_bench_seeds_records_oom_and_stops_the_sweep(tmp_path, monkeypatch):
     """No training: `runner.run` is replaced by a stand-in that runs out of memory at 4 seeds."""
-    from jaxrl_cc import runner
+    from jaxrl_cc.runs import runner
 
     bench = _bench_seeds()
     calls = []

@@ -4,7 +4,8 @@ import os
 
 import pytest
 
-from jaxrl_cc import checkpoint, cli
+from jaxrl_cc import cli
+from jaxrl_cc.runs import checkpoint
 from jaxrl_cc.bench import soak
 
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import scipy.stats  # installed with jax, which requires it
 
-from jaxrl_cc import stats
+from jaxrl_cc.common import stats
 
 
 def test_mean_ci_covers_mean_and_shrinks_with_n():

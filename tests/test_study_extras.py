@@ -14,12 +14,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, gym_eval, plan, policy_io, presets, runner
-from jaxrl_cc import runs as run_folder
+from jaxrl_cc.evaluation import gym_eval
+from jaxrl_cc.runs import checkpoint, plan, policy_io, runner
+from jaxrl_cc.training import presets
+from jaxrl_cc.runs import folder as run_folder
 from jaxrl_cc.algos import td3
 from jaxrl_cc.deploy import play
 from jaxrl_cc.deploy import policy as deployed
-from jaxrl_cc.perturb import neutral
+from jaxrl_cc.envs.perturb import neutral
 from jaxrl_cc.study import evaluation, report, sweeps, training
 from jaxrl_cc.study.config import StudyConfig
 from jaxrl_cc.study.pipeline import run_study

@@ -9,7 +9,8 @@ import os
 import numpy as np
 import pytest
 
-from jaxrl_cc import runner, stats
+from jaxrl_cc.common import stats
+from jaxrl_cc.runs import runner
 from jaxrl_cc.study import aggregate, tasks
 from jaxrl_cc.study.config import StudyConfig
 from jaxrl_cc.study.pipeline import plan_study, run_study

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jaxrl_cc.algos import td3
-from jaxrl_cc.buffer import Transition
+from jaxrl_cc.algos.buffer import Transition
 
 OBS_DIM, ACT_DIM, B = 3, 2, 5
 TINY = dict(hidden_sizes=(4,))

@@ -5,10 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import checkpoint, loops, plan, presets, runner, spec
+from jaxrl_cc.runs import checkpoint, plan, runner, spec
+from jaxrl_cc.training import loops, presets
 from jaxrl_cc.algos import sac, td3
 from jaxrl_cc.envs.point_mass import PointMass
-from jaxrl_cc.train import OffPolicyTrainConfig, make_train, state_axes
+from jaxrl_cc.training.train import OffPolicyTrainConfig, make_train, state_axes
 
 TC = OffPolicyTrainConfig(total_env_steps=400, num_envs=4, updates_per_step=2, batch_size=16, buffer_size=256,
                  learning_starts=64, eval_every=64, num_eval_episodes=2, eval_steps=10)
@@ -121,7 +122,7 @@ def test_non_finite_metric_is_reported_with_step_and_component():
 
 
 def test_stop_at_return_waits_for_a_result():
-    from jaxrl_cc import outputs
+    from jaxrl_cc.runs import outputs
 
     rule = outputs.stop_at_return(0.0)
     ev = outputs.Evaluation(0, 100, [], float("nan"), 1.0, 1.0, 1.0, 1.0, eval_env_steps=None)
@@ -164,7 +165,8 @@ def test_runner_vmap_keeps_td3_delayed_update_a_real_cond():
 
 def test_schedule_says_what_a_config_rounds():
     """The loop runs whole iterations; a schedule that rounds what was asked says so (nothing silently dropped)."""
-    from jaxrl_cc import presets, runner
+    from jaxrl_cc.runs import runner
+    from jaxrl_cc.training import presets
 
     tc = presets.train_config("sac", "default")  # 5M steps, 1024 envs, eval every 500k, warm-up 20,480
     s = plan.schedule(tc, tc.num_envs)

@@ -1,4 +1,4 @@
-"""Worst-case evaluation on uncertainty sets (jaxrl_cc.uncertainty), on a pure-JAX toy task; the RRLS sets'
+"""Worst-case evaluation on uncertainty sets (jaxrl_cc.evaluation.uncertainty), on a pure-JAX toy task; the RRLS sets'
 boxes and where Walker2d-v5's nominal values sit in them (no physics compiled; the Walker2d evaluation is slow)."""
 
 import json
@@ -9,10 +9,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc import evaluate, perturb, uncertainty
+from jaxrl_cc.envs import perturb
+from jaxrl_cc.evaluation import uncertainty
+from jaxrl_cc.training import evaluate
 from jaxrl_cc.envs.point_mass import PointMass
-from jaxrl_cc.train import state_axes
-from jaxrl_cc.uncertainty import UncertaintySet
+from jaxrl_cc.training.train import state_axes
+from jaxrl_cc.evaluation.uncertainty import UncertaintySet
 from tests.test_robustness import PerturbedPointMass, outward
 
 TOY = UncertaintySet("toy", (("mass_scale", 0.5, 2.0), ("actuator_scale", 0.3, 1.0)))
@@ -94,7 +96,7 @@ def test_the_rrls_walker_sets_and_where_v5_sits_in_them(walker):
 
 @pytest.mark.slow
 def test_walker2d_worst_point_of_an_rrls_set_is_the_minimum_of_separate_evaluations(walker):
-    from jaxrl_cc import presets
+    from jaxrl_cc.training import presets
     from jaxrl_cc.algos import td3
 
     config = presets.algo_config("td3", "tiny")
@@ -113,8 +115,10 @@ def _fake_runner(monkeypatch, calls):
     """`runner.run` replaced by test_robustness's fake run folders; a randomized run records its ranges."""
     import shutil
 
-    from jaxrl_cc import checkpoint, presets, randomize as rz, runner
-    from jaxrl_cc.train import make_train
+    from jaxrl_cc.envs import randomize as rz
+    from jaxrl_cc.runs import checkpoint, runner
+    from jaxrl_cc.training import presets
+    from jaxrl_cc.training.train import make_train
     from tests.test_robustness import _fake_run
 
     def fake_run(algo=None, run_dir=None, num_seeds=None, preset=None, randomize=None, **kw):

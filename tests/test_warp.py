@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from jaxrl_cc.envs import base, make_env
-from jaxrl_cc.perturb import Perturbation
+from jaxrl_cc.envs.perturb import Perturbation
 
 try:
     import warp  # noqa: F401
@@ -42,7 +42,7 @@ def test_contact_forces_are_warps_own_after_the_step_and_zero_at_reset():
     kernels into the session's cache (tests/conftest.py: WARP_CACHE_PATH, a fresh folder as XLA's)."""
     import os
 
-    from jaxrl_cc import conformance as ref
+    from jaxrl_cc.evaluation import conformance as ref
 
     env = make_env("ant", naconmax=8 * 4)
     states = ref.collect_states(4, seed=2, env_id="Ant-v5", every=5)
@@ -85,7 +85,7 @@ def test_per_env_perturbations_step_as_with_jax():
 def test_select_keeps_the_stepped_states_shared_buffers_and_is_where_elsewhere():
     """`_mjx.select` (AutoReset's choice between the reset and the stepped state): `jnp.where` on every leaf of an
     ordinary state, bit for bit; no shared field without Warp."""
-    from jaxrl_cc import _mjx
+    from jaxrl_cc.envs import _mjx
 
     env = make_env("point_mass")
     a, b = (jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(k), 4)) for k in (0, 1))
@@ -105,7 +105,7 @@ def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo, env):
     Warp (AutoReset, the separate evaluation for PPO, the in-loop one for SAC, checkpoints), records the
     implementation in config.json, and resumes on it (Walker2d's runs, with the slow tests: a resume costs as
     much again; `test_runs_without_impl_in_config_ran_jax_and_resume_so` checks what Ant's resumes read)."""
-    from jaxrl_cc import runs
+    from jaxrl_cc.runs import folder as runs
     from tests.test_sharding import _load_script
 
     run = _load_script("run")
@@ -129,7 +129,7 @@ def test_the_runner_trains_and_resumes_on_warp(tmp_path, algo, env):
 def test_runs_without_impl_in_config_ran_jax_and_resume_so():
     """config.json names `impl` where it is not "jax" or the task's default is another; absent, a run ran "jax"
     (runs saved before the option), and is rebuilt so, on Ant too, whose default is Warp."""
-    from jaxrl_cc import runner, runs
+    from jaxrl_cc.runs import folder as runs, runner
 
     assert runner.env_options("ant", "highest") == {"physics_precision": "highest", "impl": "warp", "naconmax": None,
                                                     "njmax": None}

@@ -1,4 +1,4 @@
-"""The CPU deadlock workaround of `jaxrl_cc._xla_cpu` (jaxlib < 0.11, batched Cholesky)."""
+"""The CPU deadlock workaround of `jaxrl_cc.common._xla_cpu` (jaxlib < 0.11, batched Cholesky)."""
 
 import os
 import subprocess
@@ -8,7 +8,7 @@ from importlib import metadata
 
 import pytest
 
-from jaxrl_cc import _xla_cpu
+from jaxrl_cc.common import _xla_cpu
 
 FLAG = _xla_cpu.FLAG
 

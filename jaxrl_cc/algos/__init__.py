@@ -1,4 +1,5 @@
-"""Agents: SAC, TD3/DDPG, PPO/A2C. The contract each implements and the registry are in `jaxrl_cc.algos.base`.
+"""Agents: SAC, TD3/DDPG, PPO/A2C, their networks, distributional critics, normalizer and replay buffer.
+Imports common only. The contract each implements and the registry are in `jaxrl_cc.algos.base`.
 
     from jaxrl_cc import algos
     algo = algos.get("sac")                 # Algorithm(name, module_name, on_policy, config_factory)

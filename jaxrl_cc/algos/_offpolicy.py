@@ -13,9 +13,9 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxrl_cc import normalize
+from jaxrl_cc.algos import normalize
 from jaxrl_cc.algos._validate import check_n_step, check_networks, check_numeric, check_support
-from jaxrl_cc.networks import init_actor_critic
+from jaxrl_cc.algos.networks import init_actor_critic
 
 
 @struct.dataclass
@@ -33,7 +33,7 @@ class Switches:
     num_atoms: int = struct.field(pytree_node=False, default=0)  # 0: scalar critics; N >= 2: categorical (C51)
     critic_hidden_sizes: tuple[int, ...] | None = struct.field(pytree_node=False, default=None)  # None: hidden_sizes
     layer_norm: bool = struct.field(pytree_node=False, default=False)  # LayerNorm in every hidden layer
-    n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.buffer.n_step_transition)
+    n_step: int = struct.field(pytree_node=False, default=1)  # returns over n steps (jaxrl_cc.algos.buffer.n_step_transition)
     bf16: bool = struct.field(pytree_node=False, default=False)  # bf16 matrix products, float32 master weights
     normalize_obs: bool = struct.field(pytree_node=False, default=False)  # running mean/var of observations
 
@@ -77,7 +77,7 @@ def net(actor_params: Any) -> dict:
 
 def with_obs_norm(actor_params: Any, config: Any, obs_dim: int) -> Any:
     """With `config.normalize_obs`, the actor's parameters carry the running observation statistics
-    (`"obs_norm"`, `jaxrl_cc.normalize.RunningStats`), so that `act` and every policy export use them."""
+    (`"obs_norm"`, `jaxrl_cc.algos.normalize.RunningStats`), so that `act` and every policy export use them."""
     return {**actor_params, "obs_norm": normalize.init(obs_dim)} if config.normalize_obs else actor_params
 
 
@@ -88,7 +88,7 @@ def observe(actor_params: Any, obs: jax.Array, config: Any) -> jax.Array:
 
 def normalize_batch(state: Any, batch: Any, config: Any) -> tuple[Any, Any]:
     """With `normalize_obs`: merge `batch.obs [B, obs_dim]` into the running statistics, then normalize the
-    batch's `obs` and `next_obs` with them (clip 10, `jaxrl_cc.normalize`); otherwise both unchanged.
+    batch's `obs` and `next_obs` with them (clip 10, `jaxrl_cc.algos.normalize`); otherwise both unchanged.
 
     The statistics follow the minibatches the critics learn from (the replay distribution) rather
     than the newest observations alone; each row drawn counts once per draw.
@@ -114,7 +114,7 @@ def compute_dtype(config: Any) -> Any:
 
 def bootstrap_discount(batch: Any, config: Any) -> jax.Array:
     """The factor `[B]` of the bootstrap value in the critic target: `batch.discount` for n-step transitions
-    (`jaxrl_cc.buffer.n_step_transition`: gamma^m (1 - terminated)), else gamma * (1 - terminated)."""
+    (`jaxrl_cc.algos.buffer.n_step_transition`: gamma^m (1 - terminated)), else gamma * (1 - terminated)."""
     if batch.discount is not None:
         return batch.discount
     return config.gamma * (1.0 - batch.terminated)

@@ -35,7 +35,7 @@ class AgentConfig(Protocol):
 
 @runtime_checkable
 class AgentModule(Protocol):
-    """What `jaxrl_cc.train.make_train` uses of an off-policy algorithm module."""
+    """What `jaxrl_cc.training.train.make_train` uses of an off-policy algorithm module."""
 
     Config: type
 
@@ -48,7 +48,7 @@ class AgentModule(Protocol):
 
 @runtime_checkable
 class OnPolicyModule(AgentModule, Protocol):
-    """What `jaxrl_cc.train_onpolicy.make_train` uses besides `AgentModule`."""
+    """What `jaxrl_cc.training.train_onpolicy.make_train` uses besides `AgentModule`."""
 
     Rollout: type
 
@@ -64,7 +64,7 @@ class Algorithm:
     """One registry entry: `name`, the module implementing the contract, and how configs are made.
 
     module:      "package.module" of the implementation (imported on first use).
-    on_policy:   trained by `jaxrl_cc.train_onpolicy` (rollouts) rather than `jaxrl_cc.train` (replay).
+    on_policy:   trained by `jaxrl_cc.training.train_onpolicy` (rollouts) rather than `jaxrl_cc.training.train` (replay).
     config_factory: name of the module's function that makes this algorithm's Config from keyword
                  overrides (DDPG is `td3.ddpg_config`, TD3 with its three fixes off); "Config" by default.
     """

@@ -17,7 +17,7 @@ Walker2d's control cost, computed on the action it receives, on actions in [-1, 
 Value: a separate MLP V(s). One Adam optimizer over both networks, with the gradient clipped
 by its global norm over actor and critic together (`optax.clip_by_global_norm`).
 
-Observations are normalized with running statistics (`jaxrl_cc.normalize`) kept in `State`.
+Observations are normalized with running statistics (`jaxrl_cc.algos.normalize`) kept in `State`.
 The statistics used to act during a rollout are the ones every loss of the following `update`
 uses, so the probability ratio is exactly 1 at the first minibatch; `update` merges the
 rollout's observations into the statistics only after its last gradient step.
@@ -38,8 +38,8 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxrl_cc import networks
-from jaxrl_cc import normalize
+from jaxrl_cc.algos import networks
+from jaxrl_cc.algos import normalize
 from jaxrl_cc.algos._validate import check_numeric, is_int, is_sizes
 
 Metrics = dict[str, jax.Array]
@@ -198,7 +198,7 @@ class ActorParams(NamedTuple):
 
 
 class Rollout(NamedTuple):
-    """T steps of B environments, leaves `[T, B, ...]`, as collected by `jaxrl_cc.train_onpolicy`.
+    """T steps of B environments, leaves `[T, B, ...]`, as collected by `jaxrl_cc.training.train_onpolicy`.
 
     `action` is the raw (pre-clip) Gaussian sample and `log_prob` its log-density under the
     acting policy; `value` = V(obs) and `next_value` = V(final observation reached by the step),

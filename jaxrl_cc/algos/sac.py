@@ -24,11 +24,11 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxrl_cc import distributional, networks
+from jaxrl_cc.algos import distributional, networks
 from jaxrl_cc.algos._offpolicy import (Switches, actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic,
                                        net, normalize_batch, observe, optimizer, optimizer_step, with_obs_norm)
 from jaxrl_cc.algos._validate import check_numeric, is_int
-from jaxrl_cc.buffer import Transition
+from jaxrl_cc.algos.buffer import Transition
 
 Metrics = dict[str, jax.Array]
 

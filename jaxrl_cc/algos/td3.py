@@ -15,7 +15,7 @@ one with `num_atoms` N >= 2: logits over N atoms from `v_min` to `v_max`, traine
 entropy to the projected target distribution (`distributional_target`); Q is the distribution's
 mean. `num_atoms=0` (the default) keeps the scalar critic of the paper.
 
-Shapes: `batch` is a `jaxrl_cc.buffer.Transition` with `obs [B, obs_dim]`,
+Shapes: `batch` is a `jaxrl_cc.algos.buffer.Transition` with `obs [B, obs_dim]`,
 `action [B, act_dim]`, `reward [B]`, `next_obs [B, obs_dim]`, `terminated [B]`, `truncated [B]`.
 """
 
@@ -29,12 +29,12 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxrl_cc import distributional
+from jaxrl_cc.algos import distributional
 from jaxrl_cc.algos._offpolicy import (Switches, actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic,
                                        net, normalize_batch, observe, optimizer_step, with_obs_norm)
 from jaxrl_cc.algos._validate import check_numeric, is_int
-from jaxrl_cc.buffer import Transition
-from jaxrl_cc.networks import DeterministicActor, QEnsemble
+from jaxrl_cc.algos.buffer import Transition
+from jaxrl_cc.algos.networks import DeterministicActor, QEnsemble
 
 Params = Any
 Metrics = dict[str, jax.Array]
@@ -144,7 +144,7 @@ def critic_target(state: State, batch: Transition, key: jax.Array, config: Confi
 
     With one critic the minimum is over one. A truncated transition still bootstraps from
     its final `next_obs`; only `terminated` stops bootstrapping. An n-step batch (`batch.discount`
-    set, `jaxrl_cc.buffer.n_step_transition`) replaces gamma * (1 - terminated) by its gamma^m (1 - terminated).
+    set, `jaxrl_cc.algos.buffer.n_step_transition`) replaces gamma * (1 - terminated) by its gamma^m (1 - terminated).
     """
     next_q = _critic(config).apply(state.target_critic_params, batch.next_obs,
                                    _smoothed_target_action(state, batch, key, config)).min(axis=0)

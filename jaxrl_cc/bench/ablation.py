@@ -46,10 +46,12 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import checkpoint, presets, provenance, runner, stats
+from jaxrl_cc.common import stats
+from jaxrl_cc.runs import checkpoint, provenance, runner
+from jaxrl_cc.training import presets
 from jaxrl_cc import cli
-from jaxrl_cc.atomic import replacing as atomic
-from jaxrl_cc.atomic import write_text as atomic_text
+from jaxrl_cc.common.atomic import replacing as atomic
+from jaxrl_cc.common.atomic import write_text as atomic_text
 from jaxrl_cc.bench.common import Output, bench_command, child_env, write_json
 from jaxrl_cc.bench.processes import Turns, wait_all  # noqa: F401  (part of this module's API)
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION

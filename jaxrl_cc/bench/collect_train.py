@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxrl_cc import runs
+from jaxrl_cc.runs import folder as runs
 from jaxrl_cc.bench.common import Output, write_json
-from jaxrl_cc.stats import iqm, mean_ci
+from jaxrl_cc.common.stats import iqm, mean_ci
 
 GOALS = {"sac": 4500.0, "td3": 4500.0, "ppo": 4000.0, "ddpg": 4500.0, "a2c": 4000.0}
 GOAL_WITHIN_S = 480  # the issues' 8 minutes, compilation included

@@ -3,7 +3,7 @@ compiling several programs at once, timing them, a batched env loop, the device'
 a benchmark again in a child process.
 
 Every benchmark's options dataclass mixes in `Output` (`--out`, `--commit`, `--overwrite`) and declares
-its numeric fields' kinds in `KINDS` (`jaxrl_cc.checks`); `Output.validate` checks both before anything
+its numeric fields' kinds in `KINDS` (`jaxrl_cc.common.checks`); `Output.validate` checks both before anything
 compiles (`jaxrl_cc.cli.parse` calls it):
 
     python -m jaxrl_cc.bench random_scores                    # runs/bench/random_scores-YYYYmmdd-HHMMSS.json
@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 import jax
 import numpy as np
 
-from jaxrl_cc import atomic, checks
+from jaxrl_cc.common import atomic, checks
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository
 RUNS_BENCH = os.path.join("runs", "bench")  # default records, under the ignored runs/ tree (relative to the cwd)
@@ -38,7 +38,7 @@ class Output:
 
     A subclass sets `COMMITTED` (its committed record, relative to the repository, or None when it has
     none), `SUFFIXES` (the files written: `out` itself, or `out + suffix` for each where `out` is a
-    prefix) and `KINDS` (its numeric fields' kinds, `jaxrl_cc.checks`), and may add its own checks in
+    prefix) and `KINDS` (its numeric fields' kinds, `jaxrl_cc.common.checks`), and may add its own checks in
     `check()`.
     """
 
@@ -87,7 +87,7 @@ class Output:
 def check_names(options: Any) -> None:
     """Raise ValueError for a benchmark option naming no algorithm (`algo`, `algos`), training preset
     (`preset`) or env (`env`) of the registries; an option set to None takes the benchmark's default."""
-    from jaxrl_cc import presets
+    from jaxrl_cc.training import presets
     from jaxrl_cc.envs.base import env_factory
 
     if getattr(options, "algo", None) is not None:
@@ -246,7 +246,8 @@ def device_memory() -> dict:
 def default_total_env_steps(algo: str, preset: str, eval_every: int | None = None) -> int:
     """Warm-up (off-policy) + two evaluation periods (of `eval_every` transitions, default the
     preset's): compile once, then two timed chunks."""
-    from jaxrl_cc import algos, presets
+    from jaxrl_cc import algos
+    from jaxrl_cc.training import presets
 
     tc = presets.train_config(algo, preset)
     if eval_every is not None:

@@ -15,7 +15,7 @@ For each algorithm, in fresh processes (`python -m jaxrl_cc.bench compile_time -
   (`env_step`) and at the evaluation batch (`env_step_eval`): how much of a program is the physics.
 
 The RunSpec is the CLI's (`--preset`, `--num-seeds`, the algorithm's defaults); the record has one
-schema with the other benchmarks (`jaxrl_cc.provenance`).
+schema with the other benchmarks (`jaxrl_cc.runs.provenance`).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import jax
 
-from jaxrl_cc import provenance
+from jaxrl_cc.runs import provenance
 from jaxrl_cc.bench.common import Output, bench_command, check_algos, check_child, check_parts, child_env, write_json
 
 PARTS = ("cold", "warm", "programs")
@@ -55,7 +55,7 @@ class Args(Output):
 
 
 def _spec(algo: str, args: Args):
-    from jaxrl_cc.spec import RunSpec
+    from jaxrl_cc.runs.spec import RunSpec
 
     return RunSpec(algo=algo, preset=args.preset, num_seeds=args.num_seeds, quiet=True, checkpoint=False).validate()
 
@@ -64,7 +64,7 @@ def runner_start(spec) -> dict:
     """The runner's start-up, as a run spends it: seconds and the cache's hits and misses."""
     from rich.console import Console
 
-    from jaxrl_cc import compile_cache, runner
+    from jaxrl_cc.runs import compile_cache, runner
 
     plan = runner.resolve(spec)
     stats = compile_cache.CacheStats(jax.config.jax_compilation_cache_dir).listen()
@@ -85,8 +85,8 @@ def _timed(jitted, *args) -> tuple[object, dict]:
 
 def programs(spec) -> dict:
     """Each program's lower and compile seconds, one after the other (see the module docstring)."""
-    from jaxrl_cc import programs as run_programs
-    from jaxrl_cc import runner
+    from jaxrl_cc.runs import programs as run_programs
+    from jaxrl_cc.runs import runner
 
     plan = runner.resolve(spec)
     init, warm, chunk, evaluate, _, _ = run_programs._jitted(plan)
@@ -109,7 +109,7 @@ def child(args: Args) -> None:
     algo, part, cache_dir, out = args.child.split(":")
     jax.config.update("jax_compilation_cache_dir", cache_dir)
     spec = _spec(algo, args)
-    from jaxrl_cc import checkpoint
+    from jaxrl_cc.runs import checkpoint
 
     result = runner_start(spec) if part in ("cold", "warm") else programs(spec)
     result["device"] = checkpoint.device_label()

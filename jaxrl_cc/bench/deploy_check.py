@@ -25,7 +25,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from jaxrl_cc import export
+from jaxrl_cc.runs import export
 from jaxrl_cc.deploy import run as deploy_run
 from jaxrl_cc.bench.common import Output, write_json
 
@@ -78,7 +78,8 @@ def _jax_replay(run_dir: str, settings: dict[str, Any]) -> np.ndarray:
     """Returns `[S, G]` of the same episodes played here by the JAX policy (`gym_eval`, as the cache was made)."""
     import jax
 
-    from jaxrl_cc import gym_eval, policy_io
+    from jaxrl_cc.evaluation import gym_eval
+    from jaxrl_cc.runs import policy_io
     from jaxrl_cc.study import evaluation
 
     _, config, env, actor_params = policy_io.load_actor_params(run_dir)
@@ -92,7 +93,7 @@ def _jax_replay(run_dir: str, settings: dict[str, Any]) -> np.ndarray:
 
 def main(args: Args, argv: list[str] | None = None) -> dict[str, Any]:
     """`check_run` of every run folder, with the command and the packages; printed, and written to `--out`."""
-    from jaxrl_cc import provenance
+    from jaxrl_cc.runs import provenance
 
     runs = [check_run(d, args.episodes) for d in args.run_dirs]
     out = {"what": __doc__.splitlines()[0], **provenance.record(None if argv is None else [sys.argv[0], *argv]),

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import tyro
 
-from jaxrl_cc import provenance
+from jaxrl_cc.runs import provenance
 from jaxrl_cc.bench import common
 from jaxrl_cc.bench.common import Output, bench_command, default_total_env_steps, raise_bad_input, raise_failures, write_json
 from jaxrl_cc.envs.base import env_factory
@@ -77,7 +77,7 @@ def total_steps(args: Args) -> int:
 
 
 def train_child(args: Args) -> None:
-    from jaxrl_cc import runner
+    from jaxrl_cc.runs import runner
 
     runner.run(algo=args.algo, env=args.env, preset=args.preset, num_seeds=args.num_seeds, seed=args.seed,
                total_env_steps=total_steps(args), eval_every=args.eval_every, set=args.set,
@@ -86,7 +86,7 @@ def train_child(args: Args) -> None:
 
 def compare_states(dir_a: str, dir_b: str) -> dict:
     """Leaf-by-leaf comparison of two runs' final training states."""
-    from jaxrl_cc import policy_io
+    from jaxrl_cc.runs import policy_io
 
     *_, ts_a = policy_io.load_run(dir_a)
     *_, ts_b = policy_io.load_run(dir_b)

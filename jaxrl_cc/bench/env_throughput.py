@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs._mjx import mjx
 
-from jaxrl_cc import provenance
+from jaxrl_cc.runs import provenance
 from jaxrl_cc.bench.common import Output, compile_all, env_program, median_time, steps_per_call, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION, Walker2d
 from jaxrl_cc.envs.wrappers import AutoReset

@@ -4,7 +4,7 @@
     python experiments/make_gym_reference.py [N] --commit    # benchmarks/data/gym_reference.npz
     python -m jaxrl_cc.bench gym_reference [N] --out ref.npz
 
-States come from Gymnasium rollouts under varied actions (`jaxrl_cc.conformance.collect_states`); each is
+States come from Gymnasium rollouts under varied actions (`jaxrl_cc.evaluation.conformance.collect_states`); each is
 loaded with a zero solver warm start and stepped once. Used by the env benchmarks on machines
 without gymnasium.
 """
@@ -17,8 +17,8 @@ from typing import Annotated
 import numpy as np
 import tyro
 
-from jaxrl_cc import conformance as ref
-from jaxrl_cc.atomic import replacing as atomic
+from jaxrl_cc.evaluation import conformance as ref
+from jaxrl_cc.common.atomic import replacing as atomic
 from jaxrl_cc.bench.common import Output
 
 

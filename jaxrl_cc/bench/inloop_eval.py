@@ -5,7 +5,7 @@ separate evaluation that stops training, in one process on one device.
 
 For each algorithm (the `--preset`'s configs, `--num-seeds` vmapped seeds, as `experiments/run.py`
 trains them): the chunk program of `--iters` iterations compiled twice, `eval_in_loop` off and on
-(`jaxrl_cc.inloop_eval`), each timed over `--repeats` calls after one untimed call; and the
+(`jaxrl_cc.training.inloop_eval`), each timed over `--repeats` calls after one untimed call; and the
 separate evaluation program (the one a run without in-loop evaluation calls after every chunk:
 `num_eval_episodes` episodes of up to `eval_steps` steps per seed). Reported: seconds per
 iteration of both chunks, `inloop_overhead` = (with rows - without) / without, and what the
@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 
 import jax
 
-from jaxrl_cc import provenance, train, train_onpolicy
+from jaxrl_cc.runs import provenance
+from jaxrl_cc.training import train, train_onpolicy
 from jaxrl_cc.bench.common import Output, check_algos, median_time, write_json
 
 
@@ -54,8 +55,8 @@ class Args(Output):
 
 
 def measure(algo: str, args: Args) -> dict:
-    from jaxrl_cc import runner
-    from jaxrl_cc.spec import RunSpec
+    from jaxrl_cc.runs import runner
+    from jaxrl_cc.runs.spec import RunSpec
 
     plan = runner.resolve(RunSpec(algo=algo, preset=args.preset, num_seeds=args.num_seeds, quiet=True,
                                   checkpoint=False).validate())
@@ -87,8 +88,8 @@ def runner_runs(algo: str, args: Args) -> dict:
     """`args.runner_periods` periods through `runner.train`, with the separate and the in-loop evaluation."""
     import tempfile
 
-    from jaxrl_cc import runner
-    from jaxrl_cc.spec import RunSpec
+    from jaxrl_cc.runs import runner
+    from jaxrl_cc.runs.spec import RunSpec
 
     spec = RunSpec(algo=algo, preset=args.preset, num_seeds=args.num_seeds, quiet=True, checkpoint=False)
     sched = runner.resolve(spec.validate()).schedule

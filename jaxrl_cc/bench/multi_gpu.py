@@ -7,8 +7,8 @@
         --preset cheap --num-seeds 4 --eval-every 64 --out /tmp/multi.json                  # CPU smoke run
 
 For each device count D, trains the same `num_seeds` seeds (a multiple of every D) for the same
-env steps with `jaxrl_cc.runner.run(devices=D)`, which shards the seed axis over the first D
-devices (`jaxrl_cc.sharding`; seeds never exchange anything). Records per D: compile time,
+env steps with `jaxrl_cc.runs.runner.run(devices=D)`, which shards the seed axis over the first D
+devices (`jaxrl_cc.runs.sharding`; seeds never exchange anything). Records per D: compile time,
 training wall-clock (after compilation, evaluation included), env steps/s summed over seeds,
 seeds per second (seed-runs of `total_env_steps` finished per second of that wall-clock), the scaling
 efficiency `throughput(D) / (D * throughput(1))`, the devices the state lived on, and how far
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jaxrl_cc import provenance
+from jaxrl_cc.runs import provenance
 from jaxrl_cc.bench.common import Output, default_total_env_steps, device_memory, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
@@ -106,7 +106,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict:
     """Train at every device count; `argv` (default this process's) is the command's arguments."""
     import jax
 
-    from jaxrl_cc import runner
+    from jaxrl_cc.runs import runner
 
     devs = jax.devices()
     counts = device_counts(args.device_counts, len(devs), args.num_seeds)

@@ -27,7 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import conformance, provenance
+from jaxrl_cc.evaluation import conformance
+from jaxrl_cc.runs import provenance
 from jaxrl_cc.bench.common import Output, compile_all, env_program, median_time, steps_per_call, write_json
 from jaxrl_cc.envs.walker2d import PHYSICS_PRECISIONS, Walker2d
 

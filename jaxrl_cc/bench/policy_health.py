@@ -5,7 +5,7 @@
     python -m jaxrl_cc.bench policy_health RUN_DIR                    # the same, by name
 
 For each program (seed) of a finished Walker2d run it plays Gymnasium's CPU `Walker2d-v5`
-(float64, `jaxrl_cc.gym_eval`) twice: with the deterministic action (SAC: tanh of the mean;
+(float64, `jaxrl_cc.evaluation.gym_eval`) twice: with the deterministic action (SAC: tanh of the mean;
 TD3/DDPG: the actor; PPO: the clipped mean) and with the policy's own stochastic action (SAC: a
 tanh-Gaussian sample; TD3/DDPG: the actor plus its Gaussian exploration noise; PPO: a clipped
 Gaussian sample), episodes reset with seeds `seed .. seed + episodes - 1` in both. Next to them
@@ -26,7 +26,9 @@ import jax
 import numpy as np
 import tyro
 
-from jaxrl_cc import checks, gym_eval, policy_io, runs
+from jaxrl_cc.common import checks
+from jaxrl_cc.evaluation import gym_eval
+from jaxrl_cc.runs import folder as runs, policy_io
 from jaxrl_cc.bench.common import Output, write_json
 
 
@@ -82,7 +84,7 @@ def main(args: Args, argv: list[str] | None = None) -> dict[str, Any]:
     import gymnasium
     import mujoco
 
-    from jaxrl_cc import checkpoint
+    from jaxrl_cc.runs import checkpoint
 
     out["host"] = {"policy_device": "cpu", "packages": {**checkpoint.package_versions(),
                                                         "gymnasium": gymnasium.__version__, "mujoco_c": mujoco.__version__}}

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jaxrl_cc import provenance
+from jaxrl_cc.runs import provenance
 from jaxrl_cc.bench.common import Output, write_json
 
 

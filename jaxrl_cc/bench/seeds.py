@@ -7,7 +7,7 @@
     python -m jaxrl_cc.bench seeds --algos ppo                          # the same, through the registry
 
 For every algorithm and every `--num-seeds` value (ascending) this trains that many seeds in
-one vmapped program on one device (`jaxrl_cc.runner.run`, no checkpoint) for a fixed number
+one vmapped program on one device (`jaxrl_cc.runs.runner.run`, no checkpoint) for a fixed number
 of environment steps per seed, and records compile + warm-up time, training wall-clock,
 environment steps per second summed over seeds, updates per second per seed, and the
 device's peak memory (`memory_stats()["peak_bytes_in_use"]`, where the backend reports it;
@@ -34,7 +34,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Literal
 
-from jaxrl_cc import provenance
+from jaxrl_cc.runs import provenance
 from jaxrl_cc.bench.common import Output, bench_command, child_env, failure, is_oom, raise_failures, \
     default_total_env_steps, device_memory, write_json, xla_env
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
@@ -69,7 +69,9 @@ class Args(Output):
 
 def measure(args: Args, algo: str, num_seeds: int) -> dict:
     """One size in this process: a short run of `num_seeds` vmapped seeds; status ok / oom / error."""
-    from jaxrl_cc import algos, presets, runner, runs
+    from jaxrl_cc import algos
+    from jaxrl_cc.runs import folder as runs, runner
+    from jaxrl_cc.training import presets
 
     total = args.total_env_steps or default_total_env_steps(algo, args.preset)
     entry = {"algo": algo, "num_seeds": num_seeds, "total_env_steps_per_seed": total}

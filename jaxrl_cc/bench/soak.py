@@ -8,7 +8,7 @@
         --buffer-size None --eval-every None --budget-s 5                          # CPU smoke run (the preset's sizes)
     python -m jaxrl_cc.bench soak --budget-s 540 ...                             # the same, by name
 
-Trains with `jaxrl_cc.runner.run` (checkpointing at the end unless --no-checkpoint, the numerical guards on) for
+Trains with `jaxrl_cc.runs.runner.run` (checkpointing at the end unless --no-checkpoint, the numerical guards on) for
 `budget_s` seconds after compilation, while a background thread samples the device's
 `memory_stats()` every `sample_s` seconds. Writes one JSON with the command, device, package
 versions, the resolved config, memory samples over time (bytes in use, peak, limit), the
@@ -36,9 +36,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import tyro
 
-from jaxrl_cc import cli, provenance, runner
+from jaxrl_cc import cli
+from jaxrl_cc.runs import provenance, runner
 from jaxrl_cc.bench.common import Output, device_memory, failure, write_json, xla_env
-from jaxrl_cc.spec import RunSpec
+from jaxrl_cc.runs.spec import RunSpec
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 
 

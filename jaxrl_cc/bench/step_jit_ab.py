@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from jaxrl_cc import checkpoint
+from jaxrl_cc.runs import checkpoint
 from jaxrl_cc.bench.common import Output, compile_all, env_program, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION, Walker2d
 

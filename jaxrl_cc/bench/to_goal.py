@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jaxrl_cc import provenance, runs
+from jaxrl_cc.runs import folder as runs, provenance
 from jaxrl_cc.bench.common import Output, check_algos, check_child, check_parts, child_env, write_json
 
 PARTS = ("cold", "warm")

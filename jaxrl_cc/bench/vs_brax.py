@@ -32,8 +32,8 @@ import jax
 import numpy as np
 import tyro
 
-from jaxrl_cc import outputs, provenance, runner, runs
-from jaxrl_cc.atomic import replacing as atomic
+from jaxrl_cc.runs import folder as runs, outputs, provenance, runner
+from jaxrl_cc.common.atomic import replacing as atomic
 from jaxrl_cc.bench.common import Output, write_json
 from jaxrl_cc.envs.walker2d import DEFAULT_PHYSICS_PRECISION
 

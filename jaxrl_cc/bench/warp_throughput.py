@@ -28,8 +28,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_cc import provenance
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.runs import provenance
+from jaxrl_cc.envs._mjx import mjx
 from jaxrl_cc.bench.common import Output, failure, median_time, raise_failures, write_json
 
 
@@ -112,7 +112,7 @@ def measure(mj_model, impl: str, batch: int, args: Args) -> tuple[dict, np.ndarr
 
 
 def main(args: Args) -> dict:
-    from jaxrl_cc import checkpoint
+    from jaxrl_cc.runs import checkpoint
     from jaxrl_cc.envs import make_env
 
     env = make_env(args.env, impl="jax")

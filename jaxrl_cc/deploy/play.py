@@ -4,10 +4,10 @@
     result.returns, result.lengths, result.terminated           # each [episodes]
 
 `policy(obs [E, obs_dim] float32) -> action [E, act_dim]`: a `jaxrl_cc.deploy.policy.DeployedPolicy`,
-or any batched function (`jaxrl_cc.gym_eval` passes a jitted JAX policy). Episodes run in lockstep:
+or any batched function (`jaxrl_cc.evaluation.gym_eval` passes a jitted JAX policy). Episodes run in lockstep:
 one batched policy call per step for all of them, then one `env.step` per live episode.
 
-`perturb` scales the Gymnasium model as `jaxrl_cc.perturb.apply_to_model` scales the MJX one:
+`perturb` scales the Gymnasium model as `jaxrl_cc.envs.perturb.apply_to_model` scales the MJX one:
 `mass` every body's mass and inertia, `friction` every geom's three friction coefficients,
 `actuator` every actuator's gear (`PERTURBATIONS`).
 """
@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from jaxrl_cc import checks
+from jaxrl_cc.common import checks
 
 PERTURBATIONS = {"mass": ("body_mass", "body_inertia"), "friction": ("geom_friction",), "actuator": ("actuator_gear",)}
 """`--perturb NAME=SCALE`: the MuJoCo model arrays each scale multiplies."""
@@ -68,7 +68,7 @@ def load_state(env: Any, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
 
 
 def check_counts(episodes: Any, max_steps: Any) -> None:
-    """Raise ValueError naming `episodes` or `max_steps` unless each is a count (`jaxrl_cc.checks`)."""
+    """Raise ValueError naming `episodes` or `max_steps` unless each is a count (`jaxrl_cc.common.checks`)."""
     for name, v in (("episodes", episodes), ("max_steps", max_steps)):
         checks.check(name, int(v) if isinstance(v, np.integer) else v, "count")
 

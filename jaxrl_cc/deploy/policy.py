@@ -4,7 +4,7 @@
     action = policy(obs)      # obs [obs_dim] or [E, obs_dim] -> action [act_dim] or [E, act_dim], float32 in [-1, 1]
     policy.meta["env"]["gymnasium_id"]             # PATH.json beside the file: env, observation layout, action bounds
 
-Both files hold the deterministic actor with its observation normalizer folded in (`jaxrl_cc.export`
+Both files hold the deterministic actor with its observation normalizer folded in (`jaxrl_cc.runs.export`
 writes them). The npz holds the weights, and `forward` below is its whole forward pass: normalize,
 dense layers (with LayerNorm where the actor has it), the activation, and the algorithm's output
 head: `tanh` (TD3/DDPG), `tanh_mean` (SAC: tanh of the first half, the Gaussian's mean) or `clip`

@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import checks
+from jaxrl_cc.common import checks
 
 from jaxrl_cc.deploy import play as gym_play
 from jaxrl_cc.deploy import policy as deployed
-from jaxrl_cc.atomic import write_bytes as write_atomic
+from jaxrl_cc.common.atomic import write_bytes as write_atomic
 
 
 class _Parser(argparse.ArgumentParser):

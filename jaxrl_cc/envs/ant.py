@@ -29,7 +29,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs._mjx import mjx
 from jaxrl_cc.envs.gym_mujoco import GymMujocoEnv
 
 INFO_KEYS = ("reward_forward", "reward_ctrl", "reward_contact", "reward_survive", "x_position", "y_position",

@@ -25,7 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 import jax
 from flax import struct
 
-from jaxrl_cc.perturb import Perturbation
+from jaxrl_cc.envs.perturb import Perturbation
 
 
 @struct.dataclass

@@ -44,9 +44,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxrl_cc._mjx import mjx, put_model, without_contact_forces
+from jaxrl_cc.envs._mjx import mjx, put_model, without_contact_forces
 from jaxrl_cc.envs.base import EnvState
-from jaxrl_cc.perturb import Perturbation, apply_to_model
+from jaxrl_cc.envs.perturb import Perturbation, apply_to_model
 
 # Measured for Walker2d on the 256 Gymnasium (float64) reference states of benchmarks/data/gym_reference.npz,
 # one env step each (benchmarks/physics_precision_*.json has the GPU figures and their costs):
@@ -165,7 +165,7 @@ class GymMujocoEnv:
     shared_defaults: dict[str, Any] = {}  # the task's defaults of SHARED_OPTIONS, where they are not those
 
     xml_name: str = ""  # Gymnasium's asset
-    gymnasium_id: str = ""  # the Gymnasium task it follows, for the cross-simulator check (jaxrl_cc.gym_eval)
+    gymnasium_id: str = ""  # the Gymnasium task it follows, for the cross-simulator check (jaxrl_cc.evaluation.gym_eval)
     info_keys: tuple[str, ...] = ("nonfinite",)
     main_body: str = "torso"  # the body `Perturbation.push_impulse` shoves (the first after the world if absent)
     terminate_when_unhealthy: bool = False

@@ -21,7 +21,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs._mjx import mjx
 from jaxrl_cc.envs.gym_mujoco import GymMujocoEnv
 
 INFO_KEYS = ("reward_forward", "reward_ctrl", "reward_survive", "x_position", "x_velocity",

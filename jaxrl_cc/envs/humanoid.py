@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs._mjx import mjx
 from jaxrl_cc.envs.gym_mujoco import GymMujocoEnv
 
 INFO_KEYS = ("reward_survive", "reward_forward", "reward_ctrl", "reward_contact", "x_position", "y_position",

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxrl_cc.envs.base import EnvState
-from jaxrl_cc.perturb import Perturbation
+from jaxrl_cc.envs.perturb import Perturbation
 
 
 INFO_KEYS = ("nonfinite",)

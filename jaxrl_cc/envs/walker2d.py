@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import jax
 
-from jaxrl_cc._mjx import mjx
+from jaxrl_cc.envs._mjx import mjx
 from jaxrl_cc.envs.gym_mujoco import (DEFAULT_PHYSICS_PRECISION, PHYSICS_PRECISIONS, GymMujocoEnv,  # noqa: F401
                                       check_physics_precision, gymnasium_asset)
 

@@ -10,7 +10,7 @@ the environment, for one environment (vmap for batches). When a step ends an epi
 * `episode_done` is 1 and `last_return` / `last_length` hold that episode's statistics.
 
 The perturbation of an environment is kept across its resets, unless the wrapper randomizes:
-`AutoReset(env, sampler)` (`jaxrl_cc.randomize`) draws a fresh one at every reset, the first
+`AutoReset(env, sampler)` (`jaxrl_cc.envs.randomize`) draws a fresh one at every reset, the first
 included, from a key folded from the reset key (`DRAW_STREAM`), so the reset keys themselves, and
 every other random stream, are those of the wrapper without randomization.
 """
@@ -21,9 +21,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxrl_cc import _mjx, perturb, randomize
+from jaxrl_cc.envs import _mjx, perturb, randomize
 from jaxrl_cc.envs.base import Env, EnvState
-from jaxrl_cc.perturb import Perturbation
+from jaxrl_cc.envs.perturb import Perturbation
 
 DRAW_STREAM = 0x5A
 """A reset with key k draws its perturbation with `fold_in(k, DRAW_STREAM)`."""

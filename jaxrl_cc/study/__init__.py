@@ -1,4 +1,5 @@
-"""The comparative study of the seed paper: TD3, SAC, PPO (and DDPG/A2C) on MJX Walker2d-v5.
+"""The comparative study of the seed paper: TD3, SAC, PPO (and DDPG/A2C) on MJX Walker2d-v5 and the other tasks.
+Imports every layer up to runs and cli; only bench imports it.
 
 `pipeline.run_study(config.StudyConfig(...))` does what `experiments/compare.py` (its command
 line) does; the modules, one job each:
@@ -14,18 +15,18 @@ line) does; the modules, one job each:
 * `metrics`: the per-seed metrics, each defined by its docstring; `DEFINITIONS`, as the report quotes them.
 * `report`: `analyse` (every number), `write_report` (report.md, report.json, figures).
 * `markdown`, `plots`, `paper`: report.md's sections, the figures, the seed paper's table.
-* `interface`: the study's only calls into `jaxrl_cc.runner`, `policy_io` and `presets`.
+* `interface`: the study's only calls into `jaxrl_cc.runs.runner`, `policy_io` and `presets`.
 
 The steps, as `run_study` runs them:
 
-1. Train: each algorithm's N seeds in one vmapped program (`jaxrl_cc.runner.run`) into
+1. Train: each algorithm's N seeds in one vmapped program (`jaxrl_cc.runs.runner.run`) into
    RUN_ROOT/ALGO, checkpointed every few evaluations. The same command run again reuses a
    finished run (summary.json) and resumes an interrupted one from its last checkpoint
    (`runner.run(resume=...)`, the training budget counting the time already spent), so a study
    longer than one device command is finished by repeating the command.
 2. Evaluate: every trained seed, nominally and under every perturbation x severity of
-   `jaxrl_cc.robustness` (mass, friction, actuator, obs/action noise, pushes, initial noise), in
-   ONE compiled call per algorithm (`jaxrl_cc.evaluate.run_grid`, vmapped over seeds,
+   `jaxrl_cc.envs.robustness` (mass, friction, actuator, obs/action noise, pushes, initial noise), in
+   ONE compiled call per algorithm (`jaxrl_cc.training.evaluate.run_grid`, vmapped over seeds,
    perturbations and episodes; same initial states in every cell). Cached in RUN_DIR/robustness.npz.
 3. Report (OUT/, rewritten after each algorithm so a cut-off run still leaves one):
    report.md (the paper's table with 95% bootstrap CIs over seeds, IQM, probability of

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import stats
+from jaxrl_cc.common import stats
 from jaxrl_cc.study import tasks
 from jaxrl_cc.study.markdown import _ci
 from jaxrl_cc.study.report import _ci_dict

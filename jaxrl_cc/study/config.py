@@ -2,7 +2,7 @@
 
 Kept apart from the pipeline (this module imports nothing of jax), so that the command line is
 parsed, and `--help` answers, before jax and MuJoCo load. `KINDS` declares the numeric options'
-kinds (`jaxrl_cc.checks`); `validate()` checks them before anything is trained, and
+kinds (`jaxrl_cc.common.checks`); `validate()` checks them before anything is trained, and
 `jaxrl_cc.study.pipeline.plan_study` the rest (names, combinations, the run folders found).
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from jaxrl_cc import checks
+from jaxrl_cc.common import checks
 
 
 @dataclass
@@ -29,7 +29,7 @@ class StudyConfig:
     seed: int = 0
     """first seed; seeds are seed, seed+1, ..."""
     preset: str = "default"
-    """training preset of jaxrl_cc.presets: default (Walker2d, GPU), tiny, cheap (PointMass)"""
+    """training preset of jaxrl_cc.training.presets: default (Walker2d, GPU), tiny, cheap (PointMass)"""
     quick: bool = False
     """the whole pipeline on a CPU in minutes: preset cheap (PointMass), <= 2 seeds, short evaluation"""
     budget_s: float | None = None
@@ -66,12 +66,12 @@ class StudyConfig:
     eval_steps: int = 1000
     """maximum steps of an evaluation episode"""
     perturbations: tuple[str, ...] = ("mass", "friction", "actuator", "obs_noise", "action_noise", "push", "init_noise")
-    """perturbations of the grid (each at its default severities, jaxrl_cc.robustness.SUITE)"""
+    """perturbations of the grid (each at its default severities, jaxrl_cc.envs.robustness.SUITE)"""
     randomize: str | None = None
-    """also train each algorithm with this domain randomization preset (jaxrl_cc.randomize: mild, strong) into
+    """also train each algorithm with this domain randomization preset (jaxrl_cc.envs.randomize: mild, strong) into
     RUN_ROOT/ALGO+PRESET, beside the nominal run; the report then compares their robustness (trade-off table)"""
     uncertainty_sets: tuple[str, ...] = ("rrls_walker_1d", "rrls_walker_2d", "rrls_walker_3d")
-    """worst-case evaluation on these uncertainty sets (jaxrl_cc.uncertainty.SETS), those defined for the task"""
+    """worst-case evaluation on these uncertainty sets (jaxrl_cc.evaluation.uncertainty.SETS), those defined for the task"""
     uncertainty_points: int = 5
     """grid points per dimension of each uncertainty set (5: 5, 25 and 125 points for the 1-, 2-, 3-d RRLS sets)"""
     step_budgets: tuple[int, ...] = ()
@@ -102,7 +102,7 @@ class StudyConfig:
     sweep_seeds: int | None = None
     """seeds per value of the sweep (default: num_seeds); seeds x values train in one vmapped program"""
 
-    # the numeric fields and their kinds of value (jaxrl_cc.checks): each checked before anything is trained
+    # the numeric fields and their kinds of value (jaxrl_cc.common.checks): each checked before anything is trained
     KINDS = {"num_seeds": "count", "seed": "index", "budget_s": "seconds", "eval_episodes": "count",
              "eval_steps": "count", "uncertainty_points": "count", "step_budgets": "count",
              "early_fraction": "fraction", "late_fraction": "fraction", "checkpoint_every": "count",

@@ -1,14 +1,14 @@
 """Evaluating the study's finished runs: the perturbation grid in MJX and the Gymnasium cross-check.
 
 * `evaluate_run`: every trained seed, nominally and under every perturbation x severity of
-  `jaxrl_cc.robustness`, in ONE compiled call per run (`jaxrl_cc.evaluate.run_grid`, vmapped over
+  `jaxrl_cc.envs.robustness`, in ONE compiled call per run (`jaxrl_cc.training.evaluate.run_grid`, vmapped over
   seeds, perturbations and episodes; the same initial states in every cell). Cached in
   RUN_DIR/robustness.npz; `precompile_evaluations` compiles the grids of several runs at once.
-* `evaluate_uncertainty`: the worst case over each uncertainty set of the task (`jaxrl_cc.uncertainty`,
+* `evaluate_uncertainty`: the worst case over each uncertainty set of the task (`jaxrl_cc.evaluation.uncertainty`,
   the RRLS sets on Walker2d), every point of every set in one compiled call. Cached in RUN_DIR/uncertainty.npz.
 * `gym_evaluate_run`: every seed's deterministic policy in Gymnasium's CPU `Walker2d-v5`
   (float64 MuJoCo) from the initial states of its first G nominal MJX episodes, played as a user
-  deploys it: exported (ONNX, or the numpy weights without jax2onnx: `jaxrl_cc.export`) and run by
+  deploys it: exported (ONNX, or the numpy weights without jax2onnx: `jaxrl_cc.runs.export`) and run by
   the JAX-free runner's loop (`jaxrl_cc.deploy.play`). Cached in RUN_DIR/gymnasium.npz.
 
 A cache is used only if it was written with the same settings and for the same training run
@@ -26,10 +26,13 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from jaxrl_cc import checkpoint, evaluate, robustness, uncertainty
+from jaxrl_cc.envs import robustness
+from jaxrl_cc.evaluation import uncertainty
+from jaxrl_cc.runs import checkpoint
+from jaxrl_cc.training import evaluate
 from jaxrl_cc.deploy import play
 from jaxrl_cc.study import interface
-from jaxrl_cc.runs import finished, read_summary
+from jaxrl_cc.runs.folder import finished, read_summary
 
 EVAL_SEED_OFFSET = 20_000
 """Evaluation episode e of a study with `--seed s` resets with `split(PRNGKey(EVAL_SEED_OFFSET + s), E)[e]`."""
@@ -147,7 +150,7 @@ def evaluate_run(run_dir: str, cells_names: tuple[str, ...], num_episodes: int, 
 # ------------------------------------------------------------------ worst case on uncertainty sets
 def evaluate_uncertainty(run_dir: str, set_names: tuple[str, ...], per_dim: int, num_episodes: int, num_steps: int,
                          seed: int, reevaluate: bool = False) -> dict[str, Any]:
-    """Every program of the run on the grid of each uncertainty set defined for its task (`jaxrl_cc.uncertainty`),
+    """Every program of the run on the grid of each uncertainty set defined for its task (`jaxrl_cc.evaluation.uncertainty`),
     every set in one compiled call, with the episodes of the perturbation grid (the same key); cached in
     RUN_DIR/uncertainty.npz.
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import render
+from jaxrl_cc.evaluation import render
 from jaxrl_cc.study import interface
 
 

@@ -1,5 +1,5 @@
-"""The study's only contact with `jaxrl_cc.runner`, `jaxrl_cc.policy_io`, `jaxrl_cc.export`, `jaxrl_cc.presets` and
-`jaxrl_cc.randomize`.
+"""The study's only contact with `jaxrl_cc.runs.runner`, `jaxrl_cc.runs.policy_io`, `jaxrl_cc.runs.export`, `jaxrl_cc.training.presets` and
+`jaxrl_cc.envs.randomize`.
 
 Every other module of `jaxrl_cc.study` reaches training, run folders and presets through the
 functions here, one per call it makes, so a change of those modules' signatures is adapted in
@@ -15,7 +15,10 @@ from typing import Any
 
 import jax
 
-from jaxrl_cc import algos, export, loops, policy_io, presets, randomize, runner, runs, spec
+from jaxrl_cc import algos
+from jaxrl_cc.envs import randomize
+from jaxrl_cc.runs import export, folder as runs, policy_io, runner, spec
+from jaxrl_cc.training import loops, presets
 
 NonFiniteError = loops.NonFiniteError
 """What `train_run` raises when a program's training produced a non-finite value."""
@@ -25,12 +28,12 @@ POLICY_FILE = policy_io.POLICY_FILE
 
 # ------------------------------------------------------------------ presets
 def preset_names() -> tuple[str, ...]:
-    """The training presets of `jaxrl_cc.presets`."""
+    """The training presets of `jaxrl_cc.training.presets`."""
     return tuple(presets.PRESETS)
 
 
 def all_algos() -> tuple[str, ...]:
-    """Every algorithm `jaxrl_cc.presets` trains."""
+    """Every algorithm `jaxrl_cc.training.presets` trains."""
     return algos.names()
 
 
@@ -61,7 +64,7 @@ def split_entry(entry: str, preset: str) -> tuple[str, str]:
 
 
 def check_algo(entry: str) -> None:
-    """Raise ValueError unless `entry` is `ALGO` or `ALGO@PRESET` of `jaxrl_cc.presets`."""
+    """Raise ValueError unless `entry` is `ALGO` or `ALGO@PRESET` of `jaxrl_cc.training.presets`."""
     algo, preset = split_entry(entry, "default")
     presets.algo_module(algo)
     if preset not in presets.PRESETS:
@@ -74,7 +77,7 @@ def algo_config(algo: str, preset: str) -> Any:
 
 
 def check_randomize(preset: str) -> None:
-    """Raise ValueError unless `preset` is a domain randomization preset of `jaxrl_cc.randomize`."""
+    """Raise ValueError unless `preset` is a domain randomization preset of `jaxrl_cc.envs.randomize`."""
     if preset not in randomize.PRESETS:
         raise ValueError(f"--randomize {preset!r} is not a preset; allowed: {', '.join(randomize.PRESETS)}")
 
@@ -137,7 +140,7 @@ def deterministic_policy(config: Any) -> jax.tree_util.Partial:
 
 
 def deployed_policy(config: Any, params: Any, obs_dim: int) -> tuple[Callable[..., Any], str]:
-    """One program's policy as the file a user deploys runs it (`jaxrl_cc.export.deployable`), and its format:
+    """One program's policy as the file a user deploys runs it (`jaxrl_cc.runs.export.deployable`), and its format:
     ONNX where jax2onnx and onnxruntime are installed, else the numpy weights."""
     fmt = export.available_format()
     return export.deployable(config, params, obs_dim, fmt), fmt

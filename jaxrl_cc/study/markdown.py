@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import robustness
+from jaxrl_cc.envs import robustness
 from jaxrl_cc.study.metrics import DEFINITIONS
 from jaxrl_cc.study.paper import PAPER, PAPER_ROWS
 
@@ -163,7 +163,7 @@ def render_tradeoff(meta: dict[str, Any], A: dict[str, Any], names: list[str]) -
              "![robustness against nominal return](robustness_tradeoff.png)", "", "Per run: the nominal return, the mean return over the perturbation grid's perturbed cells, and the "
              "worst case over each uncertainty set (the lowest mean return over E episodes among the set's points, "
              f"a grid of {meta.get('uncertainty_points', '?')} points per dimension). Mean over seeds [95% bootstrap "
-             "CI]. A run named ALGO+PRESET trained with domain randomization (`jaxrl_cc.randomize`); every "
+             "CI]. A run named ALGO+PRESET trained with domain randomization (`jaxrl_cc.envs.randomize`); every "
              "evaluation is of the deterministic policy.", "",
              _row("run", ["training envs", "nominal return", "mean over the perturbation grid",
                           *(f"worst case over {s}" for s in sets)]), "|---|---|---|---|" + "---|" * len(sets)]

@@ -3,7 +3,7 @@
 Shapes: S seeds (programs), P cells of the perturbation grid (cell 0 the nominal one, `("none",
 0.0)`), E evaluation episodes per cell, K training-time evaluations (metrics.csv rows), B env-step
 budgets. Every per-seed metric returns `[S]`; the report aggregates it over seeds as the mean with
-a 95% percentile-bootstrap CI (`jaxrl_cc.stats.bootstrap_ci`) and, for the returns, the IQM.
+a 95% percentile-bootstrap CI (`jaxrl_cc.common.stats.bootstrap_ci`) and, for the returns, the IQM.
 `DEFINITIONS` is the same text as the report quotes it (EARLY and LATE are filled in there).
 """
 
@@ -38,7 +38,7 @@ DEFINITIONS = {
     "iqm": "interquartile mean over seeds (Agarwal et al. 2021), with a 95% percentile-bootstrap CI",
     "probability_of_improvement": "P(X > Y) = mean over seed pairs of 1[x_i > y_j] + 0.5 * 1[x_i = y_j] "
                                   "(rliable), with a 95% bootstrap CI resampling the seeds of both",
-    "ci": "95% percentile-bootstrap CI of the mean over seeds (10,000 resamples; jaxrl_cc.stats.mean_ci)",
+    "ci": "95% percentile-bootstrap CI of the mean over seeds (10,000 resamples; jaxrl_cc.common.stats.mean_ci)",
     "gymnasium_return": "mean return over G episodes of the same deterministic policy in Gymnasium's CPU "
                         "Walker2d-v5 (float64 MuJoCo, solver 100/50), started from the initial states of the first G "
                         "nominal MJX evaluation episodes, at most T steps; one value per seed. Beside it, the MJX "

@@ -24,14 +24,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from jaxrl_cc import checkpoint, checks, robustness, uncertainty
+from jaxrl_cc.common import checks
+from jaxrl_cc.envs import robustness
+from jaxrl_cc.evaluation import uncertainty
+from jaxrl_cc.runs import checkpoint
 from jaxrl_cc.study import interface
 from jaxrl_cc.study.config import StudyConfig
 from jaxrl_cc.study.evaluation import (GridInputs, evaluate_run, evaluate_uncertainty, gym_evaluate_run,
                                        precompile_evaluations)
 from jaxrl_cc.study.filmstrips import render_filmstrips
 from jaxrl_cc.study.report import write_report
-from jaxrl_cc.runs import finished, read_metrics, read_summary
+from jaxrl_cc.runs.folder import finished, read_metrics, read_summary
 from jaxrl_cc.study.training import check_trained_as, collect, slim, train
 from jaxrl_cc.study.sweeps import collect_sweep, resolve_sweep, sweep_name, sweep_spec
 
@@ -59,7 +62,7 @@ class StudyPlan(NamedTuple):
 
 
 def parse_per_algo(items: list[str], what: str, kind: str = "count") -> dict[str, Any]:
-    """`["ALGO=N", ...]` of option `--what` as `{ALGO: N}`, N of `kind` (`jaxrl_cc.checks`: an int for
+    """`["ALGO=N", ...]` of option `--what` as `{ALGO: N}`, N of `kind` (`jaxrl_cc.common.checks`: an int for
     "count", a float for "finite"); ValueError for a malformed N or one that is not of the kind."""
     out = {}
     for item in items:

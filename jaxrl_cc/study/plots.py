@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import robustness, stats
+from jaxrl_cc.common import stats
+from jaxrl_cc.envs import robustness
 
 
 def _pyplot() -> Any:

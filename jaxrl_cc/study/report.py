@@ -15,7 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import robustness, stats, uncertainty
+from jaxrl_cc.common import stats
+from jaxrl_cc.envs import robustness
+from jaxrl_cc.evaluation import uncertainty
 from jaxrl_cc.study import metrics
 from jaxrl_cc.study.markdown import render_markdown
 from jaxrl_cc.study.paper import PAPER

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from jaxrl_cc.study import interface
-from jaxrl_cc.runs import read_summary
+from jaxrl_cc.runs.folder import read_summary
 
 # `--sweep lr`: every learning-rate field of each algorithm, set to the same value (see resolve_sweep).
 LR_FIELDS = {"sac": ("actor_lr", "critic_lr", "alpha_lr"), "td3": ("actor_lr", "critic_lr"),

@@ -1,6 +1,6 @@
 """The study's runs: training, reusing, resuming and slimming them, and collecting what the report needs.
 
-A run folder (its format: `jaxrl_cc.runs`) holds config.json, metrics.csv, summary.json once
+A run folder (its format: `jaxrl_cc.runs.folder`) holds config.json, metrics.csv, summary.json once
 finished, checkpoint/ (the whole training state, every few evaluations) or, once slimmed, only
 policy.msgpack. `train` makes a folder a finished run: it reuses
 a finished one, resumes an interrupted one from its checkpoint (the budget counting the time already
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from jaxrl_cc import checkpoint
-from jaxrl_cc.runs import finished, read_curves, read_summary, resumable
+from jaxrl_cc.runs import checkpoint
+from jaxrl_cc.runs.folder import finished, read_curves, read_summary, resumable
 from jaxrl_cc.study import interface
 
 
