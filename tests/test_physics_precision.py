@@ -19,7 +19,7 @@ import pytest
 
 from jaxrl_cc.runs import plan, policy_io, runner
 from jaxrl_cc.runs import folder as runs
-from jaxrl_cc.envs import make_env
+from jaxrl_cc.envs import env_options, make_env
 from jaxrl_cc.envs.walker2d import PHYSICS_PRECISIONS, Walker2d
 
 DOT = re.compile(r"stablehlo\.dot_general[^\n]*?: \((tensor<[^>]*>), (tensor<[^>]*>)\)")
@@ -81,16 +81,16 @@ def test_bad_precision_is_named():
     with pytest.raises(ValueError, match=r"physics_precision='tf32'.*allowed: highest, default"):
         Walker2d(physics_precision="tf32")
     with pytest.raises(ValueError, match=r"--physics-precision.*'fast'.*allowed: highest, default"):
-        plan.env_options("walker2d", "fast")
+        env_options("walker2d", "fast")
 
 
 def test_run_folders_record_the_precision_and_are_rebuilt_with_it():
-    assert plan.env_options("walker2d", "default") == {"physics_precision": "default"}
-    assert plan.env_options("point_mass", "highest") == {}
+    assert env_options("walker2d", "default") == {"physics_precision": "default"}
+    assert env_options("point_mass", "highest") == {}
     cfg = {"env": "walker2d", "env_options": {"physics_precision": "default"}}
-    assert runs.env_options(json.loads(json.dumps(cfg))) == {"physics_precision": "default"}
+    assert runs.saved_env_options(json.loads(json.dumps(cfg))) == {"physics_precision": "default"}
     # a run folder written before the option existed ran the backend's default (TF32 on a tensor-core GPU)
-    assert runs.env_options({"env": "walker2d"}) == {"physics_precision": "default"}
+    assert runs.saved_env_options({"env": "walker2d"}) == {"physics_precision": "default"}
     assert make_env("walker2d", physics_precision="default").physics_precision == "default"
     assert make_env("walker2d").physics_precision == "highest"
 

@@ -87,7 +87,7 @@ def resumed(tmp_path_factory):
     out["killed"] = (killed, steps, unfinished)
     out["sac"] = (out["sac"][0], killed, out["sac"][2])
     parts = [(out[algo][1], TOTALS[algo][1]) for algo in TOTALS]
-    code = "from jaxrl_cc import runner\n" + "".join(
+    code = "from jaxrl_cc.runs import runner\n" + "".join(
         f"runner.run(resume={part!r}, total_env_steps={total}, quiet=True)\n" for part, total in parts)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxrl_cc.envs import base, make_env
+from jaxrl_cc.envs import base, env_options, make_env
 from jaxrl_cc.envs.perturb import Perturbation
 
 try:
@@ -131,12 +131,12 @@ def test_runs_without_impl_in_config_ran_jax_and_resume_so():
     (runs saved before the option), and is rebuilt so, on Ant too, whose default is Warp."""
     from jaxrl_cc.runs import folder as runs, runner
 
-    assert runner.env_options("ant", "highest") == {"physics_precision": "highest", "impl": "warp", "naconmax": None,
+    assert env_options("ant", "highest") == {"physics_precision": "highest", "impl": "warp", "naconmax": None,
                                                     "njmax": None}
-    assert runner.env_options("ant", "highest", "jax") == {"physics_precision": "highest", "impl": "jax"}
-    assert runner.env_options("walker2d", "highest") == {"physics_precision": "highest"}
+    assert env_options("ant", "highest", "jax") == {"physics_precision": "highest", "impl": "jax"}
+    assert env_options("walker2d", "highest") == {"physics_precision": "highest"}
     old = {"env": "ant", "env_options": {"physics_precision": "highest"}}
-    assert runs.env_options(old) == {"physics_precision": "highest", "impl": "jax"}
-    assert runs.env_options({"env": "walker2d", "env_options": {"physics_precision": "highest"}}) == {
+    assert runs.saved_env_options(old) == {"physics_precision": "highest", "impl": "jax"}
+    assert runs.saved_env_options({"env": "walker2d", "env_options": {"physics_precision": "highest"}}) == {
         "physics_precision": "highest"}
 

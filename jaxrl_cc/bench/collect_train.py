@@ -119,7 +119,7 @@ def collect(files: Path, algo: str, dest: str, command: str, device_note: str, o
         "device": f"{summary['device']} ({device_note})",
         "gpu_txt": gpu,
         "packages": config.get("packages"),
-        "physics_precision": runs.env_options(config).get("physics_precision"),
+        "physics_precision": runs.saved_env_options(config).get("physics_precision"),
         "git_commit": git_commit,
         "config": config,
         "goal": {"mean_deterministic_eval_return": goal, "within_s_with_compile": GOAL_WITHIN_S,

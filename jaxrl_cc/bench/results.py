@@ -13,7 +13,7 @@ import pathlib
 import sys
 from typing import Any
 
-ROOT = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
+ROOT = pathlib.Path(__file__).resolve().parents[2] / "benchmarks"
 TRAINING_RUNS = ("sac_walker2d_8min_h100", "td3_walker2d_8min_h100", "ppo_walker2d_8min_h100",
                  "sac_walker2d_exact_h200", "ppo_walker2d_exact_h200", "sac_walker2d_8min_h200",
                  "ppo_walker2d_8min_h200")

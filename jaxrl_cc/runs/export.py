@@ -160,7 +160,7 @@ def package_version(name: str) -> str | None:
 
 def metadata(run_dir: str, cfg: dict[str, Any], env: Any, config: Any, program: int, fmt: str) -> dict[str, Any]:
     """What PATH.json says about an exported policy (`jaxrl_cc.deploy.policy.read_meta` reads it)."""
-    from jaxrl_cc.runs.folder import env_options
+    from jaxrl_cc.runs.folder import saved_env_options
 
     low, high = action_bounds(env)
     bf16 = bool(getattr(config, "bf16", False))
@@ -168,7 +168,7 @@ def metadata(run_dir: str, cfg: dict[str, Any], env: Any, config: Any, program: 
         "format": fmt, "algo": cfg["algo"], "preset": cfg.get("preset"), "run_dir": os.path.abspath(run_dir),
         "program": program, "label": cfg["labels"][program],
         "env": {"name": cfg["env"], "gymnasium_id": getattr(env, "gymnasium_id", "") or None,
-                "options": env_options(cfg)},
+                "options": saved_env_options(cfg)},
         "observation": {"size": int(env.observation_size), "dtype": "float32", "layout": observation_layout(env),
                         "normalizer": "folded in" if _normalizes(config) else "none"},
         "action": {"size": int(env.action_size), "dtype": "float32", "range": [-1.0, 1.0], "low": low, "high": high,

@@ -105,7 +105,7 @@ def has_checkpoint(run_dir: str) -> bool:
     return checkpoint.exists(path(run_dir, CHECKPOINT))
 
 
-def env_options(cfg: dict[str, Any]) -> dict[str, Any]:
+def saved_env_options(cfg: dict[str, Any]) -> dict[str, Any]:
     """config.json's `env_options`; a walker2d run saved before they were recorded ran the physics at
     the backend's default precision (`physics_precision="default"`), and is rebuilt so."""
     if "env_options" in cfg:
@@ -126,7 +126,7 @@ def _impl_named(env: str, options: dict[str, Any]) -> dict[str, Any]:
 def check_same_run(saved: dict[str, Any], resolved: dict[str, Any]) -> None:
     """A resumed run must be the saved one: same algo, env and options, programs and configs (the
     total number of env steps may grow)."""
-    saved = {**saved, "env_options": env_options(saved)}
+    saved = {**saved, "env_options": saved_env_options(saved)}
     for key in ("algo", "env", "env_options", "labels", "algo_config", "randomization"):
         was, now = saved.get(key), resolved.get(key)  # a run saved before randomization existed had none
         if json.loads(json.dumps(was, default=str)) != json.loads(json.dumps(now, default=str)):

@@ -24,33 +24,10 @@ from jaxrl_cc.runs import distributed, folder as runs, ownership, sharding
 from jaxrl_cc.training import presets
 from jaxrl_cc.algos import buffer as rb
 from jaxrl_cc.runs import checkpoint as ckpt
-from jaxrl_cc.envs import make_env
+from jaxrl_cc.envs import env_options, make_env
 from jaxrl_cc.runs.spec import RunSpec
 from jaxrl_cc.training.train import example_transition
 from jaxrl_cc.runs.spec import apply_overrides, parse_value, numeric_fields
-
-
-def env_options(env_name: str, physics_precision: str, impl: str | None = None, naconmax: int | None = None,
-                njmax: int | None = None) -> dict[str, Any]:
-    """The env's constructor options a run records in config.json (`env_options`); checked here.
-
-    `physics_precision` goes to the envs that take it (the MJX ones); PointMass has no physics. MuJoCo
-    Warp's options (`impl="warp"` and its sizes) are recorded only for a Warp run; the env checks them.
-    `impl` None is the task's default (`base.default_impl`); "jax" is recorded where that is another.
-    """
-    from jaxrl_cc.envs import base
-    from jaxrl_cc.envs.walker2d import check_physics_precision
-
-    check_physics_precision(physics_precision, owner="--physics-precision: Walker2d")
-    out = {"physics_precision": physics_precision} if base.env_accepts(env_name, "physics_precision") else {}
-    impl = base.default_impl(env_name) if impl is None else impl
-    if impl != "jax" or naconmax is not None or njmax is not None:
-        if not base.env_accepts(env_name, "impl"):
-            raise ValueError(f"--impl {impl}: env {env_name!r} has no MJX physics; allowed: --impl jax")
-        out.update(impl=impl, naconmax=naconmax, njmax=njmax)
-    elif base.default_impl(env_name) != "jax":
-        out["impl"] = "jax"
-    return out
 
 
 def schedule(tc: Any, steps_per_iter: int) -> dict[str, Any]:
@@ -122,9 +99,9 @@ def _resumed(spec: RunSpec, explicit: frozenset[str] = frozenset()) -> tuple[Run
     saved config and its algorithm config too."""
     saved = runs.read_resume_config(spec.resume)
     # a run saved before the option existed ran the backend's default precision
-    was = {**saved["args"], "physics_precision": runs.env_options(saved).get("physics_precision", "highest"),
+    was = {**saved["args"], "physics_precision": runs.saved_env_options(saved).get("physics_precision", "highest"),
            "env": saved["args"].get("env") or saved["env"], "total_env_steps": saved["train_config"]["total_env_steps"],
-           "impl": runs.env_options(saved).get("impl", "jax")}
+           "impl": runs.saved_env_options(saved).get("impl", "jax")}
     conflicts = spec.resume_conflicts(was, DEFINING, explicit)
     if conflicts:
         raise ValueError(f"--resume {spec.resume}: {'; '.join(conflicts)}: these would change the run; allowed: "
@@ -133,7 +110,7 @@ def _resumed(spec: RunSpec, explicit: frozenset[str] = frozenset()) -> tuple[Run
     if spec.total_env_steps is not None:
         args["total_env_steps"] = spec.total_env_steps
     args["physics_precision"] = was["physics_precision"]
-    args["impl"] = runs.env_options(saved).get("impl", "jax")  # recorded where not "jax"
+    args["impl"] = runs.saved_env_options(saved).get("impl", "jax")  # recorded where not "jax"
     args.setdefault("env", saved["env"])
     defining = RunSpec.from_dict(args)
     keep = {f: getattr(defining, f) for f in DEFINING}

@@ -61,7 +61,7 @@ def _setup(run_dir: str) -> tuple[dict[str, Any], ModuleType, Any, Any, Any]:
     algo = presets.algo_module(cfg["algo"])
     config = _from_dict(algo.Config, cfg["algo_config"])
     tc_cls = train_onpolicy.OnPolicyTrainConfig if algos.get(cfg["algo"]).on_policy else OffPolicyTrainConfig
-    return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"], **runs.env_options(cfg))
+    return cfg, algo, config, _from_dict(tc_cls, cfg["train_config"]), make_env(cfg["env"], **runs.saved_env_options(cfg))
 
 
 def load_run(run_dir: str) -> tuple[ModuleType, Any, OffPolicyTrainConfig, Any, OffPolicyTrainState]:

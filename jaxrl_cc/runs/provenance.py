@@ -21,7 +21,7 @@ def git_commit() -> str:
     """The commit of the code that runs; "unknown" when neither git nor the variable says."""
     if os.environ.get("JAXRL_CC_GIT_COMMIT"):
         return os.environ["JAXRL_CC_GIT_COMMIT"]
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
         if head.returncode != 0:

@@ -119,11 +119,6 @@ def read_config(run_dir: str) -> dict[str, Any]:
     return runs.read_config(run_dir)
 
 
-def env_options(config: dict[str, Any]) -> dict[str, Any]:
-    """The environment options a run was trained with (physics_precision, ...), from its config.json."""
-    return runs.env_options(config)
-
-
 def export_policy(run_dir: str) -> str:
     """Write the run's actor parameters to RUN_DIR/`POLICY_FILE`; returns its path."""
     return policy_io.export_policy(run_dir)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from jaxrl_cc.runs import checkpoint
-from jaxrl_cc.runs.folder import finished, read_curves, read_summary, resumable
+from jaxrl_cc.runs.folder import finished, read_curves, read_summary, resumable, saved_env_options
 from jaxrl_cc.study import interface
 
 
@@ -71,7 +71,7 @@ def check_trained_as(run_dir: str, sweep: str | None, buffer_size: int | None, p
     if env is not None and saved_config.get("env") != env:
         raise ValueError(f"{run_dir!r} was trained on env {saved_config.get('env')!r}, not {env!r}: pass --retrain "
                          "or another --run-root")
-    kept = interface.env_options(saved_config).get("physics_precision", physics_precision)
+    kept = saved_env_options(saved_config).get("physics_precision", physics_precision)
     if kept != physics_precision:
         raise ValueError(f"{run_dir!r} was trained with physics_precision={kept!r}, not {physics_precision!r}: "
                          "pass --retrain, --physics-precision " + kept + " or another --run-root")
