@@ -127,3 +127,48 @@ def test_campaign_five_random_moments(tmp_path, algo, argv, periods):
     full, killed, missed = campaign(tmp_path, argv, kills)
     assert not missed, (kills, missed)
     same_end(full, killed)
+
+
+def test_a_signal_is_caught_until_the_loop_can_save(tmp_path):
+    """`interrupts.Watch` records the first signal instead of raising, and gives the handlers back."""
+    import signal
+
+    from jaxrl_cc.runs import interrupts
+
+    before = signal.getsignal(signal.SIGUSR1)
+    seen = []
+    with interrupts.Watch(seen.append) as watch:
+        os.kill(os.getpid(), signal.SIGUSR1)
+        assert watch.signum == signal.SIGUSR1 and "SIGUSR1: finishing the current chunk" in seen[0]
+    assert signal.getsignal(signal.SIGUSR1) is before
+    err = interrupts.RunInterrupted(signal.SIGTERM, "runs/x", 1234, saved=True)
+    assert err.exit_code == 143 and str(err) == ("SIGTERM at env step 1234 (saved); resume with: "
+                                                 "python experiments/run.py --resume runs/x")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signame, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_signal_saves_and_the_run_resumes_to_the_same_bits(tmp_path, signame, code):
+    """run.py stopped by Ctrl-C (SIGINT) or a scheduler's SIGTERM while training: one line, exit 128 + N, a
+    checkpoint of the periods done; `--resume` ends in the bits of the run never stopped."""
+    import signal
+    import time
+
+    argv = SAC + ["--total-env-steps", "40256", "--checkpoint-every", "1000"]  # 200 periods; no periodic save
+    full, stopped = str(tmp_path / "full"), str(tmp_path / "stopped")
+    assert _run(argv + ["--run-dir", full]).returncode == 0
+    env = {k: v for k, v in os.environ.items() if k != fault.VARIABLE}
+    proc = subprocess.Popen(RUN + argv + ["--run-dir", stopped], env=env, stderr=subprocess.PIPE, text=True)
+    metrics = runs.path(stopped, runs.METRICS)
+    deadline = time.time() + 300
+    while not os.path.exists(metrics) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(getattr(signal, signame))
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == code, err[-2000:]
+    assert f"interrupted: {signame} at env step" in err and f"--resume {stopped}" in err, err[-2000:]
+    done = checkpoint.load_meta(runs.path(stopped, runs.CHECKPOINT))["chunks_done"]
+    assert 1 <= done < 200 and not os.path.exists(runs.path(stopped, runs.SUMMARY))
+    proc = _run(["--resume", stopped, "--quiet"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    same_end(full, stopped)

@@ -71,15 +71,21 @@ def check(name: str, value: Any, kind: str, optional: bool = False) -> None:
 
 
 def check_fields(obj: Any, table: dict[str, str]) -> None:
-    """`check` every field `name: kind` of `table` on `obj`; a field whose default is None may be None, and
-    one whose default is an empty list or tuple (meaning "the default values") may be empty."""
+    """`check` every field `name: kind` of `table` on `obj`; a field whose type admits None (`int | None`) or
+    whose default is None may be None, and one whose default is an empty list or tuple (meaning "the default
+    values") may be empty."""
     import dataclasses
+    import typing
 
-    defaults = {}
-    for f in dataclasses.fields(obj) if dataclasses.is_dataclass(obj) else ():
-        defaults[f.name] = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+    defaults, optional = {}, set()
+    if dataclasses.is_dataclass(obj):
+        hints = typing.get_type_hints(type(obj))
+        for f in dataclasses.fields(obj):
+            defaults[f.name] = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+            if defaults[f.name] is None or type(None) in typing.get_args(hints.get(f.name)):
+                optional.add(f.name)
     for name, kind in table.items():
         value, default = getattr(obj, name), defaults.get(name, 0)
         if isinstance(value, (list, tuple)) and not value and isinstance(default, (list, tuple)) and not default:
             continue
-        check(name, value, kind, optional=default is None)
+        check(name, value, kind, optional=name in optional)
