@@ -1,4 +1,4 @@
-"""Python's cyclic garbage collector while JAX traces and lowers programs.
+"""Python's cyclic garbage collector while JAX traces and lowers programs, and the C heap after it.
 
 Tracing and lowering an MJX program allocates millions of short-lived Python objects. With CPython's
 default thresholds (a young collection every 700 net allocations, an older one every 10 of those)
@@ -16,6 +16,8 @@ whatever of them has become garbage.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import gc
 from collections.abc import Iterator
 
@@ -39,3 +41,16 @@ def fewer_collections(young: int = YOUNG) -> Iterator[None]:
     finally:
         gc.set_threshold(*threshold)
         gc.unfreeze()
+
+
+def trim_heap() -> bool:
+    """Give the memory the C heap holds free back to the system (glibc's `malloc_trim`); False where there is
+    no glibc. Compiling leaves hundreds of MB that XLA and LLVM freed in glibc's arenas (a cheap SAC program
+    compiled on a CPU: 858 MB resident, 556 MB after the trim); the allocator returns them at some later
+    moment of its own, which a soak would take for a change in the training loop's memory."""
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+        return bool(libc is not None and libc.malloc_trim(0) is not None)
+    except (OSError, AttributeError):
+        return False

@@ -126,6 +126,7 @@ def train(spec: RunSpec, algo_config: Any = None, on_compiled: Callable[[], None
             programs, ts, eval_key, prog, compile_s = _start(plan, console)
     finally:
         cache.stop()
+    _gc.trim_heap()  # what compiling freed goes back to the system now, not at some moment of training
     if watch.signum:  # while compiling: nothing trained, nothing to save
         raise interrupts.RunInterrupted(watch.signum, plan.run_dir, 0, saved=False)
     console.print(f"compiled and warmed up in {compile_s:.1f} s{_cache_note(cache)}")
