@@ -3,6 +3,7 @@
     python -m jaxrl_cc.bench                          # the names
     python -m jaxrl_cc.bench env_throughput --help    # as `python experiments/bench_env.py --help`
     python -m jaxrl_cc.bench seeds --algos sac ppo
+    python -m jaxrl_cc.bench stages                   # the GPU stages (jaxrl_cc.bench.stages): not a benchmark
 
 `BENCHMARKS` maps a name to (module of `jaxrl_cc.bench`, its options dataclass, its main function);
 the module is imported only when its name is run. The options are parsed and checked by
@@ -42,12 +43,21 @@ def run(argv: list[str]) -> object:
 
 
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["stages"]:  # a listing of the GPU stages' registry, no record written
+        from jaxrl_cc.bench import stages
+
+        if sys.argv[2:]:
+            print(f"error: stages takes no arguments, got {' '.join(sys.argv[2:])!r}; allowed: "
+                  "python -m jaxrl_cc.bench stages", file=sys.stderr)
+            sys.exit(2)
+        print(stages.listing())
+        sys.exit(0)
     if len(sys.argv) < 2 or sys.argv[1] not in BENCHMARKS:
         bad = sys.argv[1] if len(sys.argv) > 1 else None
         if bad not in (None, "-h", "--help"):
             print(f"error: unknown benchmark {bad!r}; one of: {', '.join(BENCHMARKS)}", file=sys.stderr)
             sys.exit(2)
-        print(__doc__.split("\n\n")[0] + "\n\nbenchmarks: " + ", ".join(BENCHMARKS))
+        print(__doc__.split("\n\n")[0] + "\n\nbenchmarks: " + ", ".join(BENCHMARKS) + "\nand: stages (the GPU stages)")
         sys.exit(0)
     from jaxrl_cc import cli
 
