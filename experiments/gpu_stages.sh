@@ -19,6 +19,8 @@ if ls .whl/*.whl >/dev/null 2>&1; then
     echo "$stamp" > /tmp/site/.wheels_stamp
   fi
   export PYTHONPATH=/tmp/site:$PWD
+else
+  export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}  # the packages installed already (a user's own GPU)
 fi
 export PYTHONUNBUFFERED=1
 python3 -c "import gymnasium" 2>/dev/null || { echo "gymnasium is missing: build .whl with experiments/gpu_wheels.sh"; exit 1; }
