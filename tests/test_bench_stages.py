@@ -123,3 +123,14 @@ def test_the_shell_installs_the_wheels_and_hands_over():
     text = SHELL.read_text()
     assert len(text.splitlines()) <= 40 and "exec python3 -m jaxrl_cc.bench.launch" in text and "wheels_stamp" in text
     assert subprocess.run(["bash", "-n", str(SHELL)]).returncode == 0
+
+
+def test_the_docs_table_names_every_stage_with_its_budget():
+    text = (ROOT / "docs" / "benchmarks.md").read_text().split("## How the GPU figures are taken", 1)[1].split("\n## ")[0]
+    rows = {}
+    for line in text.splitlines():
+        if line.startswith("| `"):
+            cells = line.split("|")
+            for name in cells[1].replace("`", "").split(","):
+                rows[name.strip()] = int(cells[2].split()[0])
+    assert rows == {n: s.budget_s for n, s in stages.STAGES.items()}
