@@ -61,10 +61,10 @@ def test_options_are_checked_before_anything_runs():
 
 
 def test_the_listing_names_every_stage():
-    done = subprocess.run([sys.executable, "-m", "jaxrl_cc.bench", "stages"], capture_output=True, text=True, cwd=ROOT)
+    done = subprocess.run([sys.executable, "-m", "jaxrl_cc.bench", "stages"], capture_output=True, text=True, cwd=ROOT, check=False)
     assert done.returncode == 0 and all(f"\n{n} " in done.stdout for n in stages.STAGES), done.stderr
     assert "590s" in done.stdout and "FAST_ALGOS='td3 sac'" in done.stdout
-    bad = subprocess.run([sys.executable, "-m", "jaxrl_cc.bench", "stages", "x"], capture_output=True, text=True, cwd=ROOT)
+    bad = subprocess.run([sys.executable, "-m", "jaxrl_cc.bench", "stages", "x"], capture_output=True, text=True, cwd=ROOT, check=False)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1
 
 
@@ -111,7 +111,7 @@ def test_warp_lang_is_joined_from_its_parts_and_checked(tmp_path, monkeypatch):
     (tmp_path / ".warp3/sha256").write_text(hashlib.sha256(wheel).hexdigest() + "\n")
     monkeypatch.setattr(stage_actions, "WARP_WHEEL", str(tmp_path / "warp.whl"))
     monkeypatch.setattr(stage_actions.importlib.util, "find_spec", lambda name: None)
-    monkeypatch.setattr(stage_actions.subprocess, "run", lambda argv: installed.append(argv) or subprocess.CompletedProcess(argv, 0))
+    monkeypatch.setattr(stage_actions.subprocess, "run", lambda argv, **_: installed.append(argv) or subprocess.CompletedProcess(argv, 0))
     stage_actions.install_warp(stage_actions.Context(str(tmp_path), lambda: 100))
     assert (tmp_path / "warp.whl").read_bytes() == wheel and installed[0][-1] == str(tmp_path / "warp.whl")
     (tmp_path / ".warp3/sha256").write_text("0" * 64)
@@ -122,7 +122,7 @@ def test_warp_lang_is_joined_from_its_parts_and_checked(tmp_path, monkeypatch):
 def test_the_shell_installs_the_wheels_and_hands_over():
     text = SHELL.read_text()
     assert len(text.splitlines()) <= 40 and "exec python3 -m jaxrl_cc.bench.launch" in text and "wheels_stamp" in text
-    assert subprocess.run(["bash", "-n", str(SHELL)]).returncode == 0
+    assert subprocess.run(["bash", "-n", str(SHELL)], check=False).returncode == 0
 
 
 def test_the_docs_table_names_every_stage_with_its_budget():

@@ -56,7 +56,7 @@ def machine_record() -> str:
     lines = []
     for query in (["-L"], ["--query-gpu=name,memory.total,driver_version", "--format=csv"]):
         try:
-            lines.append(subprocess.run(["nvidia-smi", *query], capture_output=True, text=True, timeout=30).stdout.strip())
+            lines.append(subprocess.run(["nvidia-smi", *query], capture_output=True, text=True, timeout=30, check=False).stdout.strip())
         except (OSError, subprocess.TimeoutExpired) as err:
             lines.append(f"nvidia-smi: {err}")
     for name in PACKAGES:

@@ -98,7 +98,7 @@ def h100_memory(ctx: Context) -> dict[str, str]:
     if os.environ.get("XLA_PYTHON_CLIENT_MEM_FRACTION") or not shutil.which("nvidia-smi"):
         return {}
     query = subprocess.run(["nvidia-smi", "--query-gpu=name,memory.total", "--format=csv,noheader,nounits"],
-                           capture_output=True, text=True).stdout.splitlines()
+                           capture_output=True, text=True, check=False).stdout.splitlines()
     if not query or "H100" in query[0]:
         return {}
     total = float(query[0].rsplit(",", 1)[1])
@@ -124,7 +124,7 @@ def install_warp(ctx: Context) -> None:
             raise Skip("warp-lang's joined wheel does not match .warp3/sha256")
     pip = [sys.executable, "-m", "pip", "install", "-q", "--no-index", "--no-deps", "--no-compile", "--no-cache-dir",
            "--target", SITE, WARP_WHEEL]
-    if subprocess.run(pip).returncode:
+    if subprocess.run(pip, check=False).returncode:
         raise Skip("warp-lang's wheel did not install")
 
 
