@@ -27,7 +27,7 @@ def _target(argv: list[str]) -> tuple[type, list[str]]:
         module, args_name, _ = bench.BENCHMARKS[argv[2]]
         return getattr(importlib.import_module(f"jaxrl_cc.bench.{module}"), args_name), argv[3:]
     assert (ROOT / argv[0]).is_file(), argv[0]
-    from jaxrl_cc.spec import RunSpec
+    from jaxrl_cc.runs.spec import RunSpec
     from jaxrl_cc.study.config import StudyConfig
 
     return {"experiments/run.py": RunSpec, "experiments/compare.py": StudyConfig}[argv[0]], argv[1:]
