@@ -108,8 +108,9 @@ def test_first_and_last_minute_ratio_by_hand():
 
 @pytest.mark.slow
 def test_ten_minute_cpu_soak_keeps_memory_and_throughput_flat(tmp_path):
-    """The cheap preset trained for 10 minutes on the CPU: its resident memory and throughput in the last
-    minute agree with the first within 5%."""
+    """The cheap preset trained for 10 minutes on the CPU: its resident memory in the last minute agrees with
+    the first within 5%, and its throughput is not 5% lower (a shared host's other work moves it either
+    way; a leak or a loop that slows down lowers it)."""
     import json
     import subprocess
     import sys
@@ -122,4 +123,4 @@ def test_ten_minute_cpu_soak_keeps_memory_and_throughput_flat(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.load(open(out))
     assert abs(result["rss_last_over_first_minute"] - 1) <= 0.05, result["rss_last_over_first_minute"]
-    assert abs(result["throughput_last_over_first_minute"] - 1) <= 0.05, result["throughput_last_over_first_minute"]
+    assert result["throughput_last_over_first_minute"] >= 0.95, result["throughput_last_over_first_minute"]
