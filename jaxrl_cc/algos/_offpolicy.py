@@ -100,10 +100,10 @@ def normalize_batch(state: Any, batch: Any, config: Any) -> tuple[Any, Any]:
     return state.replace(actor_params={**state.actor_params, "obs_norm": stats}), batch
 
 
-def actor_step(actor_params: Any, grads: Any, opt_state: optax.OptState, lr: Any, weight_decay: Any
-               ) -> tuple[Any, Any]:
+def actor_step(actor_params: Any, grads: Any, opt_state: optax.OptState, lr: Any, weight_decay: Any,
+               b1: Any = 0.9) -> tuple[Any, Any]:
     """`optimizer_step` on the actor network's variables (`net`); the observation statistics ride along."""
-    new_net, opt_state = optimizer_step(net(actor_params), grads, opt_state, lr, weight_decay)
+    new_net, opt_state = optimizer_step(net(actor_params), grads, opt_state, lr, weight_decay, b1)
     return {**actor_params, **new_net}, opt_state
 
 
@@ -120,14 +120,29 @@ def bootstrap_discount(batch: Any, config: Any) -> jax.Array:
     return config.gamma * (1.0 - batch.terminated)
 
 
-def optimizer(lr: Any, weight_decay: Any) -> optax.GradientTransformation:
+def optimizer(lr: Any, weight_decay: Any, b1: Any = 0.9) -> optax.GradientTransformation:
     """Adam with decoupled weight decay (AdamW: Loshchilov & Hutter 2019, arXiv:1711.05101):
     p <- p - lr * (adam_direction + weight_decay * p), on every parameter. `weight_decay=0` is Adam
-    (the decay adds no state, so the state is Adam's whatever the decay)."""
-    return optax.adamw(lr, weight_decay=weight_decay)
+    (the decay adds no state, so the state is Adam's whatever the decay). `b1` is Adam's first-moment
+    decay (CrossQ's 0.5); the state does not depend on it either."""
+    return optax.adamw(lr, b1=b1, weight_decay=weight_decay)
 
 
-def optimizer_step(params: Any, grads: Any, opt_state: optax.OptState, lr: Any, weight_decay: Any) -> tuple[Any, Any]:
-    """One `optimizer(lr, weight_decay)` step: `(new_params, new_opt_state)`."""
-    updates, opt_state = optimizer(lr, weight_decay).update(grads, opt_state, params)
+def optimizer_step(params: Any, grads: Any, opt_state: optax.OptState, lr: Any, weight_decay: Any,
+                   b1: Any = 0.9) -> tuple[Any, Any]:
+    """One `optimizer(lr, weight_decay, b1)` step: `(new_params, new_opt_state)`."""
+    updates, opt_state = optimizer(lr, weight_decay, b1).update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state
+
+
+def every(period: int, step: jax.Array, fn: Any, state: Any) -> tuple[Any, dict]:
+    """`fn(state) -> (state, metrics)` when `step % period == 0`, else `(state, zeros like fn's metrics)`.
+
+    A `jax.lax.cond`, so the skipped branch computes nothing (while `step` is unbatched under vmap:
+    `jaxrl_cc.training.train.state_axes`). The delayed actor updates of TD3 and SAC (`policy_delay`).
+    """
+    def skip(state: Any) -> tuple[Any, dict]:
+        shapes = jax.eval_shape(fn, state)[1]
+        return state, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+    return jax.lax.cond(step % period == 0, fn, skip, state)

@@ -27,6 +27,61 @@ def _kernel_init(gain: float | None) -> Any:
     return nn.initializers.lecun_normal() if gain is None else nn.initializers.orthogonal(gain)
 
 
+class BatchRenorm(nn.Module):
+    """Batch Renormalization (Ioffe 2017, arXiv:1702.03275, Algorithm 1) over the last axis of `x [..., F]`.
+
+    Training mode (`use_running_average=False`), with the batch's mean mu_B and variance sigma_B^2 over all
+    axes but the last, and the running mu, sigma^2 (statistics of the collection `batch_stats`):
+
+        r = stop_gradient(clip(sigma_B / sigma, 1 / rmax, rmax))
+        d = stop_gradient(clip((mu_B - mu) / sigma, -dmax, dmax))
+        y = scale * ((x - mu_B) / sigma_B * r + d) + bias
+        mu <- momentum * mu + (1 - momentum) * mu_B,  sigma^2 <- momentum * sigma^2 + (1 - momentum) * sigma_B^2
+
+    with sigma_B = sqrt(sigma_B^2 + epsilon), sigma = sqrt(sigma^2 + epsilon) and sigma_B^2 the biased batch
+    variance. For the first `warmup_steps` training calls (the counter `steps` in `batch_stats`) r = 1 and
+    d = 0: plain BatchNorm. After them rmax and dmax apply at once (stepped, not relaxed linearly), as in
+    CrossQ's code (SBX's `BatchRenorm`: rmax 3, dmax 5, momentum 0.99, a warm-up of 100k updates).
+    Evaluation mode (`use_running_average=True`) uses the running statistics, y = scale * (x - mu) / sigma
+    + bias, and changes nothing. Statistics are float32 whatever `dtype`; initialization updates nothing.
+    """
+
+    use_running_average: bool = False
+    momentum: float = 0.99
+    epsilon: float = 1e-3
+    warmup_steps: int = 100_000
+    rmax: float = 3.0
+    dmax: float = 5.0
+    dtype: Any = None
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        features = x.shape[-1]
+        mean = self.variable("batch_stats", "mean", lambda: jnp.zeros(features, jnp.float32))
+        var = self.variable("batch_stats", "var", lambda: jnp.ones(features, jnp.float32))
+        steps = self.variable("batch_stats", "steps", lambda: jnp.zeros((), jnp.int32))
+        scale = self.param("scale", nn.initializers.ones, (features,), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros, (features,), jnp.float32)
+        x32 = x.astype(jnp.float32)
+        sigma = jnp.sqrt(var.value + self.epsilon)
+        if self.use_running_average:
+            y = (x32 - mean.value) / sigma
+        else:
+            axes = tuple(range(x.ndim - 1))
+            mu_b, var_b = jnp.mean(x32, axes), jnp.var(x32, axes)
+            sigma_b = jnp.sqrt(var_b + self.epsilon)
+            warm = steps.value >= self.warmup_steps
+            r = jnp.where(warm, jnp.clip(sigma_b / sigma, 1.0 / self.rmax, self.rmax), 1.0)
+            d = jnp.where(warm, jnp.clip((mu_b - mean.value) / sigma, -self.dmax, self.dmax), 0.0)
+            y = (x32 - mu_b) / sigma_b * jax.lax.stop_gradient(r) + jax.lax.stop_gradient(d)
+            if not self.is_initializing():
+                mean.value = self.momentum * mean.value + (1.0 - self.momentum) * jax.lax.stop_gradient(mu_b)
+                var.value = self.momentum * var.value + (1.0 - self.momentum) * jax.lax.stop_gradient(var_b)
+                steps.value = steps.value + 1
+        out = y * scale + bias
+        return out if self.dtype is None else out.astype(self.dtype)
+
+
 class MLP(nn.Module):
     """Fully connected network: `hidden_sizes` ReLU layers then a linear output of `out_dim`.
 
@@ -40,6 +95,11 @@ class MLP(nn.Module):
 
     `hidden_gain` and `out_gain` initialize the hidden and output kernels orthogonally with these gains
     (PPO's sqrt(2) and 0.01 or 1.0: [WM] Sec. 3.2); None keeps flax's LeCun normal. Biases start at zero.
+
+    With `batch_renorm`, each hidden layer instead renormalizes its pre-activations over the batch
+    (`BatchRenorm`, statistics in the `batch_stats` collection; CrossQ's critic): in training mode with
+    `train` (batch statistics, the running ones updated: apply with `mutable=["batch_stats"]`), else with
+    the running statistics. `renorm_warmup_steps` is `BatchRenorm.warmup_steps`.
     """
 
     hidden_sizes: Sequence[int]
@@ -49,12 +109,17 @@ class MLP(nn.Module):
     dtype: Any = None
     hidden_gain: float | None = None
     out_gain: float | None = None
+    batch_renorm: bool = False
+    train: bool = False
+    renorm_warmup_steps: int = 100_000
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         act = getattr(nn, self.activation)
         for size in self.hidden_sizes:
             x = nn.Dense(size, dtype=self.dtype, kernel_init=_kernel_init(self.hidden_gain))(x)
+            if self.batch_renorm:
+                x = BatchRenorm(not self.train, warmup_steps=self.renorm_warmup_steps, dtype=self.dtype)(x)
             x = act(nn.LayerNorm(dtype=self.dtype)(x) if self.layer_norm else x)
         out = nn.Dense(self.out_dim, dtype=self.dtype, kernel_init=_kernel_init(self.out_gain))(x)
         return out if self.dtype is None else out.astype(jnp.float32)
@@ -82,19 +147,24 @@ class QEnsemble(nn.Module):
     num_outputs: int = 1
     layer_norm: bool = False
     dtype: Any = None  # the MLPs' compute dtype (None: float32)
+    batch_renorm: bool = False  # MLP.batch_renorm: each critic keeps its own statistics
+    train: bool = False  # MLP.train
+    renorm_warmup_steps: int = 100_000
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         ensemble = nn.vmap(
             MLP,
-            variable_axes={"params": 0},
+            variable_axes={"params": 0, "batch_stats": 0},
             split_rngs={"params": True},
             in_axes=None,
             out_axes=0,
             axis_size=self.num_critics,
         )
         x = jnp.concatenate([obs, action], axis=-1)
-        out = ensemble(self.hidden_sizes, self.num_outputs, layer_norm=self.layer_norm, dtype=self.dtype)(x)
+        out = ensemble(self.hidden_sizes, self.num_outputs, layer_norm=self.layer_norm, dtype=self.dtype,
+                       batch_renorm=self.batch_renorm, train=self.train,
+                       renorm_warmup_steps=self.renorm_warmup_steps)(x)
         return out[..., 0] if self.num_outputs == 1 else out
 
 

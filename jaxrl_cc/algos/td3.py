@@ -31,7 +31,7 @@ from flax import struct
 
 from jaxrl_cc.algos import distributional
 from jaxrl_cc.algos._offpolicy import (Switches, actor_step, bootstrap_discount, compute_dtype, fresh_actor_critic,
-                                       net, normalize_batch, observe, optimizer_step, with_obs_norm)
+                                       every, net, normalize_batch, observe, optimizer_step, with_obs_norm)
 from jaxrl_cc.algos._validate import check_numeric, is_int
 from jaxrl_cc.algos.buffer import Transition
 from jaxrl_cc.algos.networks import DeterministicActor, QEnsemble
@@ -259,14 +259,9 @@ def update(state: State, batch: Transition, key: jax.Array, config: Config) -> t
         step=state.step + 1,
     )
 
-    def skip(state: State) -> tuple[State, Metrics]:
-        shapes = jax.eval_shape(_actor_and_target_step, state, batch, k_actor, config)[1]
-        return state, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
-
     apply_actor = state.step % config.policy_delay == 0
-    state, actor_metrics = jax.lax.cond(
-        apply_actor, lambda s: _actor_and_target_step(s, batch, k_actor, config), skip, state
-    )
+    state, actor_metrics = every(config.policy_delay, state.step,
+                                 lambda s: _actor_and_target_step(s, batch, k_actor, config), state)
     return state, {**critic_metrics, **actor_metrics, "actor_updated": apply_actor.astype(jnp.float32)}
 
 
