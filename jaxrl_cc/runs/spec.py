@@ -29,9 +29,10 @@ class RunSpec:
 
     algo: str = "sac"
     """algorithm, a name of the jaxrl_cc.algos registry: sac, td3, ddpg, ppo, a2c, or one registered"""
-    preset: Literal["default", "tiny", "cheap", "fast"] = "default"
+    preset: Literal["default", "tiny", "cheap", "fast", "sample"] = "default"
     """default: Walker2d on one GPU; tiny: a CPU smoke run; cheap: PointMass learning check; fast: the
-    large-batch FastTD3/FastSAC recipe (off-policy) on one GPU"""
+    large-batch FastTD3/FastSAC recipe (off-policy) on one GPU; sample: CrossQ (SAC) on one env, one update
+    per transition"""
     env: str | None = None
     """environment (jaxrl_cc.envs registry); default: the preset's (walker2d, or point_mass for cheap)"""
     physics_precision: Literal["highest", "default"] = "highest"

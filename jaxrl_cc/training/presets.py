@@ -9,6 +9,11 @@
              (101 atoms), wide critics, AdamW, fast targets (tau ~0.1), gamma 0.97. Each ingredient is a
              `Config` field, documented in docs/algorithms.md; PPO and A2C, already massively parallel,
              run their `default` configs under it.
+* `sample`:  CrossQ (Bhatt et al., ICLR 2024, arXiv:1902.05605) for SAC, sample-efficient on one env: one
+             update per transition, batch 256, a 1M buffer, 300k steps, evaluations every 10k; BatchRenorm
+             critics of 2048-2048 without targets, actor 256-256, Adam b1 0.5, learning rates 1e-3,
+             policy delay 3 (`sac.Config.crossq` and its neighbours, docs/algorithms.md). TD3 and DDPG get
+             the closest analogue, their `default` configs on this schedule; PPO and A2C their `default`.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from jaxrl_cc.envs import env_names
 from jaxrl_cc.training.train import OffPolicyTrainConfig
 
 _TUNED = ("sac", "td3", "ddpg", "ppo", "a2c")  # the algorithms whose configs are tuned per preset below
-PRESETS = ("default", "tiny", "cheap", "fast")
+PRESETS = ("default", "tiny", "cheap", "fast", "sample")
 ENVS = env_names()
 
 
@@ -47,9 +52,11 @@ def algo_config(name: str, preset: str, env: str | None = None) -> Any:
         return entry.make_config()
     small = preset in ("tiny", "cheap")
     if entry.on_policy:
-        return _on_policy_config(name, "default" if preset == "fast" else preset)
+        return _on_policy_config(name, "default" if preset in ("fast", "sample") else preset)
     if preset == "fast":
         return _fast_config(name, env or preset_env(preset))
+    if preset == "sample" and name == "sac":
+        return sample_config()
     hidden = (64, 64) if small else (256, 256)
     if name == "sac":
         return sac.Config(hidden_sizes=hidden, actor_lr=1e-3 if small else 3e-4, critic_lr=1e-3 if small else 3e-4,
@@ -75,6 +82,14 @@ def _fast_config(name: str, env: str) -> Any:
                   target_noise=0.001, exploration_noise=0.4, exploration_noise_min=0.001, per_env_noise=True,
                   **support)
     return td3.Config(**kwargs) if name == "td3" else td3.ddpg_config(**kwargs)
+
+
+def sample_config() -> sac.Config:
+    """CrossQ's SAC (SBX's `CrossQ` defaults): BatchRenorm critics 2048-2048 (momentum 0.99, warm-up 100k
+    updates, rmax 3, dmax 5) in one joint pass without targets, actor 256-256, learning rates 1e-3, Adam b1
+    0.5, the actor and temperature updated every 3rd critic update."""
+    return sac.Config(hidden_sizes=(256, 256), critic_hidden_sizes=(2048, 2048), crossq=True, policy_delay=3,
+                      adam_b1=0.5, actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3)
 
 
 def _on_policy_config(name: str, preset: str):
@@ -110,7 +125,8 @@ def train_config(name: str, preset: str):
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
     if entry.on_policy:
-        return _on_policy_train_config(name if name in _TUNED else "ppo", "default" if preset == "fast" else preset)
+        return _on_policy_train_config(name if name in _TUNED else "ppo",
+                                       "default" if preset in ("fast", "sample") else preset)
     if preset == "tiny":
         return OffPolicyTrainConfig(total_env_steps=1024, num_envs=8, updates_per_step=2, batch_size=64, buffer_size=4096,
                            learning_starts=256, eval_every=384, num_eval_episodes=2, eval_steps=50)
@@ -119,6 +135,10 @@ def train_config(name: str, preset: str):
                            learning_starts=256, eval_every=1000, num_eval_episodes=16, eval_steps=50)
     if preset == "fast":
         return _fast_train_config(name)
+    if preset == "sample":  # CrossQ's schedule: one env, one update per transition; 1000 random steps first
+        return OffPolicyTrainConfig(total_env_steps=300_000, num_envs=1, updates_per_step=1, batch_size=256,
+                                    buffer_size=1_000_000, learning_starts=1000, eval_every=10_000,
+                                    num_eval_episodes=10, eval_steps=1000)
     # One GPU, wall-clock first. A small batch of environments is latency-bound on the GPU: a
     # step of 128 envs + 32 updates took 24 ms on an H100, a step of 1024 envs alone about as
     # long (benchmarks/seeds_per_gpu_h100.json, env_throughput_h100.json). So each step runs 1024
