@@ -100,7 +100,8 @@ def train(algo: str, run_dir: str, preset: str, num_seeds: int, seed: int, budge
     if finished(run_dir):
         return "reused"
     if resumable(run_dir):
-        spent = checkpoint.load_meta(os.path.join(run_dir, "checkpoint")).get("wall_s", 0.0)
+        ckpt_dir = os.path.join(run_dir, "checkpoint")  # none yet: a run stopped while compiling starts again
+        spent = checkpoint.load_meta(ckpt_dir).get("wall_s", 0.0) if checkpoint.exists(ckpt_dir) else 0.0
         left = None if budget_s is None else max(1.0, budget_s - spent)
         interface.resume_run(run_dir, time_budget_s=left, total_env_steps=total_env_steps,
                              checkpoint_every=checkpoint_every, stop_at_return=stop_at_return)
