@@ -140,7 +140,7 @@ def test_export_writes_the_chosen_program_and_never_clobbers(folders, algo, caps
     assert not [f for f in os.listdir(run_dir) if f.endswith(".tmp")]
 
 
-@pytest.mark.parametrize("argv,pattern", [
+EXPORT_CASES = [
     (["{run}", "--program", "2"], r"--program 2 is out of range: this run has 2 program\(s\), 0\.\.1"),
     (["{run}", "--format", "tflite"], r"--format 'tflite' is not allowed: one of onnx, numpy, msgpack"),
     (["{run}", "--out", "x.npz"], r"--out 'x\.npz' must end with \.onnx for --format onnx"),
@@ -148,7 +148,10 @@ def test_export_writes_the_chosen_program_and_never_clobbers(folders, algo, caps
     (["{run}", "--format", "msgpack", "--out", "a.msgpack"], r"--out 'a\.msgpack' does not apply to --format msgpack"),
     (["{root}/nope"], r"run folder '.*nope' does not exist"),
     (["{run}"], r"'.*sac/policy\.onnx' exists: pass --overwrite to replace it, or --out another file"),
-])
+]
+
+
+@pytest.mark.parametrize("argv,pattern", EXPORT_CASES)
 def test_export_bad_input_is_one_line_and_exit_2(folders, argv, pattern, capsys):
     import re
 
@@ -207,7 +210,7 @@ def test_the_runner_imports_no_jax(folders):
     assert "LOADED []" in r.stdout and r.stdout.count("mean return") == 2, r.stdout
 
 
-@pytest.mark.parametrize("argv,pattern", [
+RUNNER_CASES = [
     (["{root}/nope.onnx"], r"policy '.*nope\.onnx': '.*nope\.onnx' does not exist"),
     (["{root}/sac/config.json"], r"must be a \.onnx or \.npz file"),
     (["{root}/sac/policy.onnx"], r"--env is needed: the policy's env 'point_mass' follows no Gymnasium task"),
@@ -219,7 +222,10 @@ def test_the_runner_imports_no_jax(folders):
     (["{root}/walker/policy.onnx", "--episodes", "0"], r"episodes=0 is invalid; allowed: an int in 1\.\.2147483647"),
     (["{root}/walker/policy.onnx", "--seed", "-1"], r"seed=-1 is invalid; allowed: an int in 0\.\.2147483647"),
     (["{root}/walker/policy.onnx", "--episodes", "abc"], r"argument --episodes: invalid int value: 'abc' \(see --help\)"),
-])
+]
+
+
+@pytest.mark.parametrize("argv,pattern", RUNNER_CASES)
 def test_runner_bad_input_is_one_line_and_exit_2(folders, argv, pattern, capsys):
     import re
 
@@ -237,7 +243,7 @@ def test_every_documented_export_and_runner_message_is_printed():
     """docs/troubleshooting.md's rows for export.py and the deploy runner are lines the cases above printed."""
     from tests.test_bad_input import ELSEWHERE, doc_rows
 
-    if len(PRINTED) < 17:  # the export and runner cases above
+    if len(PRINTED) < len(EXPORT_CASES) + len(RUNNER_CASES):
         pytest.skip("the bad-input cases did not all run in this process")
     for command, message, pattern in doc_rows():
         if command.startswith(ELSEWHERE):

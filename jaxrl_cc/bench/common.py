@@ -26,7 +26,8 @@ from typing import Any, ClassVar
 import jax
 import numpy as np
 
-from jaxrl_cc.common import atomic, checks
+from jaxrl_cc.common import checks
+from jaxrl_cc.common.atomic import write_json  # noqa: F401  (the benchmarks write their records with it)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository
 RUNS_BENCH = os.path.join("runs", "bench")  # default records, under the ignored runs/ tree (relative to the cwd)
@@ -215,12 +216,6 @@ def env_program(env: Any, steps: int, act_dim: int) -> Callable:
         return state.obs
 
     return run
-
-
-def write_json(path: str, result: dict) -> None:
-    """`result` as indented JSON at `path` (folders made), replaced atomically (`atomic`): a cut-off
-    run keeps the previous file. Values JSON has no type for are written as their `str`."""
-    atomic.write_json(path, result)
 
 
 def xla_env() -> dict:

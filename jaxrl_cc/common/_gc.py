@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import ctypes.util
 import gc
 from collections.abc import Iterator
 
@@ -48,9 +47,9 @@ def trim_heap() -> bool:
     no glibc. Compiling leaves hundreds of MB that XLA and LLVM freed in glibc's arenas (a cheap SAC program
     compiled on a CPU: 858 MB resident, 556 MB after the trim); the allocator returns them at some later
     moment of its own, which a soak would take for a change in the training loop's memory."""
-    name = ctypes.util.find_library("c")
     try:
-        libc = ctypes.CDLL(name) if name else None
-        return bool(libc is not None and libc.malloc_trim(0) is not None)
+        trim = ctypes.CDLL(None).malloc_trim  # the process's own symbols: glibc's, where it is the C library
     except (OSError, AttributeError):
         return False
+    trim(0)
+    return True

@@ -12,7 +12,6 @@ Bad input is one line on stderr and exit status 2, before any env is made.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
 
@@ -22,7 +21,7 @@ from jaxrl_cc.common import checks
 
 from jaxrl_cc.deploy import play as gym_play
 from jaxrl_cc.deploy import policy as deployed
-from jaxrl_cc.common.atomic import write_bytes as write_atomic
+from jaxrl_cc.common import atomic
 
 
 class _Parser(argparse.ArgumentParser):
@@ -89,7 +88,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
            "max_steps": args.max_steps, "perturb": perturb, "returns": r.returns.tolist(),
            "lengths": r.lengths.tolist(), "terminated": r.terminated.tolist(), "mean_return": float(np.mean(r.returns))}
     if args.json:
-        write_atomic(args.json, (json.dumps(out, indent=2) + "\n").encode())
+        atomic.write_json(args.json, out)
     return out
 
 

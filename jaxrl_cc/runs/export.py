@@ -22,7 +22,6 @@ actions differ from the JAX policy's by up to ~1e-2; the metadata says so (`comp
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import warnings
@@ -34,6 +33,7 @@ import numpy as np
 from jaxrl_cc.algos import normalize
 from jaxrl_cc.runs import policy_io
 from jaxrl_cc.deploy import policy as deployed
+from jaxrl_cc.common import atomic
 from jaxrl_cc.common.atomic import write_bytes as write_atomic
 
 FORMATS = ("onnx", "numpy", "msgpack")
@@ -235,5 +235,5 @@ def export(run_dir: str, fmt: str = "onnx", program: int = 0, out: str | None = 
         blob = npz_bytes(numpy_weights(config, params))
     meta = metadata(run_dir, policy_io.read_config(run_dir), env, config, program, fmt)
     write_atomic(path, blob)
-    write_atomic(path + deployed.META_SUFFIX, (json.dumps(meta, indent=2) + "\n").encode())
+    atomic.write_json(path + deployed.META_SUFFIX, meta)
     return [path, path + deployed.META_SUFFIX]

@@ -98,10 +98,11 @@ def _resumed(spec: RunSpec, explicit: frozenset[str] = frozenset()) -> tuple[Run
     the run (`explicit`: those its command line sets) is refused, each difference named. Returns the
     saved config and its algorithm config too."""
     saved = runs.read_resume_config(spec.resume)
-    # a run saved before the option existed ran the backend's default precision
-    was = {**saved["args"], "physics_precision": runs.saved_env_options(saved).get("physics_precision", "highest"),
+    options = runs.saved_env_options(saved)
+    # a run saved before the option existed ran the backend's default precision; "jax" where none is recorded
+    was = {**saved["args"], "physics_precision": options.get("physics_precision", "highest"),
            "env": saved["args"].get("env") or saved["env"], "total_env_steps": saved["train_config"]["total_env_steps"],
-           "impl": runs.saved_env_options(saved).get("impl", "jax")}
+           "impl": options.get("impl", "jax")}
     conflicts = spec.resume_conflicts(was, DEFINING, explicit)
     if conflicts:
         raise ValueError(f"--resume {spec.resume}: {'; '.join(conflicts)}: these would change the run; allowed: "
@@ -109,8 +110,7 @@ def _resumed(spec: RunSpec, explicit: frozenset[str] = frozenset()) -> tuple[Run
     args = {**saved["args"], "set": []}  # `set` is already part of the saved algo_config
     if spec.total_env_steps is not None:
         args["total_env_steps"] = spec.total_env_steps
-    args["physics_precision"] = was["physics_precision"]
-    args["impl"] = runs.saved_env_options(saved).get("impl", "jax")  # recorded where not "jax"
+    args["physics_precision"], args["impl"] = was["physics_precision"], was["impl"]
     args.setdefault("env", saved["env"])
     defining = RunSpec.from_dict(args)
     keep = {f: getattr(defining, f) for f in DEFINING}
